@@ -1,0 +1,22 @@
+//! oclab's optimal-control engine: differentiable models written once over num-dual scalars,
+//! a DDP/iLQR solver that certifies its answers with Pontryagin's conditions, and the
+//! auxiliary control system that differentiates optimal trajectories with respect to θ.
+//!
+//! The engine knows nothing of manifests, stores or plugins: it takes a [`Problem`] built on
+//! any [`DynModel`] and returns trajectories, costates and sensitivities.
+
+pub mod ddp;
+pub mod derivs;
+pub mod discretize;
+pub mod error;
+pub mod model;
+pub mod pmp;
+pub mod problem;
+
+pub use ddp::{solve, DdpOptions, Hessian, Solution};
+pub use derivs::{DynModel, FinalDerivs, StageDerivs, StageJacobian};
+pub use discretize::{Discretization, Integrator};
+pub use error::{OcError, OcResult};
+pub use model::{Model, ModelInfo, Scalar};
+pub use pmp::{costates, Costates};
+pub use problem::{ControlBounds, Problem, Trajectory};

@@ -1,0 +1,62 @@
+//! The differentiable system every solver consumes: dynamics and costs written once, generic
+//! over a num-dual scalar.
+
+use num_dual::DualNum;
+
+/// A number a model can be evaluated with: `f64` for plain evaluation, num-dual's static-size
+/// dual types for exact derivatives. `Copy` keeps model code free of clones.
+pub trait Scalar: DualNum<Primitive = f64> + Copy + Send + Sync {}
+impl<D: DualNum<Primitive = f64> + Copy + Send + Sync> Scalar for D {}
+
+/// Names and sizes of a model's state, control and parameter vectors.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ModelInfo {
+    /// State variable names, in order (length n).
+    pub states: Vec<String>,
+    /// Control variable names, in order (length m).
+    pub controls: Vec<String>,
+    /// Parameter names θ, in order (length r): physical constants and cost weights alike.
+    pub params: Vec<String>,
+}
+
+impl ModelInfo {
+    /// Builds the info from string slices.
+    pub fn new(states: &[&str], controls: &[&str], params: &[&str]) -> Self {
+        let own = |v: &[&str]| v.iter().map(|s| s.to_string()).collect();
+        Self { states: own(states), controls: own(controls), params: own(params) }
+    }
+    /// State dimension n.
+    pub fn n(&self) -> usize {
+        self.states.len()
+    }
+    /// Control dimension m.
+    pub fn m(&self) -> usize {
+        self.controls.len()
+    }
+    /// Parameter dimension r.
+    pub fn r(&self) -> usize {
+        self.params.len()
+    }
+    /// Index of a parameter by name.
+    pub fn param_index(&self, name: &str) -> Option<usize> {
+        self.params.iter().position(|p| p == name)
+    }
+}
+
+/// A continuous-time optimal-control system `ẋ = f(x, u, θ)` with stage cost `c(x, u, θ)` and
+/// final cost `h(x, θ)`.
+///
+/// Each function is written once, generic over [`Scalar`]; the engine evaluates it with dual
+/// numbers to get exact Jacobians and Hessians. Parameters are passed on every call, so a
+/// learning method changes θ without rebuilding the model. Use [`crate::DynModel`] (implemented
+/// for every `Model`) where an object-safe interface is needed.
+pub trait Model: Send + Sync {
+    /// Variable names and dimensions.
+    fn info(&self) -> &ModelInfo;
+    /// Continuous-time dynamics: writes `ẋ` into `dxdt` (length n).
+    fn dynamics<D: Scalar>(&self, x: &[D], u: &[D], p: &[D], dxdt: &mut [D]);
+    /// Stage cost `c(x, u, θ)` (multiplied by nothing: the engine does not scale it by dt).
+    fn stage_cost<D: Scalar>(&self, x: &[D], u: &[D], p: &[D]) -> D;
+    /// Final cost `h(x_T, θ)`.
+    fn final_cost<D: Scalar>(&self, x: &[D], p: &[D]) -> D;
+}

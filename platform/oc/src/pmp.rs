@@ -1,0 +1,63 @@
+//! Pontryagin's conditions along a trajectory: costates and the optimality residual.
+
+use crate::error::{OcError, OcResult};
+use crate::problem::{Problem, Trajectory};
+use nalgebra::DVector;
+
+/// Costates `λ_1..λ_T` of a trajectory and how far it is from satisfying `∂H_t/∂u_t = 0`.
+#[derive(Clone, Debug)]
+pub struct Costates {
+    /// `lambda[t - 1]` is `λ_t`, t = 1..T.
+    pub lambda: Vec<DVector<f64>>,
+    /// `∂H_t/∂u_t = c_u + G_tᵀ λ_{t+1}` for t = 0..T−1: the gradient of the total cost with
+    /// respect to `u_t`.
+    pub hu: Vec<DVector<f64>>,
+    /// Scaled optimality residual (see [`Costates::residual`]).
+    pub residual: f64,
+}
+
+/// Computes `λ_T = ∂h/∂x_T`, `λ_t = ∂c_t/∂x_t + F_tᵀ λ_{t+1}` backward, and `∂H_t/∂u_t`.
+///
+/// The residual is `max_t ‖∂H_t/∂u_t‖∞ / (1 + max_t max(‖∂c_t/∂u_t‖∞, ‖G_tᵀλ_{t+1}‖∞))`: the
+/// gradient relative to the two terms that cancel at an optimum. Components pushing against an
+/// active control bound do not count.
+pub fn costates(problem: &Problem, traj: &Trajectory) -> OcResult<Costates> {
+    let model = problem.model;
+    let p = &problem.params;
+    let horizon = problem.horizon;
+    let fin = model.final_derivs(traj.x[horizon].as_slice(), p, &[]);
+    let mut lam_next = fin.hx;
+    if lam_next.iter().any(|v| !v.is_finite()) {
+        return Err(OcError::NonFinite { what: "final-cost gradient".into(), step: horizon });
+    }
+    let mut lambda = vec![DVector::zeros(0); horizon];
+    let mut hu = vec![DVector::zeros(0); horizon];
+    let (mut worst, mut scale) = (0.0_f64, 0.0_f64);
+    for t in (0..horizon).rev() {
+        let d = model.stage_jacobian(&problem.disc, traj.x[t].as_slice(), traj.u[t].as_slice(), p, &[]);
+        let gl = d.fu.tr_mul(&lam_next);
+        let g = &d.cu + &gl;
+        if g.iter().any(|v| !v.is_finite()) {
+            return Err(OcError::NonFinite { what: "costate".into(), step: t });
+        }
+        scale = scale.max(d.cu.amax()).max(gl.amax());
+        worst = worst.max(projected_amax(problem, &traj.u[t], &g));
+        hu[t] = g;
+        let lam_t = &d.cx + d.fx.tr_mul(&lam_next);
+        lambda[t] = std::mem::replace(&mut lam_next, lam_t);
+    }
+    Ok(Costates { lambda, hu, residual: worst / (1.0 + scale) })
+}
+
+/// `‖g‖∞` without the components that push a control against its active bound.
+fn projected_amax(problem: &Problem, u: &DVector<f64>, g: &DVector<f64>) -> f64 {
+    let Some(b) = &problem.bounds else { return g.amax() };
+    (0..u.len())
+        .filter(|&i| {
+            let at_lo = u[i] <= b.lower[i] && g[i] > 0.0;
+            let at_hi = u[i] >= b.upper[i] && g[i] < 0.0;
+            !(at_lo || at_hi)
+        })
+        .map(|i| g[i].abs())
+        .fold(0.0, f64::max)
+}

@@ -1,0 +1,3 @@
+//! All cross-crate tests, one binary (builds are slow; one link is cheaper than many).
+
+mod reference_optima;
