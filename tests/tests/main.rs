@@ -1,3 +1,4 @@
 //! All cross-crate tests, one binary (builds are slow; one link is cheaper than many).
 
 mod reference_optima;
+mod sensitivities;

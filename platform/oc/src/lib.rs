@@ -5,18 +5,25 @@
 //! The engine knows nothing of manifests, stores or plugins: it takes a [`Problem`] built on
 //! any [`DynModel`] and returns trajectories, costates and sensitivities.
 
+pub mod aux;
 pub mod ddp;
 pub mod derivs;
 pub mod discretize;
 pub mod error;
 pub mod model;
 pub mod pmp;
+pub mod policy;
 pub mod problem;
 
+pub use aux::{
+    closed_loop_sensitivity, optimal_sensitivity, rollout_sensitivity, AuxiliarySystem, PolicyRollout,
+    Sensitivity,
+};
 pub use ddp::{solve, DdpOptions, Hessian, Solution};
 pub use derivs::{DynModel, FinalDerivs, StageDerivs, StageJacobian};
 pub use discretize::{Discretization, Integrator};
 pub use error::{OcError, OcResult};
 pub use model::{Model, ModelInfo, Scalar};
 pub use pmp::{costates, Costates};
+pub use policy::{DynPolicy, Policy, PolicyJacobian};
 pub use problem::{ControlBounds, Problem, Trajectory};

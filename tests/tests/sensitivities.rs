@@ -1,0 +1,232 @@
+//! PDP's three sensitivity kinds against central finite differences taken through the solver
+//! or the rollout, and the Riccati solution against a dense solve of the differential PMP.
+
+use nalgebra::{DMatrix, DVector};
+use oclab_envs::{ArmClosedForm, CartPole, Pendulum};
+use oclab_oc::{
+    closed_loop_sensitivity, optimal_sensitivity, rollout_sensitivity, solve, AuxiliarySystem,
+    DdpOptions, Discretization, DynModel, Policy, Problem, Scalar, Sensitivity, Trajectory,
+};
+use std::f64::consts::FRAC_PI_2;
+
+struct Case {
+    model: Box<dyn DynModel>,
+    params: Vec<f64>,
+    x0: Vec<f64>,
+    horizon: usize,
+}
+
+fn cases() -> Vec<(&'static str, Case)> {
+    vec![
+        ("pendulum", Case { model: Box::new(Pendulum::new()), params: Pendulum::DEFAULTS.to_vec(), x0: vec![0.3, 0.0], horizon: 20 }),
+        ("cartpole", Case { model: Box::new(CartPole::new()), params: CartPole::DEFAULTS.to_vec(), x0: vec![0.0, 0.25, 0.0, 0.0], horizon: 30 }),
+        ("arm", Case { model: Box::new(ArmClosedForm::new()), params: ArmClosedForm::DEFAULTS.to_vec(), x0: vec![-FRAC_PI_2, 0.0, 0.0, 0.0], horizon: 35 }),
+    ]
+}
+
+fn tight() -> DdpOptions {
+    DdpOptions { tolerance: 1e-12, ..DdpOptions::default() }
+}
+
+fn flatten(traj: &Trajectory) -> DVector<f64> {
+    let v: Vec<f64> = traj.x.iter().chain(&traj.u).flat_map(|v| v.iter().copied()).collect();
+    DVector::from_vec(v)
+}
+
+fn flatten_column(s: &Sensitivity, j: usize) -> DVector<f64> {
+    let v: Vec<f64> = s.dx.iter().chain(&s.du).flat_map(|m| m.column(j).iter().copied().collect::<Vec<_>>()).collect();
+    DVector::from_vec(v)
+}
+
+/// Relative error of every parameter column of `sens` against central differences of `traj_at`.
+fn worst_column_error(
+    sens: &Sensitivity,
+    params: &[f64],
+    wrt: &[usize],
+    traj_at: impl Fn(&[f64]) -> Trajectory,
+) -> f64 {
+    let mut worst: f64 = 0.0;
+    for (j, &i) in wrt.iter().enumerate() {
+        let h = 1e-5 * params[i].abs().max(1.0);
+        let (mut plus, mut minus) = (params.to_vec(), params.to_vec());
+        plus[i] += h;
+        minus[i] -= h;
+        let fd = (flatten(&traj_at(&plus)) - flatten(&traj_at(&minus))) / (2.0 * h);
+        let exact = flatten_column(sens, j);
+        let err = (&exact - &fd).norm() / fd.norm().max(1e-8);
+        worst = worst.max(err);
+    }
+    worst
+}
+
+#[test]
+fn optimal_trajectory_gradient_matches_finite_differences() {
+    for (name, c) in cases() {
+        let disc = Discretization::euler(0.1);
+        let problem = Problem::new(c.model.as_ref(), disc, c.params.clone(), c.x0.clone(), c.horizon).unwrap();
+        let sol = solve(&problem, None, &tight()).unwrap();
+        // Every parameter but gravity (zero for the arm, fixed by convention elsewhere).
+        let wrt: Vec<usize> = (0..c.params.len() - 1).collect();
+        let sens = optimal_sensitivity(&problem, &sol, &wrt).unwrap();
+        let err = worst_column_error(&sens, &c.params, &wrt, |p| {
+            let pr = Problem::new(c.model.as_ref(), disc, p.to_vec(), c.x0.clone(), c.horizon).unwrap();
+            solve(&pr, Some(&sol.traj.u), &tight()).unwrap().traj
+        });
+        eprintln!("{name}: IOC sensitivity relative error {err:.2e}");
+        assert!(err <= 1e-5, "{name}: {err}");
+    }
+}
+
+#[test]
+fn rollout_gradient_matches_finite_differences() {
+    for (name, c) in cases() {
+        let disc = Discretization::rk4(0.05);
+        let m = c.model.info().m();
+        let controls: Vec<DVector<f64>> = (0..c.horizon)
+            .map(|t| DVector::from_fn(m, |i, _| ((t * (i + 2)) as f64 * 0.7).sin() * 2.0))
+            .collect();
+        let wrt: Vec<usize> = (0..c.params.len()).collect();
+        let problem = Problem::new(c.model.as_ref(), disc, c.params.clone(), c.x0.clone(), c.horizon).unwrap();
+        let (_, sens) = rollout_sensitivity(&problem, &controls, &wrt).unwrap();
+        let err = worst_column_error(&sens, &c.params, &wrt, |p| {
+            let pr = Problem::new(c.model.as_ref(), disc, p.to_vec(), c.x0.clone(), c.horizon).unwrap();
+            pr.rollout(&controls).unwrap()
+        });
+        eprintln!("{name}: SysID sensitivity relative error {err:.2e}");
+        assert!(err <= 1e-7, "{name}: {err}");
+    }
+}
+
+/// `u = tanh(W x + b)·s` per control: small, nonlinear, state dependent.
+struct TanhPolicy {
+    n: usize,
+    m: usize,
+}
+
+impl Policy for TanhPolicy {
+    fn state_dim(&self) -> usize {
+        self.n
+    }
+    fn control_dim(&self) -> usize {
+        self.m
+    }
+    fn param_count(&self) -> usize {
+        self.m * (self.n + 1)
+    }
+    fn control<D: Scalar>(&self, _t: usize, x: &[D], th: &[D], u: &mut [D]) {
+        for i in 0..self.m {
+            let row = &th[i * (self.n + 1)..(i + 1) * (self.n + 1)];
+            let mut a = row[self.n];
+            for j in 0..self.n {
+                a += row[j] * x[j];
+            }
+            u[i] = a.tanh() * 3.0;
+        }
+    }
+}
+
+#[test]
+fn closed_loop_gradient_matches_finite_differences() {
+    for (name, c) in cases() {
+        let info = c.model.info().clone();
+        let policy = TanhPolicy { n: info.n(), m: info.m() };
+        let theta: Vec<f64> = (0..policy.param_count()).map(|k| ((k as f64) * 1.3).sin() * 0.5).collect();
+        let problem = Problem::new(c.model.as_ref(), Discretization::euler(0.05), c.params.clone(), c.x0.clone(), c.horizon).unwrap();
+        let roll = closed_loop_sensitivity(&problem, &policy, &theta).unwrap();
+        let wrt: Vec<usize> = (0..theta.len()).collect();
+        let err = worst_column_error(&roll.sensitivity, &theta, &wrt, |th| {
+            closed_loop_sensitivity(&problem, &policy, th).unwrap().traj
+        });
+        // The cost gradient too.
+        let mut fd = DVector::zeros(theta.len());
+        for k in 0..theta.len() {
+            let h = 1e-6;
+            let (mut a, mut b) = (theta.clone(), theta.clone());
+            a[k] += h;
+            b[k] -= h;
+            fd[k] = (closed_loop_sensitivity(&problem, &policy, &a).unwrap().cost
+                - closed_loop_sensitivity(&problem, &policy, &b).unwrap().cost)
+                / (2.0 * h);
+        }
+        let gerr = (&roll.gradient - &fd).norm() / fd.norm();
+        eprintln!("{name}: closed-loop sensitivity error {err:.2e}, cost gradient error {gerr:.2e}");
+        assert!(err <= 1e-7 && gerr <= 1e-6, "{name}: {err} {gerr}");
+    }
+}
+
+/// Assembles (3.13a–d) as one dense linear system in (X_1..T, U_0..T−1, Λ_1..T) and solves it.
+fn dense_pmp_solve(aux: &AuxiliarySystem) -> Sensitivity {
+    let horizon = aux.stages.len();
+    let n = aux.terminal.hxx.nrows();
+    let m = aux.stages[0].huu.nrows();
+    let r = aux.terminal.hxp.ncols();
+    let size = horizon * (2 * n + m);
+    let xi = |t: usize| (t - 1) * n; // X_t, t ≥ 1
+    let ui = |t: usize| horizon * n + t * m;
+    let li = |t: usize| horizon * (n + m) + (t - 1) * n; // Λ_t, t ≥ 1
+    let mut a = DMatrix::<f64>::zeros(size, size);
+    let mut b = DMatrix::<f64>::zeros(size, r);
+    let mut row = 0;
+    let mut put = |a: &mut DMatrix<f64>, r0: usize, c0: usize, blk: &DMatrix<f64>, sign: f64| {
+        let mut v = a.view_mut((r0, c0), blk.shape());
+        v += blk * sign;
+    };
+    for (t, s) in aux.stages.iter().enumerate() {
+        // (a) X_{t+1} − F X_t − G U_t = E
+        put(&mut a, row, xi(t + 1), &DMatrix::identity(n, n), 1.0);
+        if t > 0 {
+            put(&mut a, row, xi(t), &s.fx, -1.0);
+        }
+        put(&mut a, row, ui(t), &s.fu, -1.0);
+        b.view_mut((row, 0), (n, r)).copy_from(&s.fp);
+        row += n;
+        // (c) H_ux X_t + H_uu U_t + Gᵀ Λ_{t+1} = −H_uθ
+        if t > 0 {
+            put(&mut a, row, xi(t), &s.hxu.transpose(), 1.0);
+        }
+        put(&mut a, row, ui(t), &s.huu, 1.0);
+        put(&mut a, row, li(t + 1), &s.fu.transpose(), 1.0);
+        b.view_mut((row, 0), (m, r)).copy_from(&(-&s.hup));
+        row += m;
+        // (b) Λ_t − H_xx X_t − H_xu U_t − Fᵀ Λ_{t+1} = H_xθ, t ≥ 1
+        if t > 0 {
+            put(&mut a, row, li(t), &DMatrix::identity(n, n), 1.0);
+            put(&mut a, row, xi(t), &s.hxx, -1.0);
+            put(&mut a, row, ui(t), &s.hxu, -1.0);
+            put(&mut a, row, li(t + 1), &s.fx.transpose(), -1.0);
+            b.view_mut((row, 0), (n, r)).copy_from(&s.hxp);
+            row += n;
+        }
+    }
+    // (d) Λ_T − h_xx X_T = h_xθ
+    put(&mut a, row, li(horizon), &DMatrix::identity(n, n), 1.0);
+    put(&mut a, row, xi(horizon), &aux.terminal.hxx, -1.0);
+    b.view_mut((row, 0), (n, r)).copy_from(&aux.terminal.hxp);
+    row += n;
+    assert_eq!(row, size);
+    let z = a.lu().solve(&b).expect("dense PMP system is regular");
+    let mut dx = vec![DMatrix::zeros(n, r)];
+    dx.extend((1..=horizon).map(|t| z.rows(xi(t), n).into_owned()));
+    let du = (0..horizon).map(|t| z.rows(ui(t), m).into_owned()).collect();
+    Sensitivity { dx, du }
+}
+
+#[test]
+fn riccati_equals_dense_differential_pmp_solve() {
+    for (name, c) in cases() {
+        let horizon = 8;
+        let problem = Problem::new(c.model.as_ref(), Discretization::euler(0.1), c.params.clone(), c.x0.clone(), horizon).unwrap();
+        let sol = solve(&problem, None, &tight()).unwrap();
+        let wrt: Vec<usize> = (0..c.params.len()).collect();
+        let aux = AuxiliarySystem::along(&problem, &sol, &wrt).unwrap();
+        let riccati = aux.solve().unwrap();
+        let dense = dense_pmp_solve(&aux);
+        let mut worst: f64 = 0.0;
+        for j in 0..wrt.len() {
+            let (a, b) = (flatten_column(&riccati, j), flatten_column(&dense, j));
+            worst = worst.max((&a - &b).amax() / (1.0 + b.amax()));
+        }
+        eprintln!("{name}: Riccati vs dense {worst:.1e}");
+        assert!(worst <= 1e-10, "{name}: {worst}");
+    }
+}
