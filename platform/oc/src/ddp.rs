@@ -95,24 +95,27 @@ pub fn solve(problem: &Problem, warm: Option<&[DVector<f64>]>, opts: &DdpOptions
                 tolerance: opts.tolerance,
             });
         }
-        // Raise the regularization until a backward pass and a line search both succeed.
-        loop {
+        // Raise the regularization until a backward pass and a line search both succeed. Far
+        // from the optimum the exact Hamiltonian Hessian can be indefinite; there the
+        // Gauss–Newton pass at the same regularization is tried before raising it.
+        let modes: &[Hessian] = match opts.hessian {
+            Hessian::Exact => &[Hessian::Exact, Hessian::GaussNewton],
+            Hessian::GaussNewton => &[Hessian::GaussNewton],
+        };
+        'regularize: loop {
             if mu > opts.mu_max {
                 return Err(OcError::LineSearch { iteration, residual: pmp.residual, mu });
             }
-            let Some(gains) = backward(problem, &traj, mu, opts.hessian) else {
-                mu = (mu * 10.0).max(1e-8);
-                continue;
-            };
-            match line_search(problem, &traj, cost, &gains, opts.min_step) {
-                Some((next, next_cost)) => {
+            for &mode in modes {
+                let Some(gains) = backward(problem, &traj, mu, mode) else { continue };
+                if let Some((next, next_cost)) = line_search(problem, &traj, cost, &gains, opts.min_step) {
                     traj = next;
                     cost = next_cost;
                     mu = (mu / 10.0).max(opts.mu_init);
-                    break;
+                    break 'regularize;
                 }
-                None => mu = (mu * 10.0).max(1e-8),
             }
+            mu = (mu * 10.0).max(1e-8);
         }
     }
     unreachable!("the loop returns at max_iterations")

@@ -3,6 +3,9 @@
 pub mod arm_closed_form;
 pub mod cartpole;
 pub mod pendulum;
+pub mod quadrotor;
+pub mod rocket;
+pub mod urdf_arm;
 pub use arm_closed_form::ArmClosedForm;
 pub use cartpole::CartPole;
 pub use pendulum::Pendulum;
