@@ -18,23 +18,59 @@ struct Case {
 
 fn cases() -> Vec<(&'static str, Case)> {
     vec![
-        ("pendulum", Case { model: Box::new(Pendulum::new()), params: Pendulum::DEFAULTS.to_vec(), x0: vec![0.3, 0.0], horizon: 20 }),
-        ("cartpole", Case { model: Box::new(CartPole::new()), params: CartPole::DEFAULTS.to_vec(), x0: vec![0.0, 0.25, 0.0, 0.0], horizon: 30 }),
-        ("arm", Case { model: Box::new(ArmClosedForm::new()), params: ArmClosedForm::DEFAULTS.to_vec(), x0: vec![-FRAC_PI_2, 0.0, 0.0, 0.0], horizon: 35 }),
+        (
+            "pendulum",
+            Case {
+                model: Box::new(Pendulum::new()),
+                params: Pendulum::DEFAULTS.to_vec(),
+                x0: vec![0.3, 0.0],
+                horizon: 20,
+            },
+        ),
+        (
+            "cartpole",
+            Case {
+                model: Box::new(CartPole::new()),
+                params: CartPole::DEFAULTS.to_vec(),
+                x0: vec![0.0, 0.25, 0.0, 0.0],
+                horizon: 30,
+            },
+        ),
+        (
+            "arm",
+            Case {
+                model: Box::new(ArmClosedForm::new()),
+                params: ArmClosedForm::DEFAULTS.to_vec(),
+                x0: vec![-FRAC_PI_2, 0.0, 0.0, 0.0],
+                horizon: 35,
+            },
+        ),
     ]
 }
 
 fn tight() -> DdpOptions {
-    DdpOptions { tolerance: 1e-12, ..DdpOptions::default() }
+    DdpOptions {
+        tolerance: 1e-12,
+        ..DdpOptions::default()
+    }
 }
 
 fn flatten(traj: &Trajectory) -> DVector<f64> {
-    let v: Vec<f64> = traj.x.iter().chain(&traj.u).flat_map(|v| v.iter().copied()).collect();
+    let v: Vec<f64> = traj
+        .x
+        .iter()
+        .chain(&traj.u)
+        .flat_map(|v| v.iter().copied())
+        .collect();
     DVector::from_vec(v)
 }
 
 fn flatten_column(s: &Sensitivity, j: usize) -> DVector<f64> {
-    let v: Vec<f64> = s.dx.iter().chain(&s.du).flat_map(|m| m.column(j).iter().copied().collect::<Vec<_>>()).collect();
+    let v: Vec<f64> =
+        s.dx.iter()
+            .chain(&s.du)
+            .flat_map(|m| m.column(j).iter().copied().collect::<Vec<_>>())
+            .collect();
     DVector::from_vec(v)
 }
 
@@ -63,13 +99,21 @@ fn worst_column_error(
 fn optimal_trajectory_gradient_matches_finite_differences() {
     for (name, c) in cases() {
         let disc = Discretization::euler(0.1);
-        let problem = Problem::new(c.model.as_ref(), disc, c.params.clone(), c.x0.clone(), c.horizon).unwrap();
+        let problem = Problem::new(
+            c.model.as_ref(),
+            disc,
+            c.params.clone(),
+            c.x0.clone(),
+            c.horizon,
+        )
+        .unwrap();
         let sol = solve(&problem, None, &tight()).unwrap();
         // Every parameter but gravity (zero for the arm, fixed by convention elsewhere).
         let wrt: Vec<usize> = (0..c.params.len() - 1).collect();
         let sens = optimal_sensitivity(&problem, &sol, &wrt).unwrap();
         let err = worst_column_error(&sens, &c.params, &wrt, |p| {
-            let pr = Problem::new(c.model.as_ref(), disc, p.to_vec(), c.x0.clone(), c.horizon).unwrap();
+            let pr =
+                Problem::new(c.model.as_ref(), disc, p.to_vec(), c.x0.clone(), c.horizon).unwrap();
             solve(&pr, Some(&sol.traj.u), &tight()).unwrap().traj
         });
         eprintln!("{name}: IOC sensitivity relative error {err:.2e}");
@@ -86,10 +130,18 @@ fn rollout_gradient_matches_finite_differences() {
             .map(|t| DVector::from_fn(m, |i, _| ((t * (i + 2)) as f64 * 0.7).sin() * 2.0))
             .collect();
         let wrt: Vec<usize> = (0..c.params.len()).collect();
-        let problem = Problem::new(c.model.as_ref(), disc, c.params.clone(), c.x0.clone(), c.horizon).unwrap();
+        let problem = Problem::new(
+            c.model.as_ref(),
+            disc,
+            c.params.clone(),
+            c.x0.clone(),
+            c.horizon,
+        )
+        .unwrap();
         let (_, sens) = rollout_sensitivity(&problem, &controls, &wrt).unwrap();
         let err = worst_column_error(&sens, &c.params, &wrt, |p| {
-            let pr = Problem::new(c.model.as_ref(), disc, p.to_vec(), c.x0.clone(), c.horizon).unwrap();
+            let pr =
+                Problem::new(c.model.as_ref(), disc, p.to_vec(), c.x0.clone(), c.horizon).unwrap();
             pr.rollout(&controls).unwrap()
         });
         eprintln!("{name}: SysID sensitivity relative error {err:.2e}");
@@ -129,9 +181,21 @@ impl Policy for TanhPolicy {
 fn closed_loop_gradient_matches_finite_differences() {
     for (name, c) in cases() {
         let info = c.model.info().clone();
-        let policy = TanhPolicy { n: info.n(), m: info.m() };
-        let theta: Vec<f64> = (0..policy.param_count()).map(|k| ((k as f64) * 1.3).sin() * 0.5).collect();
-        let problem = Problem::new(c.model.as_ref(), Discretization::euler(0.05), c.params.clone(), c.x0.clone(), c.horizon).unwrap();
+        let policy = TanhPolicy {
+            n: info.n(),
+            m: info.m(),
+        };
+        let theta: Vec<f64> = (0..policy.param_count())
+            .map(|k| ((k as f64) * 1.3).sin() * 0.5)
+            .collect();
+        let problem = Problem::new(
+            c.model.as_ref(),
+            Discretization::euler(0.05),
+            c.params.clone(),
+            c.x0.clone(),
+            c.horizon,
+        )
+        .unwrap();
         let roll = closed_loop_sensitivity(&problem, &policy, &theta).unwrap();
         let wrt: Vec<usize> = (0..theta.len()).collect();
         let err = worst_column_error(&roll.sensitivity, &theta, &wrt, |th| {
@@ -149,7 +213,9 @@ fn closed_loop_gradient_matches_finite_differences() {
                 / (2.0 * h);
         }
         let gerr = (&roll.gradient - &fd).norm() / fd.norm();
-        eprintln!("{name}: closed-loop sensitivity error {err:.2e}, cost gradient error {gerr:.2e}");
+        eprintln!(
+            "{name}: closed-loop sensitivity error {err:.2e}, cost gradient error {gerr:.2e}"
+        );
         assert!(err <= 1e-7 && gerr <= 1e-6, "{name}: {err} {gerr}");
     }
 }
@@ -207,7 +273,9 @@ fn dense_pmp_solve(aux: &AuxiliarySystem) -> Sensitivity {
     let z = a.lu().solve(&b).expect("dense PMP system is regular");
     let mut dx = vec![DMatrix::zeros(n, r)];
     dx.extend((1..=horizon).map(|t| z.rows(xi(t), n).into_owned()));
-    let du = (0..horizon).map(|t| z.rows(ui(t), m).into_owned()).collect();
+    let du = (0..horizon)
+        .map(|t| z.rows(ui(t), m).into_owned())
+        .collect();
     Sensitivity { dx, du }
 }
 
@@ -215,7 +283,14 @@ fn dense_pmp_solve(aux: &AuxiliarySystem) -> Sensitivity {
 fn riccati_equals_dense_differential_pmp_solve() {
     for (name, c) in cases() {
         let horizon = 8;
-        let problem = Problem::new(c.model.as_ref(), Discretization::euler(0.1), c.params.clone(), c.x0.clone(), horizon).unwrap();
+        let problem = Problem::new(
+            c.model.as_ref(),
+            Discretization::euler(0.1),
+            c.params.clone(),
+            c.x0.clone(),
+            horizon,
+        )
+        .unwrap();
         let sol = solve(&problem, None, &tight()).unwrap();
         let wrt: Vec<usize> = (0..c.params.len()).collect();
         let aux = AuxiliarySystem::along(&problem, &sol, &wrt).unwrap();

@@ -90,14 +90,24 @@ impl AuxiliarySystem {
         let mut pre = Vec::with_capacity(horizon);
         for (t, s) in self.stages.iter().enumerate() {
             let lu = s.huu.clone().lu();
-            let singular = || OcError::Singular { what: "H_uu".into(), step: t };
+            let singular = || OcError::Singular {
+                what: "H_uu".into(),
+                step: t,
+            };
             let k_hux = lu.solve(&s.hxu.transpose()).ok_or_else(singular)?;
             let k_hup = lu.solve(&s.hup).ok_or_else(singular)?;
             let k_gt = lu.solve(&s.fu.transpose()).ok_or_else(singular)?;
             let a = &s.fx - &s.fu * &k_hux;
             let rr = &s.fu * &k_gt;
             let mm = &s.fp - &s.fu * &k_hup;
-            pre.push(Pre { k_hux, k_hup, k_gt, a, rr, mm });
+            pre.push(Pre {
+                k_hux,
+                k_hup,
+                k_gt,
+                a,
+                rr,
+                mm,
+            });
         }
         // Backward: p_next[t] = P_{t+1}, w_next[t] = W_{t+1}, s_inv[t] = S_t.
         let mut p_next = vec![DMatrix::zeros(0, 0); horizon];
@@ -109,7 +119,10 @@ impl AuxiliarySystem {
             let (s, q) = (&self.stages[t], &pre[t]);
             let st = (&eye + &pp * &q.rr)
                 .try_inverse()
-                .ok_or(OcError::Singular { what: "I + P R".into(), step: t })?;
+                .ok_or(OcError::Singular {
+                    what: "I + P R".into(),
+                    step: t,
+                })?;
             let at_s = q.a.tr_mul(&st);
             let p_t = &s.hxx - &s.hxu * &q.k_hux + &at_s * &pp * &q.a;
             let w_t = &at_s * (&ww + &pp * &q.mm) + (&s.hxp - &s.hxu * &q.k_hup);
@@ -130,15 +143,26 @@ impl AuxiliarySystem {
             du.push(ut);
             dx.push(next);
         }
-        if dx.iter().chain(&du).any(|m| m.iter().any(|v| !v.is_finite())) {
-            return Err(OcError::NonFinite { what: "trajectory sensitivity".into(), step: 0 });
+        if dx
+            .iter()
+            .chain(&du)
+            .any(|m| m.iter().any(|v| !v.is_finite()))
+        {
+            return Err(OcError::NonFinite {
+                what: "trajectory sensitivity".into(),
+                step: 0,
+            });
         }
         Ok(Sensitivity { dx, du })
     }
 }
 
 /// `∂ξ*/∂θ_wrt` of the optimal trajectory `sol` of `problem` (IOC mode).
-pub fn optimal_sensitivity(problem: &Problem, sol: &Solution, wrt: &[usize]) -> OcResult<Sensitivity> {
+pub fn optimal_sensitivity(
+    problem: &Problem,
+    sol: &Solution,
+    wrt: &[usize],
+) -> OcResult<Sensitivity> {
     AuxiliarySystem::along(problem, sol, wrt)?.solve()
 }
 
@@ -158,13 +182,22 @@ pub fn rollout_sensitivity(
         check_len("control", u.len(), m)?;
         let j = model.stage_jacobian(&problem.disc, x[t].as_slice(), u.as_slice(), p, wrt);
         if j.f.iter().any(|v| !v.is_finite()) {
-            return Err(OcError::NonFinite { what: "state".into(), step: t + 1 });
+            return Err(OcError::NonFinite {
+                what: "state".into(),
+                step: t + 1,
+            });
         }
         dx.push(&j.fx * &dx[t] + &j.fp);
         x.push(j.f);
     }
     let du = vec![DMatrix::zeros(m, wrt.len()); problem.horizon];
-    Ok((Trajectory { x, u: controls.to_vec() }, Sensitivity { dx, du }))
+    Ok((
+        Trajectory {
+            x,
+            u: controls.to_vec(),
+        },
+        Sensitivity { dx, du },
+    ))
 }
 
 /// A closed-loop rollout under `policy` with the control cost and its exact gradient.
@@ -206,7 +239,10 @@ pub fn closed_loop_sensitivity(
         let ut = pj.u.clone();
         let j = model.stage_jacobian(&problem.disc, x[t].as_slice(), ut.as_slice(), p, &[]);
         if !j.cost.is_finite() || j.f.iter().any(|v| !v.is_finite()) {
-            return Err(OcError::NonFinite { what: "closed-loop state".into(), step: t + 1 });
+            return Err(OcError::NonFinite {
+                what: "closed-loop state".into(),
+                step: t + 1,
+            });
         }
         let dut = &pj.ux * &dx[t] + &pj.up;
         gradient += dx[t].tr_mul(&j.cx) + dut.tr_mul(&j.cu);

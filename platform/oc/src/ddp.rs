@@ -70,8 +70,34 @@ struct Gains {
     d2: f64,
 }
 
+/// The state of the solver after an iteration, shown to an observer.
+pub struct Iterate<'a> {
+    /// Iteration number (0: the initial guess).
+    pub iteration: usize,
+    /// The current trajectory.
+    pub traj: &'a Trajectory,
+    /// Its cost.
+    pub cost: f64,
+    /// Its scaled PMP residual.
+    pub residual: f64,
+}
+
 /// Solves `problem` from the initial control guess `warm` (zeros when `None`).
-pub fn solve(problem: &Problem, warm: Option<&[DVector<f64>]>, opts: &DdpOptions) -> OcResult<Solution> {
+pub fn solve(
+    problem: &Problem,
+    warm: Option<&[DVector<f64>]>,
+    opts: &DdpOptions,
+) -> OcResult<Solution> {
+    solve_observed(problem, warm, opts, &mut |_| {})
+}
+
+/// [`solve`], calling `observe` at every iteration (including the initial guess and the last).
+pub fn solve_observed(
+    problem: &Problem,
+    warm: Option<&[DVector<f64>]>,
+    opts: &DdpOptions,
+    observe: &mut dyn FnMut(&Iterate),
+) -> OcResult<Solution> {
     let u0 = match warm {
         Some(u) => u.to_vec(),
         None => problem.zero_controls(),
@@ -85,6 +111,12 @@ pub fn solve(problem: &Problem, warm: Option<&[DVector<f64>]>, opts: &DdpOptions
     let mut mu = opts.mu_init;
     for iteration in 0..=opts.max_iterations {
         let pmp = costates(problem, &traj)?;
+        observe(&Iterate {
+            iteration,
+            traj: &traj,
+            cost,
+            residual: pmp.residual,
+        });
         if pmp.residual <= opts.tolerance {
             return Ok(finish(traj, pmp, cost, iteration));
         }
@@ -104,11 +136,19 @@ pub fn solve(problem: &Problem, warm: Option<&[DVector<f64>]>, opts: &DdpOptions
         };
         'regularize: loop {
             if mu > opts.mu_max {
-                return Err(OcError::LineSearch { iteration, residual: pmp.residual, mu });
+                return Err(OcError::LineSearch {
+                    iteration,
+                    residual: pmp.residual,
+                    mu,
+                });
             }
             for &mode in modes {
-                let Some(gains) = backward(problem, &traj, mu, mode) else { continue };
-                if let Some((next, next_cost)) = line_search(problem, &traj, cost, &gains, opts.min_step) {
+                let Some(gains) = backward(problem, &traj, mu, mode) else {
+                    continue;
+                };
+                if let Some((next, next_cost)) =
+                    line_search(problem, &traj, cost, &gains, opts.min_step)
+                {
                     traj = next;
                     cost = next_cost;
                     mu = (mu / 10.0).max(opts.mu_init);
@@ -122,7 +162,13 @@ pub fn solve(problem: &Problem, warm: Option<&[DVector<f64>]>, opts: &DdpOptions
 }
 
 fn finish(traj: Trajectory, pmp: Costates, cost: f64, iterations: usize) -> Solution {
-    Solution { traj, costate: pmp.lambda, cost, iterations, pmp_residual: pmp.residual }
+    Solution {
+        traj,
+        costate: pmp.lambda,
+        cost,
+        iterations,
+        pmp_residual: pmp.residual,
+    }
 }
 
 fn finite_cost(problem: &Problem, traj: &Trajectory) -> OcResult<f64> {
@@ -130,7 +176,10 @@ fn finite_cost(problem: &Problem, traj: &Trajectory) -> OcResult<f64> {
     if c.is_finite() {
         Ok(c)
     } else {
-        Err(OcError::NonFinite { what: "cost".into(), step: 0 })
+        Err(OcError::NonFinite {
+            what: "cost".into(),
+            step: 0,
+        })
     }
 }
 

@@ -155,9 +155,13 @@ impl<M: Model> DynModel for M {
         wrt: &[usize],
     ) -> StageDerivs {
         let nm = x.len() + u.len();
-        assert!(nm < MAX_SECOND, "n + m = {nm} is beyond the engine's {MAX_SECOND} directions");
+        assert!(
+            nm < MAX_SECOND,
+            "n + m = {nm} is beyond the engine's {MAX_SECOND} directions"
+        );
         let chunk = MAX_SECOND - nm;
-        let mut out = stage_second_bucket(self, disc, x, u, p, lam_next, &wrt[..wrt.len().min(chunk)]);
+        let mut out =
+            stage_second_bucket(self, disc, x, u, p, lam_next, &wrt[..wrt.len().min(chunk)]);
         if wrt.len() > chunk {
             out.fp.resize_mut(x.len(), wrt.len(), 0.0);
             out.hxp.resize_mut(x.len(), wrt.len(), 0.0);
@@ -174,7 +178,10 @@ impl<M: Model> DynModel for M {
     }
     fn final_derivs(&self, x: &[f64], p: &[f64], wrt: &[usize]) -> FinalDerivs {
         let n = x.len();
-        assert!(n < MAX_SECOND, "n = {n} is beyond the engine's {MAX_SECOND} directions");
+        assert!(
+            n < MAX_SECOND,
+            "n = {n} is beyond the engine's {MAX_SECOND} directions"
+        );
         let chunk = MAX_SECOND - n;
         let mut out = final_second_bucket(self, x, p, &wrt[..wrt.len().min(chunk)]);
         if wrt.len() > chunk {
@@ -195,7 +202,10 @@ impl<M: Model> DynModel for M {
         wrt: &[usize],
     ) -> StageJacobian {
         let nm = x.len() + u.len();
-        assert!(nm < MAX_FIRST, "n + m = {nm} is beyond the engine's {MAX_FIRST} directions");
+        assert!(
+            nm < MAX_FIRST,
+            "n + m = {nm} is beyond the engine's {MAX_FIRST} directions"
+        );
         let chunk = MAX_FIRST - nm;
         let mut out = stage_first_bucket(self, disc, x, u, p, &wrt[..wrt.len().min(chunk)]);
         if wrt.len() > chunk {
@@ -224,12 +234,22 @@ fn stage_second_bucket<M: Model>(
     wrt: &[usize],
 ) -> StageDerivs {
     let size = x.len() + u.len() + wrt.len();
-    by_bucket!(size, stage_second, [4, 8, 12, 16, 20, 24, 32], (model, disc, x, u, p, lam, wrt))
+    by_bucket!(
+        size,
+        stage_second,
+        [4, 8, 12, 16, 20, 24, 32],
+        (model, disc, x, u, p, lam, wrt)
+    )
 }
 
 fn final_second_bucket<M: Model>(model: &M, x: &[f64], p: &[f64], wrt: &[usize]) -> FinalDerivs {
     let size = x.len() + wrt.len();
-    by_bucket!(size, final_second, [4, 8, 12, 16, 20, 24, 32], (model, x, p, wrt))
+    by_bucket!(
+        size,
+        final_second,
+        [4, 8, 12, 16, 20, 24, 32],
+        (model, x, p, wrt)
+    )
 }
 
 fn stage_first_bucket<M: Model>(
@@ -241,7 +261,12 @@ fn stage_first_bucket<M: Model>(
     wrt: &[usize],
 ) -> StageJacobian {
     let size = x.len() + u.len() + wrt.len();
-    by_bucket!(size, stage_first, [4, 8, 16, 32, 64], (model, disc, x, u, p, wrt))
+    by_bucket!(
+        size,
+        stage_first,
+        [4, 8, 16, 32, 64],
+        (model, disc, x, u, p, wrt)
+    )
 }
 
 /// Seeds `values[i]` as direction `offset + i` of a second-order dual of size K.

@@ -42,11 +42,17 @@ pub struct Discretization {
 impl Discretization {
     /// Euler steps of length `dt`.
     pub fn euler(dt: f64) -> Self {
-        Self { dt, integrator: Integrator::Euler }
+        Self {
+            dt,
+            integrator: Integrator::Euler,
+        }
     }
     /// RK4 steps of length `dt`.
     pub fn rk4(dt: f64) -> Self {
-        Self { dt, integrator: Integrator::Rk4 }
+        Self {
+            dt,
+            integrator: Integrator::Rk4,
+        }
     }
 }
 

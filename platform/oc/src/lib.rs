@@ -16,10 +16,10 @@ pub mod policy;
 pub mod problem;
 
 pub use aux::{
-    closed_loop_sensitivity, optimal_sensitivity, rollout_sensitivity, AuxiliarySystem, PolicyRollout,
-    Sensitivity,
+    closed_loop_sensitivity, optimal_sensitivity, rollout_sensitivity, AuxiliarySystem,
+    PolicyRollout, Sensitivity,
 };
-pub use ddp::{solve, DdpOptions, Hessian, Solution};
+pub use ddp::{solve, solve_observed, DdpOptions, Hessian, Iterate, Solution};
 pub use derivs::{DynModel, FinalDerivs, StageDerivs, StageJacobian};
 pub use discretize::{Discretization, Integrator};
 pub use error::{OcError, OcResult};

@@ -23,7 +23,11 @@ impl ModelInfo {
     /// Builds the info from string slices.
     pub fn new(states: &[&str], controls: &[&str], params: &[&str]) -> Self {
         let own = |v: &[&str]| v.iter().map(|s| s.to_string()).collect();
-        Self { states: own(states), controls: own(controls), params: own(params) }
+        Self {
+            states: own(states),
+            controls: own(controls),
+            params: own(params),
+        }
     }
     /// State dimension n.
     pub fn n(&self) -> usize {

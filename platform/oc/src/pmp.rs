@@ -28,17 +28,29 @@ pub fn costates(problem: &Problem, traj: &Trajectory) -> OcResult<Costates> {
     let fin = model.final_derivs(traj.x[horizon].as_slice(), p, &[]);
     let mut lam_next = fin.hx;
     if lam_next.iter().any(|v| !v.is_finite()) {
-        return Err(OcError::NonFinite { what: "final-cost gradient".into(), step: horizon });
+        return Err(OcError::NonFinite {
+            what: "final-cost gradient".into(),
+            step: horizon,
+        });
     }
     let mut lambda = vec![DVector::zeros(0); horizon];
     let mut hu = vec![DVector::zeros(0); horizon];
     let (mut worst, mut scale) = (0.0_f64, 0.0_f64);
     for t in (0..horizon).rev() {
-        let d = model.stage_jacobian(&problem.disc, traj.x[t].as_slice(), traj.u[t].as_slice(), p, &[]);
+        let d = model.stage_jacobian(
+            &problem.disc,
+            traj.x[t].as_slice(),
+            traj.u[t].as_slice(),
+            p,
+            &[],
+        );
         let gl = d.fu.tr_mul(&lam_next);
         let g = &d.cu + &gl;
         if g.iter().any(|v| !v.is_finite()) {
-            return Err(OcError::NonFinite { what: "costate".into(), step: t });
+            return Err(OcError::NonFinite {
+                what: "costate".into(),
+                step: t,
+            });
         }
         scale = scale.max(d.cu.amax()).max(gl.amax());
         worst = worst.max(projected_amax(problem, &traj.u[t], &g));
@@ -46,12 +58,18 @@ pub fn costates(problem: &Problem, traj: &Trajectory) -> OcResult<Costates> {
         let lam_t = &d.cx + d.fx.tr_mul(&lam_next);
         lambda[t] = std::mem::replace(&mut lam_next, lam_t);
     }
-    Ok(Costates { lambda, hu, residual: worst / (1.0 + scale) })
+    Ok(Costates {
+        lambda,
+        hu,
+        residual: worst / (1.0 + scale),
+    })
 }
 
 /// `‖g‖∞` without the components that push a control against its active bound.
 fn projected_amax(problem: &Problem, u: &DVector<f64>, g: &DVector<f64>) -> f64 {
-    let Some(b) = &problem.bounds else { return g.amax() };
+    let Some(b) = &problem.bounds else {
+        return g.amax();
+    };
     (0..u.len())
         .filter(|&i| {
             let at_lo = u[i] <= b.lower[i] && g[i] > 0.0;

@@ -77,7 +77,13 @@ impl<P: Policy> DynPolicy for P {
     }
 }
 
-fn jacobian_bucket<P: Policy>(p: &P, t: usize, x: &[f64], th: &[f64], wrt: &[usize]) -> PolicyJacobian {
+fn jacobian_bucket<P: Policy>(
+    p: &P,
+    t: usize,
+    x: &[f64],
+    th: &[f64],
+    wrt: &[usize],
+) -> PolicyJacobian {
     let size = x.len() + wrt.len();
     macro_rules! go {
         ($($k:literal),*) => {{
@@ -97,8 +103,11 @@ fn jacobian_static<P: Policy, const K: usize>(
 ) -> PolicyJacobian {
     let n = x.len();
     let m = Policy::control_dim(policy);
-    let xd: Vec<_> =
-        x.iter().enumerate().map(|(i, &v)| DualSVec64::<K>::from_re(v).derivative(i)).collect();
+    let xd: Vec<_> = x
+        .iter()
+        .enumerate()
+        .map(|(i, &v)| DualSVec64::<K>::from_re(v).derivative(i))
+        .collect();
     let mut pd: Vec<_> = theta.iter().map(|&v| DualSVec64::<K>::from_re(v)).collect();
     for (j, &i) in wrt.iter().enumerate() {
         pd[i] = pd[i].derivative(n + j);

@@ -54,15 +54,31 @@ impl<'a> Problem<'a> {
             return Err(invalid("horizon", "must be at least 1 step"));
         }
         if !(disc.dt.is_finite() && disc.dt > 0.0) {
-            return Err(invalid("dt", &format!("must be a positive number, got {}", disc.dt)));
+            return Err(invalid(
+                "dt",
+                &format!("must be a positive number, got {}", disc.dt),
+            ));
         }
         if let Some(i) = x0.iter().position(|v| !v.is_finite()) {
-            return Err(invalid("initial state x0", &format!("entry {i} is not finite")));
+            return Err(invalid(
+                "initial state x0",
+                &format!("entry {i} is not finite"),
+            ));
         }
         if let Some(i) = params.iter().position(|v| !v.is_finite()) {
-            return Err(invalid("parameters", &format!("`{}` is not finite", info.params[i])));
+            return Err(invalid(
+                "parameters",
+                &format!("`{}` is not finite", info.params[i]),
+            ));
         }
-        Ok(Self { model, disc, params, x0: DVector::from_vec(x0), horizon, bounds: None })
+        Ok(Self {
+            model,
+            disc,
+            params,
+            x0: DVector::from_vec(x0),
+            horizon,
+            bounds: None,
+        })
     }
 
     /// Adds control bounds (checked: right length, lower ≤ upper).
@@ -71,10 +87,15 @@ impl<'a> Problem<'a> {
         check_len("lower control bound", lower.len(), m)?;
         check_len("upper control bound", upper.len(), m)?;
         if lower.iter().zip(&upper).any(|(lo, hi)| !(lo <= hi)) {
-            return Err(invalid("control bounds", "every lower bound must be ≤ its upper bound"));
+            return Err(invalid(
+                "control bounds",
+                "every lower bound must be ≤ its upper bound",
+            ));
         }
-        self.bounds =
-            Some(ControlBounds { lower: DVector::from_vec(lower), upper: DVector::from_vec(upper) });
+        self.bounds = Some(ControlBounds {
+            lower: DVector::from_vec(lower),
+            upper: DVector::from_vec(upper),
+        });
         Ok(self)
     }
 
@@ -86,20 +107,31 @@ impl<'a> Problem<'a> {
         x.push(self.x0.clone());
         for (t, u) in controls.iter().enumerate() {
             check_len("control", u.len(), m)?;
-            let next = self.model.step(&self.disc, x[t].as_slice(), u.as_slice(), &self.params);
+            let next = self
+                .model
+                .step(&self.disc, x[t].as_slice(), u.as_slice(), &self.params);
             if next.iter().any(|v| !v.is_finite()) {
-                return Err(OcError::NonFinite { what: "state".into(), step: t + 1 });
+                return Err(OcError::NonFinite {
+                    what: "state".into(),
+                    step: t + 1,
+                });
             }
             x.push(next);
         }
-        Ok(Trajectory { x, u: controls.to_vec() })
+        Ok(Trajectory {
+            x,
+            u: controls.to_vec(),
+        })
     }
 
     /// Total cost `Σ c + h` of a trajectory.
     pub fn cost(&self, traj: &Trajectory) -> f64 {
         let p = &self.params;
         let running: f64 = (0..self.horizon)
-            .map(|t| self.model.stage_cost(traj.x[t].as_slice(), traj.u[t].as_slice(), p))
+            .map(|t| {
+                self.model
+                    .stage_cost(traj.x[t].as_slice(), traj.u[t].as_slice(), p)
+            })
             .sum();
         running + self.model.final_cost(traj.x[self.horizon].as_slice(), p)
     }
@@ -130,10 +162,17 @@ pub(crate) fn check_len(what: &str, got: usize, expected: usize) -> OcResult<()>
     if got == expected {
         Ok(())
     } else {
-        Err(OcError::Dimension { what: what.into(), got, expected })
+        Err(OcError::Dimension {
+            what: what.into(),
+            got,
+            expected,
+        })
     }
 }
 
 pub(crate) fn invalid(what: &str, reason: &str) -> OcError {
-    OcError::Invalid { what: what.into(), reason: reason.into() }
+    OcError::Invalid {
+        what: what.into(),
+        reason: reason.into(),
+    }
 }

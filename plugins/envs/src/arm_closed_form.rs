@@ -12,14 +12,21 @@ pub struct ArmClosedForm {
 
 impl ArmClosedForm {
     /// Parameter names, in θ order.
-    pub const PARAMS: [&'static str; 10] =
-        ["l1", "m1", "l2", "m2", "wq1", "wq2", "wdq1", "wdq2", "wu", "g"];
+    pub const PARAMS: [&'static str; 10] = [
+        "l1", "m1", "l2", "m2", "wq1", "wq2", "wdq1", "wdq2", "wu", "g",
+    ];
     /// Reference values of [`Self::PARAMS`] (chapter 3: horizontal plane, g = 0).
     pub const DEFAULTS: [f64; 10] = [1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 0.5, 0.5, 0.01, 0.0];
 
     /// The model with the reference variable names.
     pub fn new() -> Self {
-        Self { info: ModelInfo::new(&["q1", "q2", "dq1", "dq2"], &["tau1", "tau2"], &Self::PARAMS) }
+        Self {
+            info: ModelInfo::new(
+                &["q1", "q2", "dq1", "dq2"],
+                &["tau1", "tau2"],
+                &Self::PARAMS,
+            ),
+        }
     }
 }
 

@@ -17,7 +17,9 @@ impl CartPole {
 
     /// The model with the reference variable names.
     pub fn new() -> Self {
-        Self { info: ModelInfo::new(&["x", "q", "dx", "dq"], &["u"], &Self::PARAMS) }
+        Self {
+            info: ModelInfo::new(&["x", "q", "dx", "dq"], &["u"], &Self::PARAMS),
+        }
     }
 }
 

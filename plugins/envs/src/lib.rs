@@ -3,9 +3,14 @@
 pub mod arm_closed_form;
 pub mod cartpole;
 pub mod pendulum;
+pub mod plugins;
 pub mod quadrotor;
 pub mod rocket;
 pub mod urdf_arm;
 pub use arm_closed_form::ArmClosedForm;
 pub use cartpole::CartPole;
 pub use pendulum::Pendulum;
+pub use plugins::register;
+pub use quadrotor::Quadrotor;
+pub use rocket::Rocket;
+pub use urdf_arm::{UrdfArm, UrdfArmError};

@@ -17,7 +17,9 @@ impl Pendulum {
 
     /// The model with the reference variable names.
     pub fn new() -> Self {
-        Self { info: ModelInfo::new(&["q", "dq"], &["u"], &Self::PARAMS) }
+        Self {
+            info: ModelInfo::new(&["q", "dq"], &["u"], &Self::PARAMS),
+        }
     }
 }
 

@@ -1,0 +1,107 @@
+//! `oclab run` and `oclab validate`.
+
+use crate::{registry, Failure};
+use oclab_core::manifest;
+use oclab_core::runner::{run_manifest, RunOptions};
+use std::io::IsTerminal;
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+
+/// Arguments of `oclab run`.
+#[derive(clap::Args)]
+pub struct RunArgs {
+    /// The experiment manifest (TOML).
+    manifest: PathBuf,
+    /// Results folder: the store `oclab.db` and `runs/<run-id>/` go there.
+    #[arg(long, default_value = "results")]
+    results: PathBuf,
+    /// Runs executed in parallel (default: all cores).
+    #[arg(long, short)]
+    jobs: Option<usize>,
+    /// Rerun runs that already finished.
+    #[arg(long)]
+    force: bool,
+    /// No progress bars.
+    #[arg(long, short)]
+    quiet: bool,
+}
+
+pub fn run(args: RunArgs) -> Result<(), Failure> {
+    let registry = registry();
+    let manifest = manifest::load(&args.manifest, &registry).map_err(Failure::input)?;
+    let cancel = Arc::new(AtomicBool::new(false));
+    let flag = cancel.clone();
+    // First Ctrl-C: stop cleanly, keeping what was logged; second: leave at once.
+    let _ = ctrlc::set_handler(move || {
+        if flag.swap(true, Ordering::SeqCst) {
+            std::process::exit(130);
+        }
+        eprintln!(
+            "\ninterrupted: finishing the logs of the running runs (Ctrl-C again to quit now)"
+        );
+    });
+    let jobs = args
+        .jobs
+        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+    let opts = RunOptions {
+        results: args.results.clone(),
+        jobs,
+        force: args.force,
+        progress: !args.quiet && std::io::stderr().is_terminal(),
+    };
+    let report = run_manifest(&manifest, &registry, &opts, &cancel).map_err(Failure::input)?;
+    if report.stale > 0 {
+        eprintln!("note: {} run(s) of a process that stopped before they finished are now marked interrupted", report.stale);
+    }
+    println!(
+        "{}: {} finished, {} skipped (already finished), {} failed, {} interrupted{}",
+        manifest.name,
+        report.finished,
+        report.skipped,
+        report.failed.len(),
+        report.interrupted,
+        if report.not_started > 0 {
+            format!(", {} not started", report.not_started)
+        } else {
+            String::new()
+        }
+    );
+    for (id, env, method, seed, error) in &report.failed {
+        println!("  failed {id} {env} × {method} seed {seed}: {error}");
+    }
+    println!(
+        "results in {} (see `oclab runs --results {}`)",
+        args.results.display(),
+        args.results.display()
+    );
+    if report.failed.is_empty() && report.interrupted == 0 && report.not_started == 0 {
+        Ok(())
+    } else {
+        Err(Failure::runs(""))
+    }
+}
+
+pub fn validate(files: &[PathBuf]) -> Result<(), Failure> {
+    let registry = registry();
+    let mut bad = 0;
+    for f in files {
+        match manifest::load(f, &registry) {
+            Ok(m) => println!(
+                "{}: ok — experiment `{}`, {} runs",
+                f.display(),
+                m.name,
+                m.runs.len()
+            ),
+            Err(errors) => {
+                bad += 1;
+                eprintln!("{errors}");
+            }
+        }
+    }
+    if bad == 0 {
+        Ok(())
+    } else {
+        Err(Failure::input(""))
+    }
+}

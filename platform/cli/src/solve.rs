@@ -1,0 +1,134 @@
+//! `oclab solve`.
+
+use crate::{registry, Failure};
+use oclab_core::Settings;
+use oclab_oc::{solve as ddp, DdpOptions, Discretization, Hessian, Integrator, Problem};
+use std::time::Instant;
+
+/// Arguments of `oclab solve`.
+#[derive(clap::Args)]
+pub struct SolveArgs {
+    /// Environment name (see `oclab plugins`).
+    env: String,
+    /// Override a parameter, e.g. `--param wq=5` (repeatable).
+    #[arg(long = "param", value_name = "NAME=VALUE")]
+    params: Vec<String>,
+    /// Initial state, comma separated, e.g. `--x0 1,0`.
+    #[arg(long, value_delimiter = ',', allow_negative_numbers = true)]
+    x0: Option<Vec<f64>>,
+    /// Horizon T (control steps).
+    #[arg(long)]
+    horizon: Option<i64>,
+    /// Time step [s].
+    #[arg(long)]
+    dt: Option<f64>,
+    /// Integration rule: euler or rk4.
+    #[arg(long, default_value = "euler")]
+    integrator: String,
+    /// Use iLQR (Gauss–Newton) instead of DDP.
+    #[arg(long)]
+    ilqr: bool,
+    /// Print one JSON object (cost, iterations, pmp_residual, solve_ms, x, u, costate).
+    #[arg(long)]
+    json: bool,
+}
+
+pub fn solve(args: SolveArgs) -> Result<(), Failure> {
+    let registry = registry();
+    let plugin = registry
+        .env(&args.env)
+        .ok_or_else(|| Failure::input(registry.unknown_env(&args.env)))?;
+    let built = plugin
+        .build(&Settings::defaults(&plugin.options()))
+        .map_err(Failure::input)?;
+    let info = built.model.info().clone();
+    let mut params: Vec<f64> = built.params.iter().map(|p| p.default).collect();
+    for kv in &args.params {
+        let (name, value) = kv.split_once('=').ok_or_else(|| {
+            Failure::input(format!(
+                "--param {kv}: expected NAME=VALUE, e.g. --param wq=5"
+            ))
+        })?;
+        let i = info.param_index(name.trim()).ok_or_else(|| {
+            Failure::input(format!(
+                "--param {kv}: `{}` has no parameter `{name}`{} (parameters: {})",
+                args.env,
+                oclab_core::suggest::did_you_mean(name, info.params.iter().map(String::as_str)),
+                info.params.join(", ")
+            ))
+        })?;
+        params[i] = value
+            .trim()
+            .parse()
+            .map_err(|_| Failure::input(format!("--param {kv}: `{value}` is not a number")))?;
+    }
+    let horizon = match args.horizon {
+        None => built.horizon,
+        Some(t) if t >= 1 => t as usize,
+        Some(t) => return Err(Failure::input(format!("--horizon {t}: must be at least 1"))),
+    };
+    let integrator = Integrator::parse(&args.integrator).ok_or_else(|| {
+        Failure::input(format!(
+            "--integrator {}: expected euler or rk4",
+            args.integrator
+        ))
+    })?;
+    let disc = Discretization {
+        dt: args.dt.unwrap_or(built.dt),
+        integrator,
+    };
+    let x0 = args.x0.clone().unwrap_or(built.x0.clone());
+    let problem = Problem::new(built.model.as_ref(), disc, params, x0, horizon).map_err(|e| {
+        Failure::input(format!(
+            "{}: {e} (states: [{}])",
+            args.env,
+            info.states.join(", ")
+        ))
+    })?;
+    let opts = DdpOptions {
+        hessian: if args.ilqr {
+            Hessian::GaussNewton
+        } else {
+            Hessian::Exact
+        },
+        ..DdpOptions::default()
+    };
+    let started = Instant::now();
+    let sol =
+        ddp(&problem, None, &opts).map_err(|e| Failure::runs(format!("{}: {e}", args.env)))?;
+    let millis = started.elapsed().as_secs_f64() * 1e3;
+    let rows = |v: &[nalgebra::DVector<f64>]| {
+        v.iter()
+            .map(|r| r.iter().copied().collect::<Vec<f64>>())
+            .collect::<Vec<_>>()
+    };
+    if args.json {
+        let out = serde_json::json!({
+            "env": args.env,
+            "cost": sol.cost,
+            "iterations": sol.iterations,
+            "pmp_residual": sol.pmp_residual,
+            "solve_ms": millis,
+            "states": info.states,
+            "controls": info.controls,
+            "x": rows(&sol.traj.x),
+            "u": rows(&sol.traj.u),
+            "costate": rows(&sol.costate),
+        });
+        println!("{out}");
+    } else {
+        println!(
+            "{}: cost {:.6}, {} iterations, PMP residual {:.2e}, {:.2} ms",
+            args.env, sol.cost, sol.iterations, sol.pmp_residual, millis
+        );
+        let last = sol.traj.x.last().expect("T+1 states");
+        let fmt: Vec<String> = info
+            .states
+            .iter()
+            .zip(last.iter())
+            .map(|(n, v)| format!("{n} = {v:.4}"))
+            .collect();
+        println!("final state: {}", fmt.join(", "));
+    }
+    Ok(())
+}

@@ -1,0 +1,113 @@
+//! Producing the data a method learns from: optimal demonstrations, random-input rollouts, or
+//! trajectories read back from an MCAP log.
+
+use crate::manifest::{DataSpec, EnvSpec};
+use crate::plugin::Demo;
+use crate::trajlog::{read_trajectories, Channel};
+use nalgebra::DVector;
+use oclab_oc::{solve, DdpOptions, Discretization, Problem, Trajectory};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, Normal};
+
+/// Random stream of data generation (methods use other streams of the same seed).
+const DATA_STREAM: u64 = 0xDA7A;
+
+/// Generates the data of `env` (empty when it asks for none), seeded by `seed`.
+pub fn generate(env: &EnvSpec, seed: u64) -> Result<Vec<Demo>, String> {
+    let Some(spec) = &env.data else {
+        return Ok(Vec::new());
+    };
+    let built = env.built.as_ref().expect("validated env is built");
+    let model = built.model.as_ref();
+    let params = env.param_vector();
+    let disc = Discretization {
+        dt: env.dt,
+        integrator: env.integrator(),
+    };
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    rng.set_stream(DATA_STREAM);
+    let problem = |x0: &[f64], horizon| {
+        Problem::new(model, disc, params.clone(), x0.to_vec(), horizon).map_err(|e| e.to_string())
+    };
+    let mut demos = match spec {
+        DataSpec::Optimal { x0, horizon, .. } => x0
+            .iter()
+            .enumerate()
+            .map(|(i, x)| {
+                let sol = solve(&problem(x, *horizon)?, None, &DdpOptions::default())
+                    .map_err(|e| format!("demonstration {i} (x0 = {x:?}): {e}"))?;
+                Ok(Demo {
+                    traj: sol.traj,
+                    cost: Some(sol.cost),
+                })
+            })
+            .collect::<Result<Vec<_>, String>>()?,
+        DataSpec::RandomInputs {
+            x0,
+            horizon,
+            inputs: [lo, hi],
+            ..
+        } => {
+            let m = model.info().m();
+            x0.iter()
+                .enumerate()
+                .map(|(i, x)| {
+                    let controls: Vec<DVector<f64>> = (0..*horizon)
+                        .map(|_| DVector::from_fn(m, |_, _| rng.random_range(*lo..*hi)))
+                        .collect();
+                    let traj = problem(x, *horizon)?
+                        .rollout(&controls)
+                        .map_err(|e| format!("rollout {i} (x0 = {x:?}): {e}"))?;
+                    Ok(Demo { traj, cost: None })
+                })
+                .collect::<Result<Vec<_>, String>>()?
+        }
+        DataSpec::Mcap { path } => {
+            let file = read_trajectories(path).map_err(|e| e.to_string())?;
+            let info = model.info();
+            if file.meta.states != info.states || file.meta.controls != info.controls {
+                return Err(format!(
+                    "{}: its states {:?} / controls {:?} are not those of `{}` ({:?} / {:?})",
+                    path.display(),
+                    file.meta.states,
+                    file.meta.controls,
+                    env.plugin,
+                    info.states,
+                    info.controls
+                ));
+            }
+            let demos: Vec<Demo> = file
+                .on(Channel::Demonstration)
+                .map(|r| Demo {
+                    traj: Trajectory {
+                        x: r.x.iter().map(|v| DVector::from_vec(v.clone())).collect(),
+                        u: r.u.iter().map(|v| DVector::from_vec(v.clone())).collect(),
+                    },
+                    cost: r.cost,
+                })
+                .collect();
+            if demos.is_empty() {
+                return Err(format!(
+                    "{}: no messages on /demonstrations",
+                    path.display()
+                ));
+            }
+            demos
+        }
+    };
+    let noise = match spec {
+        DataSpec::Optimal { noise, .. } | DataSpec::RandomInputs { noise, .. } => *noise,
+        DataSpec::Mcap { .. } => 0.0,
+    };
+    if noise > 0.0 {
+        let normal = Normal::new(0.0, noise).map_err(|e| e.to_string())?;
+        for d in &mut demos {
+            // x_0 stays exact: methods start their own solves from it.
+            for x in d.traj.x.iter_mut().skip(1) {
+                x.iter_mut().for_each(|v| *v += normal.sample(&mut rng));
+            }
+        }
+    }
+    Ok(demos)
+}

@@ -1,0 +1,24 @@
+//! oclab's platform core: everything between a manifest and the files a run leaves behind.
+//!
+//! * [`plugin`] — the `Environment` and `Method` traits, and the `Task` a method is given;
+//! * [`registry`] — name → plugin;
+//! * [`manifest`] — TOML experiment manifests, validated with located errors;
+//! * [`runner`] — expansion into runs, the thread pool, resume, failure isolation;
+//! * [`store`] — the SQLite run store; [`trajlog`] — MCAP trajectory logs;
+//! * [`context`] — what a running method logs through; [`data`] — demonstrations.
+
+pub mod context;
+pub mod data;
+pub mod manifest;
+pub mod plugin;
+pub mod registry;
+pub mod runner;
+pub mod settings;
+pub mod store;
+pub mod suggest;
+pub mod trajlog;
+
+pub use context::RunContext;
+pub use plugin::{BuiltEnv, Demo, Environment, Method, MethodError, ParamSpec, Task};
+pub use registry::Registry;
+pub use settings::{SettingKind, SettingSpec, SettingValue, Settings};

@@ -1,0 +1,189 @@
+//! The two plugin kinds: environments (differentiable systems) and methods (what is run on
+//! them). A method sees only the [`Task`] — a model behind `dyn DynModel`, its parameters,
+//! initial states and data — never which robot it drives.
+
+use crate::context::RunContext;
+use crate::settings::{SettingSpec, Settings};
+use oclab_oc::{Discretization, DynModel, OcError, OcResult, Problem, Trajectory};
+use std::sync::Arc;
+
+/// One named parameter θ_i of an environment.
+#[derive(Clone, Debug)]
+pub struct ParamSpec {
+    /// Name, as in the model's [`oclab_oc::ModelInfo::params`].
+    pub name: String,
+    /// The true (reference) value.
+    pub default: f64,
+    /// What it is, with its unit.
+    pub help: String,
+}
+
+impl ParamSpec {
+    /// Builds a spec from string slices.
+    pub fn new(name: &str, default: f64, help: &str) -> Self {
+        Self {
+            name: name.into(),
+            default,
+            help: help.into(),
+        }
+    }
+}
+
+/// An environment instance built from its options: the model and its reference set-up.
+#[derive(Clone)]
+pub struct BuiltEnv {
+    /// The differentiable system.
+    pub model: Arc<dyn DynModel>,
+    /// Its parameters in θ order, with true values (same order as `model.info().params`).
+    pub params: Vec<ParamSpec>,
+    /// Reference initial state.
+    pub x0: Vec<f64>,
+    /// Reference horizon T.
+    pub horizon: usize,
+    /// Reference time step.
+    pub dt: f64,
+}
+
+/// An environment plugin: a named family of systems (e.g. `pendulum`).
+pub trait Environment: Send + Sync {
+    /// Registry name, e.g. `cartpole`.
+    fn name(&self) -> &'static str;
+    /// One line for `oclab plugins`.
+    fn summary(&self) -> &'static str;
+    /// Options of the family (e.g. a URDF path), set under `options` in a manifest.
+    fn options(&self) -> Vec<SettingSpec> {
+        Vec::new()
+    }
+    /// Builds the system for resolved options; the error says what is wrong with them.
+    fn build(&self, options: &Settings) -> Result<BuiltEnv, String>;
+}
+
+/// Why a method stopped without finishing.
+#[derive(Debug, thiserror::Error)]
+pub enum MethodError {
+    /// Ctrl-C: the run keeps what it logged and is marked `interrupted`.
+    #[error("interrupted")]
+    Interrupted,
+    /// The method could not go on; `iteration` says where, if it was iterating.
+    #[error("{}{reason}", .iteration.map(|i| format!("iteration {i}: ")).unwrap_or_default())]
+    Failed {
+        /// Learning iteration at which it failed.
+        iteration: Option<usize>,
+        /// What happened.
+        reason: String,
+    },
+    /// Writing the run's logs failed.
+    #[error("logging failed: {0}")]
+    Log(String),
+}
+
+impl MethodError {
+    /// A failure at a learning iteration.
+    pub fn at(iteration: usize, reason: impl std::fmt::Display) -> Self {
+        Self::Failed {
+            iteration: Some(iteration),
+            reason: reason.to_string(),
+        }
+    }
+}
+
+impl From<OcError> for MethodError {
+    fn from(e: OcError) -> Self {
+        Self::Failed {
+            iteration: None,
+            reason: e.to_string(),
+        }
+    }
+}
+
+/// A demonstration or recorded trajectory given to a method.
+#[derive(Clone, Debug)]
+pub struct Demo {
+    /// The trajectory (states may carry noise).
+    pub traj: Trajectory,
+    /// Its cost under the true parameters, when it came from a solve.
+    pub cost: Option<f64>,
+}
+
+/// Everything a method run is given: the system, its true parameters, what is learned, the
+/// initial states of the task and the data.
+#[derive(Clone)]
+pub struct Task {
+    /// Experiment name.
+    pub experiment: String,
+    /// Environment label (the plugin name unless the manifest renamed it).
+    pub env_label: String,
+    /// The environment.
+    pub env: BuiltEnv,
+    /// True parameter vector θ* (defaults with manifest overrides).
+    pub params: Vec<f64>,
+    /// Indices into θ of the parameters to learn.
+    pub learn: Vec<usize>,
+    /// Initial states of the task (at least one).
+    pub x0: Vec<Vec<f64>>,
+    /// Horizon T.
+    pub horizon: usize,
+    /// Time step and integrator.
+    pub disc: Discretization,
+    /// Optional control bounds (lower, upper).
+    pub bounds: Option<(Vec<f64>, Vec<f64>)>,
+    /// Demonstrations or recorded trajectories (empty when the manifest asks for none).
+    pub data: Vec<Demo>,
+}
+
+impl Task {
+    /// The model.
+    pub fn model(&self) -> &dyn DynModel {
+        self.env.model.as_ref()
+    }
+    /// The optimal-control problem from `x0` with parameters `params`.
+    pub fn problem(&self, x0: &[f64], params: &[f64]) -> OcResult<Problem<'_>> {
+        let p = Problem::new(
+            self.model(),
+            self.disc,
+            params.to_vec(),
+            x0.to_vec(),
+            self.horizon,
+        )?;
+        match &self.bounds {
+            Some((lo, hi)) => p.with_bounds(lo.clone(), hi.clone()),
+            None => Ok(p),
+        }
+    }
+    /// Names of the learned parameters.
+    pub fn learned_names(&self) -> Vec<String> {
+        self.learn
+            .iter()
+            .map(|&i| self.env.params[i].name.clone())
+            .collect()
+    }
+}
+
+/// A method plugin: an algorithm run on a task (e.g. `oc.ddp`, `pdp.ioc`).
+pub trait Method: Send + Sync {
+    /// Registry name, e.g. `pdp.ioc`.
+    fn name(&self) -> &'static str;
+    /// One line for `oclab plugins`.
+    fn summary(&self) -> &'static str;
+    /// Longer help: what it does, how it is set up, choices made where the thesis is silent.
+    fn help(&self) -> &'static str {
+        ""
+    }
+    /// Its settings, set under `settings` in a manifest's `[[method]]`.
+    fn settings(&self) -> Vec<SettingSpec>;
+    /// Whether the environment must provide data (`[env.data]`).
+    fn needs_data(&self) -> bool {
+        false
+    }
+    /// Whether the environment must declare parameters to learn (`learn = [...]`).
+    fn needs_learned_params(&self) -> bool {
+        false
+    }
+    /// Runs on `task`, logging through `ctx`. Long loops check [`RunContext::check_cancel`].
+    fn run(
+        &self,
+        task: &Task,
+        settings: &Settings,
+        ctx: &mut RunContext,
+    ) -> Result<(), MethodError>;
+}

@@ -1,0 +1,335 @@
+//! Expands a manifest into runs and executes them on a thread pool: resume, progress bars,
+//! failure isolation and Ctrl-C.
+
+use crate::context::{record, RunContext};
+use crate::data;
+use crate::manifest::{Manifest, RunSpec};
+use crate::plugin::{MethodError, Task};
+use crate::registry::Registry;
+use crate::store::{host_name, sha256_file, NewRun, ParamKind, RunStatus, Store, StoreError};
+use crate::trajlog::{Channel, TrajMeta, TrajectoryWriter};
+use indicatif::{MultiProgress, ProgressBar, ProgressDrawTarget, ProgressStyle};
+use oclab_oc::Discretization;
+use rayon::prelude::*;
+use std::panic::{catch_unwind, AssertUnwindSafe};
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Mutex;
+
+/// The code version that run keys hash: crate version and git commit.
+pub const CODE_VERSION: &str = concat!(env!("CARGO_PKG_VERSION"), "+", env!("OCLAB_GIT_COMMIT"));
+
+/// How to run a manifest.
+#[derive(Clone, Debug)]
+pub struct RunOptions {
+    /// Results folder (holds `oclab.db` and `runs/`).
+    pub results: PathBuf,
+    /// Worker threads.
+    pub jobs: usize,
+    /// Rerun runs that already finished.
+    pub force: bool,
+    /// Draw progress bars (off in tests and when stderr is not a terminal).
+    pub progress: bool,
+}
+
+/// What happened to the runs of a manifest.
+#[derive(Clone, Debug, Default)]
+pub struct RunReport {
+    /// Runs that finished now.
+    pub finished: usize,
+    /// Runs skipped because they had finished before.
+    pub skipped: usize,
+    /// Runs that failed: (run id, env, method, seed, error).
+    pub failed: Vec<(String, String, String, u64, String)>,
+    /// Runs stopped by Ctrl-C.
+    pub interrupted: usize,
+    /// Runs never started because of Ctrl-C.
+    pub not_started: usize,
+    /// Runs found `running` from a killed process and marked interrupted.
+    pub stale: usize,
+}
+
+/// A problem with the results folder or store, before any run started.
+#[derive(Debug, thiserror::Error)]
+pub enum RunnerError {
+    /// The results folder cannot be created or written.
+    #[error("results folder {path}: {reason}; choose another with --results DIR")]
+    Results {
+        /// The folder.
+        path: PathBuf,
+        /// Why.
+        reason: String,
+    },
+    /// The store could not be opened or written.
+    #[error(transparent)]
+    Store(#[from] StoreError),
+}
+
+/// The short id of a run key: its folder name and what users type.
+pub fn run_id(key: &str) -> &str {
+    &key[..12.min(key.len())]
+}
+
+/// Opens (creating if needed) the store of a results folder, checking it is writable.
+pub fn open_results(results: &Path) -> Result<Store, RunnerError> {
+    let bad = |reason: String| RunnerError::Results {
+        path: results.to_path_buf(),
+        reason,
+    };
+    std::fs::create_dir_all(results).map_err(|e| bad(format!("cannot create it ({e})")))?;
+    let probe = results.join(".oclab-write-test");
+    std::fs::write(&probe, b"").map_err(|e| bad(format!("not writable ({e})")))?;
+    let _ = std::fs::remove_file(&probe);
+    Ok(Store::open(&results.join("oclab.db"))?)
+}
+
+/// Runs every run of `manifest` that has not finished yet (all of them with `force`).
+pub fn run_manifest(
+    manifest: &Manifest,
+    registry: &Registry,
+    opts: &RunOptions,
+    cancel: &AtomicBool,
+) -> Result<RunReport, RunnerError> {
+    let store = open_results(&opts.results)?;
+    let mut report = RunReport {
+        stale: store.mark_stale_runs()?,
+        ..RunReport::default()
+    };
+    store.upsert_experiment(
+        &manifest.name,
+        &manifest.description,
+        &manifest.path.display().to_string(),
+        &manifest.text,
+    )?;
+    let mut todo = Vec::new();
+    for spec in &manifest.runs {
+        let key = spec.key(CODE_VERSION);
+        let done = store.run_status(&key)? == Some(RunStatus::Finished);
+        if done && !opts.force {
+            report.skipped += 1;
+        } else {
+            todo.push((key, spec));
+        }
+    }
+    let bars = MultiProgress::with_draw_target(if opts.progress {
+        ProgressDrawTarget::stderr()
+    } else {
+        ProgressDrawTarget::hidden()
+    });
+    let overall = bars.add(ProgressBar::new(todo.len() as u64));
+    overall.set_style(style(
+        "{prefix:>10} [{bar:30}] {pos}/{len} runs  {elapsed_precise}",
+    ));
+    overall.set_prefix(manifest.name.clone());
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(opts.jobs.max(1))
+        .build()
+        .map_err(|e| RunnerError::Results {
+            path: opts.results.clone(),
+            reason: e.to_string(),
+        })?;
+    let outcomes = Mutex::new(Vec::new());
+    pool.install(|| {
+        todo.par_iter().for_each(|(key, spec)| {
+            if cancel.load(Ordering::Relaxed) {
+                outcomes.lock().unwrap().push(Outcome::NotStarted);
+                return;
+            }
+            let bar = bars.insert_before(&overall, ProgressBar::new(1));
+            bar.set_style(style("{prefix:>30} [{bar:20}] {pos}/{len} {msg}"));
+            bar.set_prefix(format!(
+                "{} {}×{} s{}",
+                run_id(key),
+                spec.env.label,
+                spec.method.label,
+                spec.seed
+            ));
+            let outcome = execute(key, spec, registry, &store, &opts.results, cancel, bar);
+            overall.inc(1);
+            outcomes.lock().unwrap().push(outcome);
+        })
+    });
+    overall.finish_and_clear();
+    for o in outcomes.into_inner().unwrap() {
+        match o {
+            Outcome::Finished => report.finished += 1,
+            Outcome::Interrupted => report.interrupted += 1,
+            Outcome::NotStarted => report.not_started += 1,
+            Outcome::Failed(id, env, method, seed, e) => {
+                report.failed.push((id, env, method, seed, e))
+            }
+        }
+    }
+    report.failed.sort();
+    Ok(report)
+}
+
+fn style(template: &str) -> ProgressStyle {
+    ProgressStyle::with_template(template)
+        .expect("valid template")
+        .progress_chars("=> ")
+}
+
+enum Outcome {
+    Finished,
+    Interrupted,
+    NotStarted,
+    Failed(String, String, String, u64, String),
+}
+
+/// Runs one spec to its end and records the outcome; never panics on a method's behalf.
+fn execute(
+    key: &str,
+    spec: &RunSpec,
+    registry: &Registry,
+    store: &Store,
+    results: &Path,
+    cancel: &AtomicBool,
+    bar: ProgressBar,
+) -> Outcome {
+    let failed = |e: String| {
+        Outcome::Failed(
+            run_id(key).into(),
+            spec.env.label.clone(),
+            spec.method.label.clone(),
+            spec.seed,
+            e,
+        )
+    };
+    let begin = NewRun {
+        key: key.to_string(),
+        experiment: spec.experiment.clone(),
+        env: spec.env.label.clone(),
+        method: spec.method.label.clone(),
+        seed: spec.seed,
+        settings_json: spec.settings_json(),
+        code_version: CODE_VERSION.to_string(),
+        host: host_name(),
+        pid: std::process::id(),
+    };
+    if let Err(e) = store.begin_run(&begin) {
+        return failed(format!("could not record the run: {e}"));
+    }
+    let result = catch_unwind(AssertUnwindSafe(|| {
+        run_body(key, spec, registry, store, results, cancel, bar)
+    }));
+    let (status, error) = match result {
+        Ok(Ok(())) => (RunStatus::Finished, None),
+        Ok(Err(MethodError::Interrupted)) => (
+            RunStatus::Interrupted,
+            Some("interrupted by Ctrl-C".to_string()),
+        ),
+        Ok(Err(e)) => (RunStatus::Failed, Some(e.to_string())),
+        Err(panic) => (
+            RunStatus::Failed,
+            Some(format!("panicked: {}", panic_message(&panic))),
+        ),
+    };
+    if let Err(e) = store.finish_run(key, status, error.as_deref()) {
+        return failed(format!("could not record the end of the run: {e}"));
+    }
+    match status {
+        RunStatus::Finished => Outcome::Finished,
+        RunStatus::Interrupted => Outcome::Interrupted,
+        _ => failed(error.unwrap_or_default()),
+    }
+}
+
+fn panic_message(p: &Box<dyn std::any::Any + Send>) -> String {
+    p.downcast_ref::<&str>()
+        .map(|s| s.to_string())
+        .or_else(|| p.downcast_ref::<String>().cloned())
+        .unwrap_or_else(|| "unknown panic".into())
+}
+
+fn run_body(
+    key: &str,
+    spec: &RunSpec,
+    registry: &Registry,
+    store: &Store,
+    results: &Path,
+    cancel: &AtomicBool,
+    bar: ProgressBar,
+) -> Result<(), MethodError> {
+    let log = |e: &dyn std::fmt::Display| MethodError::Log(e.to_string());
+    let method = registry
+        .method(&spec.method.plugin)
+        .expect("validated method");
+    let env = &spec.env;
+    let built = env.built.clone().expect("validated env is built");
+    let info = built.model.info().clone();
+    let params = env.param_vector();
+    let truth: Vec<(String, f64)> = info
+        .params
+        .iter()
+        .cloned()
+        .zip(params.iter().copied())
+        .collect();
+    store
+        .set_params(key, ParamKind::True, &truth)
+        .map_err(|e| log(&e))?;
+    let rel_dir = PathBuf::from("runs").join(run_id(key));
+    let run_dir = results.join(&rel_dir);
+    std::fs::create_dir_all(&run_dir).map_err(|e| log(&format!("{}: {e}", run_dir.display())))?;
+    let meta = TrajMeta {
+        run_key: key.to_string(),
+        env: env.plugin.clone(),
+        method: spec.method.plugin.clone(),
+        dt: env.dt,
+        states: info.states.clone(),
+        controls: info.controls.clone(),
+    };
+    let mcap_path = run_dir.join("trajectories.mcap");
+    let mut writer = TrajectoryWriter::create(&mcap_path, &meta).map_err(|e| log(&e))?;
+    let demos = data::generate(env, spec.seed).map_err(|reason| MethodError::Failed {
+        iteration: None,
+        reason: format!("data: {reason}"),
+    })?;
+    for (i, d) in demos.iter().enumerate() {
+        writer
+            .write(
+                Channel::Demonstration,
+                &record(&d.traj, env.dt, i as u64, None, d.cost, None),
+            )
+            .map_err(|e| log(&e))?;
+    }
+    let task = Task {
+        experiment: spec.experiment.clone(),
+        env_label: env.label.clone(),
+        env: built,
+        params,
+        learn: env.learn_indices(),
+        x0: env.x0.clone(),
+        horizon: env.horizon,
+        disc: Discretization {
+            dt: env.dt,
+            integrator: env.integrator(),
+        },
+        bounds: env.bounds.clone(),
+        data: demos,
+    };
+    let mut ctx = RunContext::new(
+        key,
+        store,
+        spec.seed,
+        run_dir,
+        env.dt,
+        Some(writer),
+        cancel,
+        bar,
+        spec.iterate_every,
+    );
+    let outcome = method.run(&task, &spec.method.settings, &mut ctx);
+    // Whatever the outcome, keep what was logged: flush metrics, close the MCAP file.
+    let closed = ctx.close();
+    if let Ok(Some(path)) = &closed {
+        if let Ok((sha, bytes)) = sha256_file(path) {
+            let rel = rel_dir.join("trajectories.mcap");
+            store
+                .add_artifact(key, "trajectories", &rel.to_string_lossy(), &sha, bytes)
+                .map_err(|e| log(&e))?;
+        }
+    }
+    outcome?;
+    closed.map(|_| ()).map_err(|e| log(&e))
+}

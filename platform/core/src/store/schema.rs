@@ -1,0 +1,179 @@
+//! The versioned schema: `PRAGMA user_version` is the number of migrations applied.
+
+use std::path::Path;
+
+use rusqlite::{Connection, ErrorCode, TransactionBehavior};
+
+use super::error::StoreError;
+
+/// Migration scripts, oldest first; script `i` takes the schema from version `i` to `i + 1`.
+/// Never edit a released script: append a new one (stores in the field were made by the old ones).
+pub(super) const MIGRATIONS: &[&str] = &[V1];
+
+/// The schema version this build writes and reads.
+pub const SCHEMA_VERSION: i64 = MIGRATIONS.len() as i64;
+
+/// Times are unix seconds (REAL). Runs are identified by text keys, never
+/// autoincrement ids, so stores written on different machines can be merged.
+const V1: &str = "
+CREATE TABLE experiments (
+    name          TEXT NOT NULL PRIMARY KEY,
+    description   TEXT NOT NULL DEFAULT '',
+    manifest_path TEXT NOT NULL DEFAULT '',
+    manifest_text TEXT NOT NULL DEFAULT '',
+    created_at    REAL NOT NULL,
+    updated_at    REAL NOT NULL
+);
+
+CREATE TABLE runs (
+    key           TEXT NOT NULL PRIMARY KEY,
+    experiment    TEXT NOT NULL REFERENCES experiments(name),
+    env           TEXT NOT NULL,
+    method        TEXT NOT NULL,
+    seed          INTEGER NOT NULL,
+    settings_json TEXT NOT NULL,
+    status        TEXT NOT NULL
+                  CHECK (status IN ('running', 'finished', 'failed', 'interrupted')),
+    error         TEXT,
+    started_at    REAL NOT NULL,
+    ended_at      REAL,
+    wall_s        REAL,
+    code_version  TEXT NOT NULL,
+    host          TEXT NOT NULL,
+    pid           INTEGER NOT NULL
+);
+CREATE INDEX runs_by_experiment ON runs(experiment, env, method, seed);
+
+-- value NULL means \"not a finite number\".
+CREATE TABLE params (
+    run_key TEXT NOT NULL REFERENCES runs(key) ON DELETE CASCADE,
+    kind    TEXT NOT NULL CHECK (kind IN ('initial', 'final', 'true')),
+    name    TEXT NOT NULL,
+    value   REAL,
+    PRIMARY KEY (run_key, kind, name)
+);
+
+-- value / wall_s NULL means \"not a finite number\".
+CREATE TABLE metrics (
+    run_key TEXT NOT NULL REFERENCES runs(key) ON DELETE CASCADE,
+    name    TEXT NOT NULL,
+    step    INTEGER NOT NULL,
+    value   REAL,
+    wall_s  REAL
+);
+CREATE INDEX metrics_by_run ON metrics(run_key, name, step);
+
+CREATE TABLE artifacts (
+    run_key  TEXT NOT NULL REFERENCES runs(key) ON DELETE CASCADE,
+    kind     TEXT NOT NULL,
+    rel_path TEXT NOT NULL,
+    sha256   TEXT NOT NULL,
+    bytes    INTEGER NOT NULL,
+    PRIMARY KEY (run_key, rel_path)
+);
+";
+
+/// Reads the schema version. This is the first statement run on a file, so a
+/// file that is not a database is recognised here, before anything writes.
+pub(super) fn read_version(conn: &Connection, path: &Path) -> Result<i64, StoreError> {
+    conn.pragma_query_value(None, "user_version", |r| r.get(0))
+        .map_err(|e| match e.sqlite_error_code() {
+            Some(ErrorCode::NotADatabase) => StoreError::NotADatabase {
+                path: path.to_path_buf(),
+            },
+            _ => StoreError::Sqlite {
+                path: path.to_path_buf(),
+                action: "reading the schema version",
+                source: e,
+            },
+        })
+}
+
+/// Refuses files this build must not touch. Reads only.
+pub(super) fn check_version(
+    conn: &Connection,
+    path: &Path,
+    found: i64,
+    supported: i64,
+) -> Result<(), StoreError> {
+    if found < 0 {
+        return Err(bad_version(path, found));
+    }
+    if found > supported {
+        return Err(StoreError::NewerSchema {
+            path: path.to_path_buf(),
+            found,
+            supported,
+        });
+    }
+    if found == 0 {
+        // Version 0 is either a fresh (empty) file or somebody else's database.
+        let tables: i64 = conn
+            .query_row("SELECT count(*) FROM sqlite_schema", [], |r| r.get(0))
+            .map_err(|e| StoreError::Sqlite {
+                path: path.to_path_buf(),
+                action: "reading the schema",
+                source: e,
+            })?;
+        if tables > 0 {
+            return Err(StoreError::ForeignDatabase {
+                path: path.to_path_buf(),
+            });
+        }
+    }
+    Ok(())
+}
+
+/// Applies `migrations[version..]`, each in its own transaction together with its
+/// `user_version` bump, so a failure leaves the file at the last good version.
+pub(super) fn migrate(
+    conn: &mut Connection,
+    path: &Path,
+    migrations: &[&str],
+) -> Result<(), StoreError> {
+    let supported = migrations.len() as i64;
+    loop {
+        let sql_err = |action| {
+            let path = path.to_path_buf();
+            move |source| StoreError::Sqlite {
+                path,
+                action,
+                source,
+            }
+        };
+        // IMMEDIATE takes the write lock before re-reading the version, so two
+        // processes opening a fresh file at once cannot both apply a step.
+        let tx = conn
+            .transaction_with_behavior(TransactionBehavior::Immediate)
+            .map_err(sql_err("locking the file to upgrade its schema"))?;
+        let version = read_version(&tx, path)?;
+        if version > supported {
+            return Err(StoreError::NewerSchema {
+                path: path.to_path_buf(),
+                found: version,
+                supported,
+            });
+        }
+        let index = usize::try_from(version).map_err(|_| bad_version(path, version))?;
+        let Some(script) = migrations.get(index) else {
+            return Ok(());
+        };
+        let step = |source| StoreError::Migration {
+            path: path.to_path_buf(),
+            from: version,
+            to: version + 1,
+            source,
+        };
+        tx.execute_batch(script).map_err(step)?;
+        tx.pragma_update(None, "user_version", version + 1)
+            .map_err(step)?;
+        tx.commit().map_err(step)?;
+    }
+}
+
+fn bad_version(path: &Path, version: i64) -> StoreError {
+    StoreError::Corrupt {
+        path: path.to_path_buf(),
+        detail: format!("schema version {version} is negative"),
+    }
+}

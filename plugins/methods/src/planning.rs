@@ -1,0 +1,126 @@
+//! `oc.ddp` and `oc.ilqr`: plan with the engine's solver from each initial state of the task
+//! at the environment's true parameters.
+
+use oclab_core::trajlog::Channel;
+use oclab_core::{Method, MethodError, RunContext, SettingSpec, Settings, Task};
+use oclab_oc::{solve_observed, DdpOptions, Hessian};
+use std::time::Instant;
+
+/// The optimal-control solver as a method: DDP (exact Hessian) or iLQR (Gauss–Newton).
+pub struct OcSolve {
+    name: &'static str,
+    hessian: Hessian,
+}
+
+impl OcSolve {
+    /// Differential dynamic programming.
+    pub const DDP: Self = Self {
+        name: "oc.ddp",
+        hessian: Hessian::Exact,
+    };
+    /// Iterative LQR (the thesis's planning baseline).
+    pub const ILQR: Self = Self {
+        name: "oc.ilqr",
+        hessian: Hessian::GaussNewton,
+    };
+}
+
+impl Method for OcSolve {
+    fn name(&self) -> &'static str {
+        self.name
+    }
+    fn summary(&self) -> &'static str {
+        match self.hessian {
+            Hessian::Exact => "plan with DDP (second order) from each initial state; certifies the PMP residual",
+            Hessian::GaussNewton => "plan with iLQR (Gauss–Newton DDP) from each initial state; certifies the PMP residual",
+        }
+    }
+    fn help(&self) -> &'static str {
+        "Solves min Σ c(x,u,θ*) + h(x_T,θ*) from every initial state of the env entry (x0), with \
+         backtracking line search and adaptive regularization, until the scaled PMP residual \
+         max_t ‖∂H_t/∂u_t‖∞ is below `tolerance`. Logs per solve i the metrics solve<i>/cost and \
+         solve<i>/residual at every iteration, and at step 0 the totals cost (sum over initial \
+         states), pmp_residual (max), iterations (sum) and time/solve_ms. Iterates of solve 0 \
+         and every final trajectory (with costates) go to the MCAP log."
+    }
+    fn settings(&self) -> Vec<SettingSpec> {
+        vec![
+            SettingSpec::int("max_iterations", 500, "iteration cap of each solve"),
+            SettingSpec::float(
+                "tolerance",
+                1e-9,
+                "stop when the scaled PMP residual is at most this",
+            ),
+        ]
+    }
+    fn run(
+        &self,
+        task: &Task,
+        settings: &Settings,
+        ctx: &mut RunContext,
+    ) -> Result<(), MethodError> {
+        let opts = DdpOptions {
+            hessian: self.hessian,
+            max_iterations: settings.count("max_iterations"),
+            tolerance: settings.float("tolerance"),
+            ..DdpOptions::default()
+        };
+        let (mut total_cost, mut worst, mut iterations, mut millis) = (0.0, 0.0_f64, 0.0, 0.0);
+        for (i, x0) in task.x0.iter().enumerate() {
+            ctx.check_cancel()?;
+            let problem = task.problem(x0, &task.params)?;
+            let started = Instant::now();
+            let mut log_error = None;
+            let cost_name = format!("solve{i}/cost");
+            let res_name = format!("solve{i}/residual");
+            let sol = solve_observed(&problem, None, &opts, &mut |it| {
+                let step = it.iteration as u64;
+                let logged = ctx
+                    .metrics(step, &[(&cost_name, it.cost), (&res_name, it.residual)])
+                    .and_then(|_| match i == 0 && ctx.log_iterate(it.iteration, false) {
+                        true => ctx.trajectory(
+                            Channel::Iterate,
+                            step,
+                            it.traj,
+                            None,
+                            Some(it.cost),
+                            None,
+                        ),
+                        false => Ok(()),
+                    });
+                ctx.progress(step, opts.max_iterations as u64, it.cost);
+                if let Err(e) = logged {
+                    log_error.get_or_insert(e);
+                }
+            })
+            .map_err(|e| MethodError::Failed {
+                iteration: None,
+                reason: format!("solve {i} (x0 = {x0:?}): {e}"),
+            })?;
+            if let Some(e) = log_error {
+                return Err(e);
+            }
+            millis += started.elapsed().as_secs_f64() * 1e3;
+            ctx.trajectory(
+                Channel::Final,
+                i as u64,
+                &sol.traj,
+                Some(&sol.costate),
+                Some(sol.cost),
+                None,
+            )?;
+            total_cost += sol.cost;
+            worst = worst.max(sol.pmp_residual);
+            iterations += sol.iterations as f64;
+        }
+        ctx.metrics(
+            0,
+            &[
+                ("cost", total_cost),
+                ("pmp_residual", worst),
+                ("iterations", iterations),
+                ("time/solve_ms", millis),
+            ],
+        )
+    }
+}
