@@ -690,6 +690,7 @@ impl Inertial {
     }
 }
 
+/// Turns one URDF text into a [`UrdfArm`]; `file` names it in errors.
 struct Loader<'a> {
     file: &'a str,
     text: &'a str,

@@ -1,0 +1,122 @@
+//! `oclab`: the command line. It only wires the library crates together: parsing arguments,
+//! printing tables, and mapping outcomes to exit codes (0 ok, 1 run failures, 2 bad input).
+//! It is a library so that tests drive it exactly as the binary does ([`run`]).
+
+mod inspect;
+mod plugins;
+mod run;
+mod solve;
+
+use clap::{Parser, Subcommand};
+use std::ffi::OsString;
+use std::path::PathBuf;
+
+/// oclab: control-induced robot learning — run experiment manifests, compare methods.
+#[derive(Parser)]
+#[command(name = "oclab", version, about, propagate_version = true)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Run every environment × method × seed × sweep combination of a manifest.
+    ///
+    /// Runs already finished in the store are skipped (use --force to rerun them).
+    ///
+    /// Example: oclab run experiments/quickstart.toml --jobs 2
+    Run(run::RunArgs),
+    /// Check manifests without running them; reports every error with file, line and field.
+    ///
+    /// Example: oclab validate experiments/*.toml
+    Validate {
+        /// Manifest files.
+        #[arg(required = true)]
+        files: Vec<PathBuf>,
+    },
+    /// List the environment and method plugins, or show one in full.
+    ///
+    /// Example: oclab plugins cartpole
+    Plugins {
+        /// A plugin name, for its full description.
+        name: Option<String>,
+    },
+    /// List runs with their status and final metrics.
+    ///
+    /// Example: oclab runs --experiment quickstart --status failed
+    Runs(inspect::RunsArgs),
+    /// Show one run: settings, parameters, final metrics, artifacts.
+    ///
+    /// Example: oclab show 3fa2c1 (any unique prefix of the run id)
+    Show(inspect::ShowArgs),
+    /// Export the metrics of a run or of a whole experiment as CSV or JSON.
+    ///
+    /// Example: oclab export quickstart --format csv > quickstart.csv
+    Export(inspect::ExportArgs),
+    /// Solve an environment's optimal-control problem once and print the result.
+    ///
+    /// Example: oclab solve pendulum --param wq=5 --x0 1,0 --horizon 30 --json
+    Solve(solve::SolveArgs),
+}
+
+/// A failure to report: message and exit code.
+pub struct Failure {
+    code: u8,
+    message: String,
+}
+
+impl Failure {
+    /// Bad input (exit code 2).
+    pub fn input(message: impl std::fmt::Display) -> Self {
+        Self {
+            code: 2,
+            message: message.to_string(),
+        }
+    }
+    /// Some runs failed (exit code 1).
+    pub fn runs(message: impl std::fmt::Display) -> Self {
+        Self {
+            code: 1,
+            message: message.to_string(),
+        }
+    }
+}
+
+/// Every plugin this binary is built with.
+pub fn registry() -> oclab_core::Registry {
+    let mut registry = oclab_core::Registry::new();
+    oclab_envs::register(&mut registry);
+    oclab_methods::register(&mut registry);
+    oclab_example_plugin::register(&mut registry);
+    registry
+}
+
+/// Runs the command line `args` (the first is the program name) and returns the exit code.
+pub fn run(args: impl IntoIterator<Item = impl Into<OsString> + Clone>) -> u8 {
+    let cli = match Cli::try_parse_from(args) {
+        Ok(cli) => cli,
+        Err(e) => {
+            let _ = e.print();
+            return if e.use_stderr() { 2 } else { 0 };
+        }
+    };
+    let result = match cli.command {
+        Command::Run(args) => run::run(args),
+        Command::Validate { files } => run::validate(&files),
+        Command::Plugins { name } => plugins::show(name.as_deref()),
+        Command::Runs(args) => inspect::runs(args),
+        Command::Show(args) => inspect::show(args),
+        Command::Export(args) => inspect::export(args),
+        Command::Solve(args) => solve::solve(args),
+    };
+    match result {
+        Ok(()) => 0,
+        Err(f) => {
+            if !f.message.is_empty() {
+                eprintln!("{}", f.message);
+            }
+            f.code
+        }
+    }
+}
