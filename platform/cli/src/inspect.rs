@@ -94,8 +94,8 @@ pub fn runs(args: RunsArgs) -> Result<(), Failure> {
         return Ok(());
     }
     println!(
-        "{:<12}  {:<18} {:<14} {:<16} {:>4}  {:<11} {:>8}  {}",
-        "run", "experiment", "env", "method", "seed", "status", "wall s", "metric"
+        "{:<12}  {:<18} {:<14} {:<16} {:>4}  {:<11} {:>8}  metric",
+        "run", "experiment", "env", "method", "seed", "status", "wall s"
     );
     for r in &rows {
         let metric = headline_metric(&store, r);

@@ -112,7 +112,7 @@ impl<'a> RunContext<'a> {
 
     /// Whether iterate `iteration` should go to the trajectory log (every k-th, and the last).
     pub fn log_iterate(&self, iteration: usize, last: bool) -> bool {
-        last || iteration % self.iterate_every == 0
+        last || iteration.is_multiple_of(self.iterate_every)
     }
 
     /// Writes a trajectory to the run's MCAP log.

@@ -997,7 +997,11 @@ fn resolve_env(
                 ),
             );
             None
-        } else if lo.iter().zip(hi).any(|(l, h)| !(l <= h)) {
+        } else if lo
+            .iter()
+            .zip(hi)
+            .any(|(l, h)| l.partial_cmp(h).is_none_or(|o| o.is_gt()))
+        {
             report.at(
                 Some(b.span()),
                 f,

@@ -86,7 +86,11 @@ impl<'a> Problem<'a> {
         let m = self.model.info().m();
         check_len("lower control bound", lower.len(), m)?;
         check_len("upper control bound", upper.len(), m)?;
-        if lower.iter().zip(&upper).any(|(lo, hi)| !(lo <= hi)) {
+        if lower
+            .iter()
+            .zip(&upper)
+            .any(|(lo, hi)| lo.partial_cmp(hi).is_none_or(|o| o.is_gt()))
+        {
             return Err(invalid(
                 "control bounds",
                 "every lower bound must be ≤ its upper bound",

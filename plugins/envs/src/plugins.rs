@@ -1,8 +1,10 @@
 //! The environment plugins: each wraps a model with its reference set-up and parameter docs.
 
-use crate::{ArmClosedForm, CartPole, Pendulum};
-use oclab_core::{BuiltEnv, Environment, ParamSpec, Registry, Settings};
+use crate::{CartPole, Pendulum, UrdfArm};
+use oclab_core::{BuiltEnv, Environment, ParamSpec, Registry, SettingSpec, Settings};
+use oclab_oc::DynModel;
 use std::f64::consts::FRAC_PI_2;
+use std::path::Path;
 use std::sync::Arc;
 
 /// Registers every environment of this crate.
@@ -83,7 +85,7 @@ impl Environment for CartPoleEnv {
     }
 }
 
-/// `arm`: the two-link arm.
+/// `arm`: a serial revolute chain from a URDF (by default the two-link arm of the thesis).
 struct ArmEnv;
 
 impl Environment for ArmEnv {
@@ -91,25 +93,52 @@ impl Environment for ArmEnv {
         "arm"
     }
     fn summary(&self) -> &'static str {
-        "two-link planar arm (joint torques), reach q = [π/2, 0]; states [q1, q2, dq1, dq2]"
+        "serial revolute arm from a URDF (default: the thesis's two-link arm), joint torques, reach q1 = π/2"
     }
-    fn build(&self, _: &Settings) -> Result<BuiltEnv, String> {
-        let help = [
-            "link 1 length [m]",
-            "link 1 mass [kg]",
-            "link 2 length [m]",
-            "link 2 mass [kg]",
-            "cost weight on (q1 − π/2)²",
-            "cost weight on q2²",
-            "cost weight on dq1²",
-            "cost weight on dq2²",
-            "cost weight on ‖τ‖² (fixed in imitation)",
-            "gravity in the arm's plane [m/s²] (0: horizontal, as in chapter 3)",
-        ];
+    fn options(&self) -> Vec<SettingSpec> {
+        vec![
+            SettingSpec::text("urdf", "", "URDF of a serial revolute chain (relative to the manifest); empty: plugins/envs/assets/two_link_arm.urdf"),
+            SettingSpec::choice("gravity_axis", &["-y", "-z"], "world direction of gravity: -y (arm in a vertical x–y plane, as in the thesis) or -z (ROS convention)"),
+        ]
+    }
+    fn build(&self, options: &Settings) -> Result<BuiltEnv, String> {
+        let arm = match options.text("urdf") {
+            "" => UrdfArm::two_link_default(),
+            path => UrdfArm::from_file(Path::new(path)).map_err(|e| e.to_string())?,
+        };
+        let arm = match options.text("gravity_axis") {
+            "-z" => arm.with_gravity_direction(UrdfArm::GRAVITY_ROS),
+            _ => arm,
+        };
+        let k = arm.dof();
+        let defaults = arm.defaults().to_vec();
+        let names = arm.info().params.clone();
+        let help = |name: &str| -> String {
+            let (kind, idx) = name.split_at(
+                name.find(|c: char| c.is_ascii_digit())
+                    .unwrap_or(name.len()),
+            );
+            match kind {
+                "l" => format!("link {idx} length [m] (scales the URDF link)"),
+                "m" => format!("link {idx} mass [kg] (scales the URDF inertia)"),
+                "wq" => format!("cost weight on (q{idx} − goal)²"),
+                "wdq" => format!("cost weight on dq{idx}²"),
+                "wu" => "cost weight on ‖τ‖² (fixed in imitation)".into(),
+                "g" => "gravity [m/s²] (0: horizontal, as in chapter 3)".into(),
+                _ => String::new(),
+            }
+        };
+        let params = names
+            .iter()
+            .zip(&defaults)
+            .map(|(n, d)| ParamSpec::new(n, *d, &help(n)))
+            .collect();
+        let mut x0 = vec![0.0; 2 * k];
+        x0[0] = -FRAC_PI_2;
         Ok(BuiltEnv {
-            model: Arc::new(ArmClosedForm::new()),
-            params: specs(&ArmClosedForm::PARAMS, &ArmClosedForm::DEFAULTS, &help),
-            x0: vec![-FRAC_PI_2, 0.0, 0.0, 0.0],
+            model: Arc::new(arm),
+            params,
+            x0,
             horizon: 35,
             dt: 0.1,
         })

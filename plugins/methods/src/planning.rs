@@ -103,7 +103,14 @@ impl Method for OcSolve {
             millis += started.elapsed().as_secs_f64() * 1e3;
             // The last iterate always goes to the log (the observer did not know it was last).
             if i == 0 && !ctx.log_iterate(sol.iterations, false) {
-                ctx.trajectory(Channel::Iterate, sol.iterations as u64, &sol.traj, None, Some(sol.cost), None)?;
+                ctx.trajectory(
+                    Channel::Iterate,
+                    sol.iterations as u64,
+                    &sol.traj,
+                    None,
+                    Some(sol.cost),
+                    None,
+                )?;
             }
             ctx.trajectory(
                 Channel::Final,
