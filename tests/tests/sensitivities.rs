@@ -233,7 +233,7 @@ fn dense_pmp_solve(aux: &AuxiliarySystem) -> Sensitivity {
     let mut a = DMatrix::<f64>::zeros(size, size);
     let mut b = DMatrix::<f64>::zeros(size, r);
     let mut row = 0;
-    let mut put = |a: &mut DMatrix<f64>, r0: usize, c0: usize, blk: &DMatrix<f64>, sign: f64| {
+    let put = |a: &mut DMatrix<f64>, r0: usize, c0: usize, blk: &DMatrix<f64>, sign: f64| {
         let mut v = a.view_mut((r0, c0), blk.shape());
         v += blk * sign;
     };

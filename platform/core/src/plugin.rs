@@ -136,19 +136,36 @@ impl Task {
     pub fn model(&self) -> &dyn DynModel {
         self.env.model.as_ref()
     }
-    /// The optimal-control problem from `x0` with parameters `params`.
+    /// The optimal-control problem from `x0` with parameters `params` over the task's horizon.
     pub fn problem(&self, x0: &[f64], params: &[f64]) -> OcResult<Problem<'_>> {
+        self.problem_over(x0, params, self.horizon)
+    }
+    /// The same over another horizon (a demonstration's own length, say).
+    pub fn problem_over(
+        &self,
+        x0: &[f64],
+        params: &[f64],
+        horizon: usize,
+    ) -> OcResult<Problem<'_>> {
         let p = Problem::new(
             self.model(),
             self.disc,
             params.to_vec(),
             x0.to_vec(),
-            self.horizon,
+            horizon,
         )?;
         match &self.bounds {
             Some((lo, hi)) => p.with_bounds(lo.clone(), hi.clone()),
             None => Ok(p),
         }
+    }
+    /// θ* with the learned entries replaced by `learned` (in `learn` order).
+    pub fn with_learned(&self, learned: &[f64]) -> Vec<f64> {
+        let mut theta = self.params.clone();
+        for (&i, &v) in self.learn.iter().zip(learned) {
+            theta[i] = v;
+        }
+        theta
     }
     /// Names of the learned parameters.
     pub fn learned_names(&self) -> Vec<String> {

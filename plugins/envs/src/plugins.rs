@@ -1,6 +1,7 @@
 //! The environment plugins: each wraps a model with its reference set-up and parameter docs.
 
-use crate::{CartPole, Pendulum, UrdfArm};
+use crate::quadrotor::quaternion_from_axis_angle;
+use crate::{CartPole, Pendulum, Quadrotor, Rocket, UrdfArm};
 use oclab_core::{BuiltEnv, Environment, ParamSpec, Registry, SettingSpec, Settings};
 use oclab_oc::DynModel;
 use std::f64::consts::FRAC_PI_2;
@@ -12,6 +13,8 @@ pub fn register(registry: &mut Registry) {
     registry.add_env(PendulumEnv);
     registry.add_env(CartPoleEnv);
     registry.add_env(ArmEnv);
+    registry.add_env(QuadrotorEnv);
+    registry.add_env(RocketEnv);
 }
 
 fn specs(names: &[&str], defaults: &[f64], help: &[&str]) -> Vec<ParamSpec> {
@@ -140,6 +143,82 @@ impl Environment for ArmEnv {
             params,
             x0,
             horizon: 35,
+            dt: 0.1,
+        })
+    }
+}
+
+/// `quadrotor`: the 6-DoF quadrotor with four rotor thrusts.
+struct QuadrotorEnv;
+
+impl Environment for QuadrotorEnv {
+    fn name(&self) -> &'static str {
+        "quadrotor"
+    }
+    fn summary(&self) -> &'static str {
+        "6-DoF quadrotor (4 rotor thrusts), fly to the origin level; states [r, v, q (scalar first), ω]"
+    }
+    fn build(&self, _: &Settings) -> Result<BuiltEnv, String> {
+        let help = [
+            "inertia about body x [kg·m²]",
+            "inertia about body y [kg·m²]",
+            "inertia about body z [kg·m²]",
+            "mass [kg]",
+            "wing length (rotor to rotor) [m]",
+            "yaw torque per unit thrust [m]",
+            "cost weight on ‖r‖²",
+            "cost weight on ‖v‖²",
+            "cost weight on the attitude error tr(I − R_gᵀR)",
+            "cost weight on ‖ω‖²",
+            "cost weight on ‖T‖² (fixed in imitation)",
+            "gravity [m/s²]",
+        ];
+        let mut x0 = vec![0.0; 13];
+        x0[..3].copy_from_slice(&[-8.0, -6.0, 9.0]);
+        x0[6] = 1.0;
+        Ok(BuiltEnv {
+            model: Arc::new(Quadrotor::new()),
+            params: specs(&Quadrotor::PARAMS, &Quadrotor::DEFAULTS, &help),
+            x0,
+            horizon: 35,
+            dt: 0.1,
+        })
+    }
+}
+
+/// `rocket`: 6-DoF powered landing with a gimbaled thrust vector.
+struct RocketEnv;
+
+impl Environment for RocketEnv {
+    fn name(&self) -> &'static str {
+        "rocket"
+    }
+    fn summary(&self) -> &'static str {
+        "6-DoF rocket powered landing (body-frame thrust vector, +x up); states [r, v, q (scalar first), ω]"
+    }
+    fn build(&self, _: &Settings) -> Result<BuiltEnv, String> {
+        let help = [
+            "inertia about body x [kg·m²]",
+            "inertia about body y [kg·m²]",
+            "inertia about body z [kg·m²]",
+            "mass [kg]",
+            "rocket length (gimbal at −l/2) [m]",
+            "cost weight on ‖r‖²",
+            "cost weight on ‖v‖²",
+            "cost weight on the tilt of the body axis",
+            "cost weight on the side thrust Ty² + Tz²",
+            "cost weight on ‖ω‖²",
+            "cost weight on ‖T‖² (fixed in imitation)",
+            "gravity [m/s²]",
+        ];
+        let mut x0 = vec![0.0; 13];
+        x0[..6].copy_from_slice(&[10.0, -8.0, 5.0, -0.5, 0.0, 0.0]);
+        x0[6..10].copy_from_slice(&quaternion_from_axis_angle(1.0, [0.0, 1.0, -1.0]));
+        Ok(BuiltEnv {
+            model: Arc::new(Rocket::new()),
+            params: specs(&Rocket::PARAMS, &Rocket::DEFAULTS, &help),
+            x0,
+            horizon: 40,
             dt: 0.1,
         })
     }

@@ -78,7 +78,8 @@ pub fn quaternion_from_axis_angle(angle: f64, axis: [f64; 3]) -> [f64; 4] {
 ///
 /// Cost: `w_r‖r‖² + w_v‖v‖² + w_q tr(I − C_{B/I}(q_g)ᵀC_{B/I}(q)) + w_w‖ω‖² + w_thrust‖T‖²`, final
 /// cost without the thrust term. The goal is fixed, as in the reference: the origin at rest with
-/// identity attitude `q_g = [1, 0, 0, 0]` (a moved goal would be a new parameter, not a field).
+/// identity attitude `q_g = [1, 0, 0, 0]`; there is no goal field yet, so moving the goal
+/// means adding one.
 pub struct Quadrotor {
     info: ModelInfo,
 }

@@ -1,7 +1,10 @@
 //! oclab's method plugins. Each sees only the [`oclab_core::Task`] interface: a model behind
 //! `dyn DynModel`, its parameters, initial states and data.
 
+pub mod learning;
+pub mod pdp;
 pub mod planning;
+pub mod policies;
 
 use oclab_core::Registry;
 
@@ -9,4 +12,7 @@ use oclab_core::Registry;
 pub fn register(registry: &mut Registry) {
     registry.add_method(planning::OcSolve::DDP);
     registry.add_method(planning::OcSolve::ILQR);
+    registry.add_method(pdp::PdpIoc);
+    registry.add_method(pdp::PdpSysId);
+    registry.add_method(pdp::PdpControl);
 }

@@ -1,0 +1,185 @@
+//! What the learning methods share: settings, initialization, optimizers and the outer loop
+//! that logs every iteration.
+
+use oclab_core::store::ParamKind;
+use oclab_core::{MethodError, RunContext, SettingSpec, Settings};
+use rand::Rng;
+use std::time::Instant;
+
+/// The settings every gradient-based learner takes.
+pub fn settings(iterations: i64, lr: f64) -> Vec<SettingSpec> {
+    vec![
+        SettingSpec::int("iterations", iterations, "outer (learning) iterations"),
+        SettingSpec::float("lr", lr, "learning rate η"),
+        SettingSpec::choice(
+            "optimizer",
+            &["gd", "adam", "nesterov"],
+            "gd: plain gradient descent (the thesis); adam; nesterov (momentum 0.9)",
+        ),
+    ]
+}
+
+/// Settings of the parameter initialization θ_0 (for methods that learn environment parameters).
+pub fn init_settings(width: f64) -> Vec<SettingSpec> {
+    vec![
+        SettingSpec::choice("init", &["same_offset", "independent", "explicit"], "θ_0 = θ* + U(−w, w): one offset for every parameter (the reference code), independent offsets, or `init_values`"),
+        SettingSpec::float("init_width", width, "w of the uniform initial offset"),
+        SettingSpec { name: "init_values", kind: oclab_core::SettingKind::FloatList, default: oclab_core::SettingValue::FloatList(vec![]), help: "explicit θ_0 of the learned parameters (init = \"explicit\")" },
+        SettingSpec::choice("gradient", &["half_mean", "sum"], "half_mean: gradient of ½·(mean loss over trajectories), the reference code's convention its learning rates assume; sum: gradient of the summed loss (thesis eq. 3.4)"),
+    ]
+}
+
+/// θ_0 for the learned entries of `truth` (indices `learn`), drawn with the run's generator.
+pub fn initial_params(
+    truth: &[f64],
+    learn: &[usize],
+    settings: &Settings,
+    ctx: &RunContext,
+) -> Result<Vec<f64>, MethodError> {
+    let mut theta = truth.to_vec();
+    let width = settings.float("init_width");
+    let mut rng = ctx.rng(1);
+    match settings.text("init") {
+        "explicit" => {
+            let values = settings.floats("init_values");
+            if values.len() != learn.len() {
+                return Err(MethodError::Failed {
+                    iteration: None,
+                    reason: format!(
+                        "init_values has {} entries but {} parameters are learned",
+                        values.len(),
+                        learn.len()
+                    ),
+                });
+            }
+            for (&i, &v) in learn.iter().zip(values) {
+                theta[i] = v;
+            }
+        }
+        "independent" => {
+            for &i in learn {
+                theta[i] += rng.random_range(-width..=width);
+            }
+        }
+        _ => {
+            let offset = rng.random_range(-width..=width);
+            for &i in learn {
+                theta[i] += offset;
+            }
+        }
+    }
+    Ok(theta)
+}
+
+/// Plain gradient descent, Adam or Nesterov momentum on a vector.
+pub struct Optimizer {
+    kind: String,
+    lr: f64,
+    m: Vec<f64>,
+    v: Vec<f64>,
+    t: i32,
+}
+
+impl Optimizer {
+    /// From the `optimizer` and `lr` settings, for `dim` parameters.
+    pub fn new(settings: &Settings, dim: usize) -> Self {
+        Self {
+            kind: settings.text("optimizer").to_string(),
+            lr: settings.float("lr"),
+            m: vec![0.0; dim],
+            v: vec![0.0; dim],
+            t: 0,
+        }
+    }
+
+    /// Updates `x` with gradient `g`.
+    pub fn step(&mut self, x: &mut [f64], g: &[f64]) {
+        self.t += 1;
+        match self.kind.as_str() {
+            "adam" => {
+                let (b1, b2, eps) = (0.9, 0.999, 1e-8);
+                for i in 0..x.len() {
+                    self.m[i] = b1 * self.m[i] + (1.0 - b1) * g[i];
+                    self.v[i] = b2 * self.v[i] + (1.0 - b2) * g[i] * g[i];
+                    let mh = self.m[i] / (1.0 - b1.powi(self.t));
+                    let vh = self.v[i] / (1.0 - b2.powi(self.t));
+                    x[i] -= self.lr * mh / (vh.sqrt() + eps);
+                }
+            }
+            "nesterov" => {
+                let mu = 0.9;
+                for i in 0..x.len() {
+                    let prev = self.m[i];
+                    self.m[i] = mu * prev - self.lr * g[i];
+                    x[i] += -mu * prev + (1.0 + mu) * self.m[i];
+                }
+            }
+            _ => x.iter_mut().zip(g).for_each(|(xi, gi)| *xi -= self.lr * gi),
+        }
+    }
+}
+
+/// One evaluation of the loss and its gradient.
+pub struct Evaluation {
+    /// The loss reported (and ranked).
+    pub loss: f64,
+    /// The gradient the optimizer uses (one entry per learned parameter).
+    pub gradient: Vec<f64>,
+    /// Forward-pass wall time.
+    pub forward_ms: f64,
+    /// Backward-pass wall time.
+    pub backward_ms: f64,
+}
+
+/// Times a closure in milliseconds.
+pub fn timed<T>(f: impl FnOnce() -> T) -> (T, f64) {
+    let started = Instant::now();
+    let out = f();
+    (out, started.elapsed().as_secs_f64() * 1e3)
+}
+
+/// The outer loop: evaluates, logs `loss`, `grad_norm`, `theta/<name>`, `time/forward_ms`,
+/// `time/backward_ms` at every iteration (and a final evaluation after the last update),
+/// steps the optimizer, and turns a non-finite loss into a failure at that iteration.
+/// `evaluate(θ, k)` returns the loss and gradient at the learned values θ.
+pub fn run_loop(
+    ctx: &mut RunContext,
+    settings: &Settings,
+    names: &[String],
+    start: Vec<f64>,
+    mut evaluate: impl FnMut(&[f64], usize, &mut RunContext) -> Result<Evaluation, MethodError>,
+) -> Result<Vec<f64>, MethodError> {
+    let iterations = settings.count("iterations");
+    let mut theta = start;
+    let initial: Vec<(String, f64)> = names.iter().cloned().zip(theta.iter().copied()).collect();
+    ctx.params(ParamKind::Initial, &initial)?;
+    let mut opt = Optimizer::new(settings, theta.len());
+    for k in 0..=iterations {
+        ctx.check_cancel()?;
+        let e = evaluate(&theta, k, ctx)?;
+        let grad_norm = e.gradient.iter().map(|g| g * g).sum::<f64>().sqrt();
+        if !e.loss.is_finite() || !grad_norm.is_finite() {
+            return Err(MethodError::at(k, format!("the loss or its gradient is not finite (loss {}, |g| {grad_norm}); try a smaller lr", e.loss)));
+        }
+        let step = k as u64;
+        ctx.metrics(
+            step,
+            &[
+                ("loss", e.loss),
+                ("grad_norm", grad_norm),
+                ("time/forward_ms", e.forward_ms),
+                ("time/backward_ms", e.backward_ms),
+            ],
+        )?;
+        for (name, v) in names.iter().zip(&theta) {
+            ctx.metric(&format!("theta/{name}"), step, *v)?;
+        }
+        ctx.progress(step, iterations as u64, e.loss);
+        if k < iterations {
+            opt.step(&mut theta, &e.gradient);
+        }
+    }
+    let last: Vec<(String, f64)> = names.iter().cloned().zip(theta.iter().copied()).collect();
+    ctx.params(ParamKind::Final, &last)?;
+    Ok(theta)
+}

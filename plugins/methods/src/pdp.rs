@@ -1,0 +1,382 @@
+//! Pontryagin Differentiable Programming (thesis ch. 3) in its three modes:
+//! `pdp.ioc` (learn cost and dynamics parameters from demonstrations), `pdp.sysid` (learn
+//! dynamics parameters from input/state data) and `pdp.control` (learn a plan or a policy).
+//! The forward pass is the engine's solver or a rollout, the backward pass its auxiliary
+//! control system; these plugins only run the outer loop.
+
+use crate::learning::{init_settings, initial_params, run_loop, settings, timed, Evaluation};
+use crate::policies::{Lagrange, Mlp, PerStep};
+use nalgebra::DVector;
+use oclab_core::trajlog::Channel;
+use oclab_core::{Method, MethodError, RunContext, SettingSpec, Settings, Task};
+use oclab_oc::{
+    closed_loop_sensitivity, optimal_sensitivity, rollout_sensitivity, solve, DdpOptions,
+    DynPolicy, Solution,
+};
+use rand_distr::{Distribution, Normal};
+
+/// Squared distance of two trajectories' states (and controls) and its gradient terms.
+fn tracking(
+    x: &[DVector<f64>],
+    xd: &[DVector<f64>],
+    u: &[DVector<f64>],
+    ud: &[DVector<f64>],
+) -> (f64, Vec<DVector<f64>>, Vec<DVector<f64>>) {
+    let dx: Vec<DVector<f64>> = x.iter().zip(xd).map(|(a, b)| a - b).collect();
+    let du: Vec<DVector<f64>> = u.iter().zip(ud).map(|(a, b)| a - b).collect();
+    let loss = dx.iter().chain(&du).map(|d| d.norm_squared()).sum();
+    (
+        loss,
+        dx.into_iter().map(|d| d * 2.0).collect(),
+        du.into_iter().map(|d| d * 2.0).collect(),
+    )
+}
+
+/// Combines per-trajectory gradients under the `gradient` setting.
+fn combine(gradients: Vec<DVector<f64>>, convention: &str) -> Vec<f64> {
+    let n = gradients.len().max(1) as f64;
+    let sum = gradients
+        .into_iter()
+        .reduce(|a, b| a + b)
+        .unwrap_or_else(|| DVector::zeros(0));
+    let scale = if convention == "sum" { 1.0 } else { 0.5 / n };
+    (sum * scale).iter().copied().collect()
+}
+
+fn relative_error(task: &Task, learned: &[f64]) -> f64 {
+    let truth: Vec<f64> = task.learn.iter().map(|&i| task.params[i]).collect();
+    let num: f64 = learned
+        .iter()
+        .zip(&truth)
+        .map(|(a, b)| (a - b).powi(2))
+        .sum();
+    let den: f64 = truth.iter().map(|b| b * b).sum();
+    (num / den.max(1e-300)).sqrt()
+}
+
+/// `pdp.ioc`.
+pub struct PdpIoc;
+
+impl Method for PdpIoc {
+    fn name(&self) -> &'static str {
+        "pdp.ioc"
+    }
+    fn summary(&self) -> &'static str {
+        "PDP imitation (IOC/IRL mode): learn cost and dynamics parameters so the optimal trajectories match the demonstrations"
+    }
+    fn help(&self) -> &'static str {
+        "Loss: mean over demonstrations of ‖ξ_θ − ξ_d‖² (states and controls). Forward pass: the engine's DDP \
+         from each demonstration's x_0 over its horizon, warm-started from the previous iteration's solution, \
+         converged to the PMP residual tolerance. Backward pass: the auxiliary control system (one Riccati \
+         sweep for all learned parameters) and the chain rule. Logs loss, grad_norm, theta/<name>, \
+         theta_error (relative distance of the learned parameters to θ*; see the spec on identifiability), \
+         time/forward_ms, time/backward_ms; iterates of demonstration 0 and the final trajectories go to MCAP. \
+         A forward solve that fails ends the run as failed at that iteration, with its history kept."
+    }
+    fn settings(&self) -> Vec<SettingSpec> {
+        let mut s = settings(10000, 1e-4);
+        s.extend(init_settings(0.45));
+        s.push(SettingSpec::float(
+            "tolerance",
+            1e-9,
+            "PMP residual tolerance of the forward solves",
+        ));
+        s
+    }
+    fn needs_data(&self) -> bool {
+        true
+    }
+    fn needs_learned_params(&self) -> bool {
+        true
+    }
+    fn run(
+        &self,
+        task: &Task,
+        settings: &Settings,
+        ctx: &mut RunContext,
+    ) -> Result<(), MethodError> {
+        let opts = DdpOptions {
+            tolerance: settings.float("tolerance"),
+            ..DdpOptions::default()
+        };
+        let convention = settings.text("gradient").to_string();
+        let iterations = settings.count("iterations");
+        let start = initial_params(&task.params, &task.learn, settings, ctx)?;
+        let start: Vec<f64> = task.learn.iter().map(|&i| start[i]).collect();
+        let mut warm: Vec<Option<Vec<DVector<f64>>>> = vec![None; task.data.len()];
+        let mut last: Vec<Solution> = Vec::new();
+        let names = task.learned_names();
+        let learned = run_loop(ctx, settings, &names, start, |theta, k, ctx| {
+            let params = task.with_learned(theta);
+            let (mut forward_ms, mut backward_ms, mut loss) = (0.0, 0.0, 0.0);
+            let mut grads = Vec::with_capacity(task.data.len());
+            last.clear();
+            for (i, demo) in task.data.iter().enumerate() {
+                let problem =
+                    task.problem_over(demo.traj.x[0].as_slice(), &params, demo.traj.horizon())?;
+                let (sol, ms) = timed(|| solve(&problem, warm[i].as_deref(), &opts));
+                forward_ms += ms;
+                let sol = sol.map_err(|e| {
+                    MethodError::at(k, format!("forward solve of demonstration {i}: {e}"))
+                })?;
+                let (sens, ms) = timed(|| optimal_sensitivity(&problem, &sol, &task.learn));
+                let sens = sens.map_err(|e| {
+                    MethodError::at(k, format!("auxiliary system of demonstration {i}: {e}"))
+                })?;
+                let (l, gx, gu) = tracking(&sol.traj.x, &demo.traj.x, &sol.traj.u, &demo.traj.u);
+                let (g, ms2) = timed(|| sens.chain(&gx, &gu));
+                backward_ms += ms + ms2;
+                loss += l;
+                grads.push(g);
+                if i == 0 && ctx.log_iterate(k, k == iterations) {
+                    ctx.trajectory(
+                        Channel::Iterate,
+                        k as u64,
+                        &sol.traj,
+                        Some(&sol.costate),
+                        Some(sol.cost),
+                        Some(l),
+                    )?;
+                }
+                warm[i] = Some(sol.traj.u.clone());
+                last.push(sol);
+            }
+            ctx.metric("theta_error", k as u64, relative_error(task, theta))?;
+            let n = task.data.len() as f64;
+            Ok(Evaluation {
+                loss: loss / n,
+                gradient: combine(grads, &convention),
+                forward_ms,
+                backward_ms,
+            })
+        })?;
+        for (i, sol) in last.iter().enumerate() {
+            ctx.trajectory(
+                Channel::Final,
+                i as u64,
+                &sol.traj,
+                Some(&sol.costate),
+                Some(sol.cost),
+                None,
+            )?;
+        }
+        ctx.metric("final/theta_error", 0, relative_error(task, &learned))
+    }
+}
+
+/// `pdp.sysid`.
+pub struct PdpSysId;
+
+impl Method for PdpSysId {
+    fn name(&self) -> &'static str {
+        "pdp.sysid"
+    }
+    fn summary(&self) -> &'static str {
+        "PDP system identification: learn dynamics parameters so rollouts under the recorded inputs match the recorded states"
+    }
+    fn help(&self) -> &'static str {
+        "Loss: mean over recorded trajectories of Σ_t ‖x_t(θ) − x^o_t‖², rolling out the recorded inputs from the \
+         recorded x_0. The sensitivity X_{t+1} = F_t X_t + E_t is carried along the rollout, so time/forward_ms \
+         holds both passes and time/backward_ms the chain rule. Use `[env.data] source = \"random_inputs\"`."
+    }
+    fn settings(&self) -> Vec<SettingSpec> {
+        let mut s = settings(10000, 1e-4);
+        s.extend(init_settings(0.3));
+        s
+    }
+    fn needs_data(&self) -> bool {
+        true
+    }
+    fn needs_learned_params(&self) -> bool {
+        true
+    }
+    fn run(
+        &self,
+        task: &Task,
+        settings: &Settings,
+        ctx: &mut RunContext,
+    ) -> Result<(), MethodError> {
+        let convention = settings.text("gradient").to_string();
+        let iterations = settings.count("iterations");
+        let start = initial_params(&task.params, &task.learn, settings, ctx)?;
+        let start: Vec<f64> = task.learn.iter().map(|&i| start[i]).collect();
+        let names = task.learned_names();
+        let mut last = Vec::new();
+        let learned = run_loop(ctx, settings, &names, start, |theta, k, ctx| {
+            let params = task.with_learned(theta);
+            let (mut forward_ms, mut backward_ms, mut loss) = (0.0, 0.0, 0.0);
+            let mut grads = Vec::with_capacity(task.data.len());
+            last.clear();
+            for (i, demo) in task.data.iter().enumerate() {
+                let problem =
+                    task.problem_over(demo.traj.x[0].as_slice(), &params, demo.traj.horizon())?;
+                let (out, ms) = timed(|| rollout_sensitivity(&problem, &demo.traj.u, &task.learn));
+                forward_ms += ms;
+                let (traj, sens) =
+                    out.map_err(|e| MethodError::at(k, format!("rollout of trajectory {i}: {e}")))?;
+                let no_u = vec![DVector::zeros(0); 0];
+                let (l, gx, _) = tracking(&traj.x, &demo.traj.x, &no_u, &no_u);
+                let (g, ms) = timed(|| sens.chain(&gx, &[]));
+                backward_ms += ms;
+                loss += l;
+                grads.push(g);
+                if i == 0 && ctx.log_iterate(k, k == iterations) {
+                    ctx.trajectory(Channel::Iterate, k as u64, &traj, None, None, Some(l))?;
+                }
+                last.push(traj);
+            }
+            ctx.metric("theta_error", k as u64, relative_error(task, theta))?;
+            Ok(Evaluation {
+                loss: loss / task.data.len() as f64,
+                gradient: combine(grads, &convention),
+                forward_ms,
+                backward_ms,
+            })
+        })?;
+        for (i, traj) in last.iter().enumerate() {
+            ctx.trajectory(Channel::Final, i as u64, traj, None, None, None)?;
+        }
+        ctx.metric("final/theta_error", 0, relative_error(task, &learned))
+    }
+}
+
+/// `pdp.control`.
+pub struct PdpControl;
+
+impl Method for PdpControl {
+    fn name(&self) -> &'static str {
+        "pdp.control"
+    }
+    fn summary(&self) -> &'static str {
+        "PDP control/planning mode: learn an open-loop plan (Lagrange polynomial, per-step) or a tanh feedback policy by minimizing the control cost"
+    }
+    fn help(&self) -> &'static str {
+        "Loss: the environment's cost Σ c + h of the closed-loop rollout from each x_0 (mean over x_0), \
+         differentiated exactly through the loop (X_{t+1} = F X + G (π_x X + π_θ)). Policies: `lagrange` \
+         (degree N, pivots t_i = i·T/N, θ = controls at the pivots), `per_step` (one control per step, the \
+         reference code's \"N = T\"), `mlp` (tanh hidden layers of width `hidden_width` (0: n), linear \
+         output; the reference uses two hidden layers of width n). θ_0 ~ N(0, init_std²) per entry, \
+         seeded by the run. At the end the engine's DDP optimum from the same x_0 is logged as \
+         oc_optimum with optimality_gap = (loss − optimum)/|optimum|."
+    }
+    fn settings(&self) -> Vec<SettingSpec> {
+        let mut s = settings(1000, 1e-4);
+        s.extend([
+            SettingSpec::choice(
+                "policy",
+                &["lagrange", "per_step", "mlp"],
+                "the parameterization of the controls",
+            ),
+            SettingSpec::int("degree", 5, "Lagrange polynomial degree N"),
+            SettingSpec::int("hidden_layers", 2, "hidden layers of the mlp"),
+            SettingSpec::int(
+                "hidden_width",
+                0,
+                "width of each hidden layer (0: the state dimension n)",
+            ),
+            SettingSpec::float("init_std", 1.0, "θ_0 ~ N(0, init_std²)"),
+        ]);
+        s
+    }
+    fn run(
+        &self,
+        task: &Task,
+        settings: &Settings,
+        ctx: &mut RunContext,
+    ) -> Result<(), MethodError> {
+        let info = task.model().info();
+        let (n, m, horizon) = (info.n(), info.m(), task.horizon);
+        let policy: Box<dyn DynPolicy> = match settings.text("policy") {
+            "lagrange" => Box::new(Lagrange::new(n, m, settings.count("degree"), horizon)),
+            "per_step" => Box::new(PerStep::new(n, m, horizon)),
+            _ => {
+                let width = match settings.count("hidden_width") {
+                    0 => n,
+                    w => w,
+                };
+                let mut sizes = vec![n];
+                sizes.extend(std::iter::repeat_n(width, settings.count("hidden_layers")));
+                sizes.push(m);
+                Box::new(Mlp::new(sizes))
+            }
+        };
+        let normal = Normal::new(0.0, settings.float("init_std").abs()).map_err(|e| {
+            MethodError::Failed {
+                iteration: None,
+                reason: e.to_string(),
+            }
+        })?;
+        let mut rng = ctx.rng(2);
+        let start: Vec<f64> = (0..policy.param_count())
+            .map(|_| normal.sample(&mut rng))
+            .collect();
+        let names: Vec<String> = (0..start.len()).map(|i| format!("p{i}")).collect();
+        let iterations = settings.count("iterations");
+        let problems = task
+            .x0
+            .iter()
+            .map(|x0| task.problem(x0, &task.params))
+            .collect::<Result<Vec<_>, _>>()?;
+        let mut finals = Vec::new();
+        run_loop(ctx, settings, &names, start, |theta, k, ctx| {
+            let (mut loss, mut grad) = (0.0, DVector::zeros(theta.len()));
+            finals.clear();
+            let started = std::time::Instant::now();
+            for (i, problem) in problems.iter().enumerate() {
+                let roll =
+                    closed_loop_sensitivity(problem, policy.as_ref(), theta).map_err(|e| {
+                        MethodError::at(k, format!("closed-loop rollout from x0 {i}: {e}"))
+                    })?;
+                loss += roll.cost;
+                grad += &roll.gradient;
+                if i == 0 && ctx.log_iterate(k, k == iterations) {
+                    ctx.trajectory(
+                        Channel::Iterate,
+                        k as u64,
+                        &roll.traj,
+                        None,
+                        Some(roll.cost),
+                        Some(roll.cost),
+                    )?;
+                }
+                finals.push((roll.traj, roll.cost));
+            }
+            let count = problems.len() as f64;
+            // The rollout and its sensitivity are one pass here.
+            let both = started.elapsed().as_secs_f64() * 1e3;
+            Ok(Evaluation {
+                loss: loss / count,
+                gradient: (grad / count).iter().copied().collect(),
+                forward_ms: both,
+                backward_ms: 0.0,
+            })
+        })?;
+        let (mut optimum, mut achieved) = (0.0, 0.0);
+        for (i, (traj, cost)) in finals.iter().enumerate() {
+            ctx.trajectory(
+                Channel::Final,
+                i as u64,
+                traj,
+                None,
+                Some(*cost),
+                Some(*cost),
+            )?;
+            let sol = solve(&problems[i], None, &DdpOptions::default()).map_err(|e| {
+                MethodError::Failed {
+                    iteration: None,
+                    reason: format!("reference optimum from x0 {i}: {e}"),
+                }
+            })?;
+            optimum += sol.cost;
+            achieved += cost;
+        }
+        let count = finals.len() as f64;
+        ctx.metrics(
+            0,
+            &[
+                ("oc_optimum", optimum / count),
+                ("optimality_gap", (achieved - optimum) / optimum.abs()),
+            ],
+        )
+    }
+}

@@ -1,0 +1,147 @@
+//! Engine benchmarks (issue: optimal-control engine): a cold cart-pole solve, one PDP
+//! imitation iteration on the cart-pole (5 demonstrations, T = 30, 7 learned parameters), and
+//! the auxiliary-system cost against the horizon T.
+//!
+//! Run: `cargo bench -p oclab-tests --bench engine`.
+
+use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
+use nalgebra::DVector;
+use oclab_envs::{CartPole, Pendulum};
+use oclab_oc::{
+    optimal_sensitivity, solve, DdpOptions, Discretization, Hessian, Problem, Trajectory,
+};
+use std::hint::black_box;
+
+fn cartpole_problem<'a>(model: &'a CartPole, params: &[f64], q0: f64) -> Problem<'a> {
+    Problem::new(
+        model,
+        Discretization::euler(0.1),
+        params.to_vec(),
+        vec![0.0, q0, 0.0, 0.0],
+        30,
+    )
+    .unwrap()
+}
+
+fn cold_solve(c: &mut Criterion) {
+    let model = CartPole::new();
+    let problem = cartpole_problem(&model, &CartPole::DEFAULTS, 0.0);
+    let mut group = c.benchmark_group("cartpole_cold_solve");
+    for (name, hessian) in [("ddp", Hessian::Exact), ("ilqr", Hessian::GaussNewton)] {
+        let opts = DdpOptions {
+            hessian,
+            ..DdpOptions::default()
+        };
+        group.bench_function(name, |b| {
+            b.iter(|| black_box(solve(&problem, None, &opts).unwrap().cost))
+        });
+    }
+    group.finish();
+}
+
+/// Imitation loss gradient of one demonstration: ‖ξ_θ − ξ_d‖² through the auxiliary system.
+fn demo_gradient(
+    problem: &Problem,
+    warm: &[DVector<f64>],
+    demo: &Trajectory,
+    wrt: &[usize],
+) -> (Vec<DVector<f64>>, DVector<f64>) {
+    let sol = solve(problem, Some(warm), &DdpOptions::default()).unwrap();
+    let sens = optimal_sensitivity(problem, &sol, wrt).unwrap();
+    let dx: Vec<_> = sol
+        .traj
+        .x
+        .iter()
+        .zip(&demo.x)
+        .map(|(a, b)| (a - b) * 2.0)
+        .collect();
+    let du: Vec<_> = sol
+        .traj
+        .u
+        .iter()
+        .zip(&demo.u)
+        .map(|(a, b)| (a - b) * 2.0)
+        .collect();
+    (sol.traj.u, sens.chain(&dx, &du))
+}
+
+fn pdp_iteration(c: &mut Criterion) {
+    let model = CartPole::new();
+    let truth = CartPole::DEFAULTS.to_vec();
+    let starts = [0.0, -0.5, -0.25, 0.25, 0.5];
+    let demos: Vec<Trajectory> = starts
+        .iter()
+        .map(|&q0| {
+            solve(
+                &cartpole_problem(&model, &truth, q0),
+                None,
+                &DdpOptions::default(),
+            )
+            .unwrap()
+            .traj
+        })
+        .collect();
+    let wrt: Vec<usize> = (0..7).collect(); // mc, mp, l, wx, wq, wdx, wdq
+    let mut theta = truth.clone();
+    for (i, v) in theta.iter_mut().take(7).enumerate() {
+        *v += 0.05 * if i % 2 == 0 { 1.0 } else { -1.0 };
+    }
+    let mut warm: Vec<Vec<DVector<f64>>> = starts
+        .iter()
+        .map(|&q0| {
+            solve(
+                &cartpole_problem(&model, &theta, q0),
+                None,
+                &DdpOptions::default(),
+            )
+            .unwrap()
+            .traj
+            .u
+        })
+        .collect();
+    c.bench_function("cartpole_pdp_imitation_iteration", |b| {
+        b.iter(|| {
+            let mut grad = DVector::zeros(wrt.len());
+            for (k, &q0) in starts.iter().enumerate() {
+                let problem = cartpole_problem(&model, &theta, q0);
+                let (u, g) = demo_gradient(&problem, &warm[k], &demos[k], &wrt);
+                warm[k] = u;
+                grad += g;
+            }
+            // A small gradient step, as learning does: the next solve is warm, not identical.
+            let scale = 1e-4 / (1.0 + grad.norm());
+            for (j, &i) in wrt.iter().enumerate() {
+                theta[i] -= scale * grad[j];
+            }
+            black_box(grad)
+        })
+    });
+}
+
+fn aux_vs_horizon(c: &mut Criterion) {
+    let model = Pendulum::new();
+    let wrt: Vec<usize> = (0..5).collect();
+    let mut group = c.benchmark_group("pendulum_auxiliary_system");
+    for horizon in [25, 50, 100, 200, 400] {
+        let problem = Problem::new(
+            &model,
+            Discretization::euler(0.05),
+            Pendulum::DEFAULTS.to_vec(),
+            vec![0.0, 0.0],
+            horizon,
+        )
+        .unwrap();
+        let sol = solve(&problem, None, &DdpOptions::default()).unwrap();
+        group.bench_with_input(BenchmarkId::from_parameter(horizon), &horizon, |b, _| {
+            b.iter(|| black_box(optimal_sensitivity(&problem, &sol, &wrt).unwrap()))
+        });
+    }
+    group.finish();
+}
+
+criterion_group! {
+    name = engine;
+    config = Criterion::default().sample_size(20).measurement_time(std::time::Duration::from_secs(3));
+    targets = cold_solve, pdp_iteration, aux_vs_horizon
+}
+criterion_main!(engine);
