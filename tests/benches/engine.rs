@@ -6,7 +6,8 @@
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
 use nalgebra::DVector;
-use oclab_envs::{CartPole, Pendulum};
+use oclab_envs::{ArmClosedForm, CartPole};
+use oclab_oc::DynModel;
 use oclab_oc::{
     optimal_sensitivity, solve, DdpOptions, Discretization, Hessian, Problem, Trajectory,
 };
@@ -118,19 +119,15 @@ fn pdp_iteration(c: &mut Criterion) {
     });
 }
 
+/// The auxiliary system on the arm (g = 0: no unstable equilibrium, so long horizons stay
+/// well conditioned for a shooting solver), all 8 non-gravity parameters.
 fn aux_vs_horizon(c: &mut Criterion) {
-    let model = Pendulum::new();
-    let wrt: Vec<usize> = (0..5).collect();
-    let mut group = c.benchmark_group("pendulum_auxiliary_system");
+    let model = ArmClosedForm::new();
+    let wrt: Vec<usize> = (0..8).collect();
+    let mut group = c.benchmark_group("arm_auxiliary_system");
     for horizon in [25, 50, 100, 200, 400] {
-        let problem = Problem::new(
-            &model,
-            Discretization::euler(0.05),
-            Pendulum::DEFAULTS.to_vec(),
-            vec![0.0, 0.0],
-            horizon,
-        )
-        .unwrap();
+        let dt = 3.5 / horizon as f64;
+        let problem = Problem::new(&model, Discretization::euler(dt), ArmClosedForm::DEFAULTS.to_vec(), vec![-1.5, 0.0, 0.0, 0.0], horizon).unwrap();
         let sol = solve(&problem, None, &DdpOptions::default()).unwrap();
         group.bench_with_input(BenchmarkId::from_parameter(horizon), &horizon, |b, _| {
             b.iter(|| black_box(optimal_sensitivity(&problem, &sol, &wrt).unwrap()))
@@ -139,9 +136,23 @@ fn aux_vs_horizon(c: &mut Criterion) {
     group.finish();
 }
 
+fn derivatives(c: &mut Criterion) {
+    let model = CartPole::new();
+    let disc = Discretization::euler(0.1);
+    let (x, u, lam) = ([0.1, 0.5, -0.2, 0.3], [1.5], [0.3, -0.2, 0.5, 0.1]);
+    let p = CartPole::DEFAULTS;
+    let all: Vec<usize> = (0..7).collect();
+    let mut group = c.benchmark_group("cartpole_stage");
+    group.bench_function("step", |b| b.iter(|| black_box(DynModel::step(&model, &disc, &x, &u, &p))));
+    group.bench_function("jacobian", |b| b.iter(|| black_box(model.stage_jacobian(&disc, &x, &u, &p, &[]))));
+    group.bench_function("hessian_xu", |b| b.iter(|| black_box(model.stage_derivs(&disc, &x, &u, &p, &lam, &[]))));
+    group.bench_function("hessian_xu_theta7", |b| b.iter(|| black_box(model.stage_derivs(&disc, &x, &u, &p, &lam, &all))));
+    group.finish();
+}
+
 criterion_group! {
     name = engine;
     config = Criterion::default().sample_size(20).measurement_time(std::time::Duration::from_secs(3));
-    targets = cold_solve, pdp_iteration, aux_vs_horizon
+    targets = derivatives, cold_solve, pdp_iteration, aux_vs_horizon
 }
 criterion_main!(engine);

@@ -15,7 +15,7 @@ impl Model for Exploding {
     fn dynamics<D: Scalar>(&self, x: &[D], u: &[D], _p: &[D], dxdt: &mut [D]) {
         dxdt[0] = x[1];
         dxdt[1] = if x[0] > 0.5 {
-            u[0] / (x[0] - x[0])
+            u[0] / (x[0] * 0.0)
         } else {
             u[0]
         };

@@ -2,7 +2,8 @@
 //! or the rollout, and the Riccati solution against a dense solve of the differential PMP.
 
 use nalgebra::{DMatrix, DVector};
-use oclab_envs::{ArmClosedForm, CartPole, Pendulum};
+use oclab_envs::quadrotor::quaternion_from_axis_angle;
+use oclab_envs::{ArmClosedForm, CartPole, Pendulum, Quadrotor, Rocket, UrdfArm};
 use oclab_oc::{
     closed_loop_sensitivity, optimal_sensitivity, rollout_sensitivity, solve, AuxiliarySystem,
     DdpOptions, Discretization, DynModel, Policy, Problem, Scalar, Sensitivity, Trajectory,
@@ -14,38 +15,89 @@ struct Case {
     params: Vec<f64>,
     x0: Vec<f64>,
     horizon: usize,
+    /// Initial control guess of the nominal solve (`None`: zeros).
+    hover: Option<Vec<f64>>,
+}
+
+fn case(model: Box<dyn DynModel>, params: &[f64], x0: Vec<f64>, horizon: usize) -> Case {
+    Case {
+        model,
+        params: params.to_vec(),
+        x0,
+        horizon,
+        hover: None,
+    }
 }
 
 fn cases() -> Vec<(&'static str, Case)> {
+    let arm = -FRAC_PI_2;
+    let mut quad_x0 = vec![0.0; 13];
+    quad_x0[..3].copy_from_slice(&[-2.0, -1.5, 2.0]);
+    quad_x0[6..10].copy_from_slice(&quaternion_from_axis_angle(0.3, [1.0, -1.0, 0.5]));
+    let mut rocket_x0 = vec![0.0; 13];
+    rocket_x0[..6].copy_from_slice(&[4.0, -2.0, 1.5, -0.5, 0.0, 0.0]);
+    rocket_x0[6..10].copy_from_slice(&quaternion_from_axis_angle(0.5, [0.0, 1.0, -1.0]));
+    let urdf = UrdfArm::two_link_default();
+    let urdf_params = urdf.defaults().to_vec();
     vec![
         (
             "pendulum",
-            Case {
-                model: Box::new(Pendulum::new()),
-                params: Pendulum::DEFAULTS.to_vec(),
-                x0: vec![0.3, 0.0],
-                horizon: 20,
-            },
+            case(
+                Box::new(Pendulum::new()),
+                &Pendulum::DEFAULTS,
+                vec![0.3, 0.0],
+                20,
+            ),
         ),
         (
             "cartpole",
+            case(
+                Box::new(CartPole::new()),
+                &CartPole::DEFAULTS,
+                vec![0.0, 0.25, 0.0, 0.0],
+                30,
+            ),
+        ),
+        (
+            "arm (closed form)",
+            case(
+                Box::new(ArmClosedForm::new()),
+                &ArmClosedForm::DEFAULTS,
+                vec![arm, 0.0, 0.0, 0.0],
+                35,
+            ),
+        ),
+        (
+            "arm (URDF)",
+            case(Box::new(urdf), &urdf_params, vec![arm, 0.0, 0.0, 0.0], 35),
+        ),
+        (
+            "quadrotor",
             Case {
-                model: Box::new(CartPole::new()),
-                params: CartPole::DEFAULTS.to_vec(),
-                x0: vec![0.0, 0.25, 0.0, 0.0],
-                horizon: 30,
+                hover: Some(vec![2.5; 4]),
+                ..case(
+                    Box::new(Quadrotor::new()),
+                    &Quadrotor::DEFAULTS,
+                    quad_x0,
+                    20,
+                )
             },
         ),
         (
-            "arm",
+            "rocket",
             Case {
-                model: Box::new(ArmClosedForm::new()),
-                params: ArmClosedForm::DEFAULTS.to_vec(),
-                x0: vec![-FRAC_PI_2, 0.0, 0.0, 0.0],
-                horizon: 35,
+                hover: Some(vec![10.0, 0.0, 0.0]),
+                ..case(Box::new(Rocket::new()), &Rocket::DEFAULTS, rocket_x0, 20)
             },
         ),
     ]
+}
+
+/// The case's initial control guess for every step.
+fn guess(c: &Case, horizon: usize) -> Option<Vec<DVector<f64>>> {
+    c.hover
+        .as_ref()
+        .map(|h| vec![DVector::from_column_slice(h); horizon])
 }
 
 fn tight() -> DdpOptions {
@@ -107,7 +159,7 @@ fn optimal_trajectory_gradient_matches_finite_differences() {
             c.horizon,
         )
         .unwrap();
-        let sol = solve(&problem, None, &tight()).unwrap();
+        let sol = solve(&problem, guess(&c, c.horizon).as_deref(), &tight()).unwrap();
         // Every parameter but gravity (zero for the arm, fixed by convention elsewhere).
         let wrt: Vec<usize> = (0..c.params.len() - 1).collect();
         let sens = optimal_sensitivity(&problem, &sol, &wrt).unwrap();
@@ -291,7 +343,7 @@ fn riccati_equals_dense_differential_pmp_solve() {
             horizon,
         )
         .unwrap();
-        let sol = solve(&problem, None, &tight()).unwrap();
+        let sol = solve(&problem, guess(&c, horizon).as_deref(), &tight()).unwrap();
         let wrt: Vec<usize> = (0..c.params.len()).collect();
         let aux = AuxiliarySystem::along(&problem, &sol, &wrt).unwrap();
         let riccati = aux.solve().unwrap();

@@ -13,6 +13,7 @@ pub mod manifest;
 pub mod plugin;
 pub mod registry;
 pub mod runner;
+pub mod scene;
 pub mod settings;
 pub mod store;
 pub mod suggest;

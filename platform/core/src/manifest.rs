@@ -606,54 +606,50 @@ fn check(
             );
         }
     }
-    let grid = sweep_grid(&header.sweep);
-    let before = report.errors.len();
+    // Each env × method pair runs over the grid of the sweeps that target it (and only those).
     let mut runs = Vec::new();
-    for point in &grid {
-        for (ei, env) in envs.iter().enumerate() {
-            let env = apply_env_sweep(env, point, &env_labels[ei]);
-            let Some(env_spec) = resolve_env(&env, ei, registry, base, report) else {
-                continue;
-            };
-            for (mi, method) in methods.iter().enumerate() {
-                let method = apply_method_sweep(method, point, &method_labels[mi]);
-                let Some((method_spec, plugin)) = resolve_method(&method, mi, registry, report)
-                else {
-                    continue;
+    for (ei, env) in envs.iter().enumerate() {
+        for (mi, method) in methods.iter().enumerate() {
+            let (el, ml) = (&env_labels[ei], &method_labels[mi]);
+            let relevant: Vec<RawSweep> =
+                header.sweep.iter().filter(|s| s.target.get_ref() == el || s.target.get_ref() == ml).cloned().collect();
+            let before = report.errors.len();
+            for point in &sweep_grid(&relevant) {
+                // Both are resolved even when the other fails, so every error is reported.
+                let env_spec = resolve_env(&apply_env_sweep(env, point, el), ei, registry, base, report);
+                let method = apply_method_sweep(method, point, ml);
+                let method_spec = resolve_method(&method, mi, registry, report);
+                let (Some(env_spec), Some((method_spec, plugin))) = (env_spec, method_spec) else {
+                    break; // the same mistake would repeat at every grid point
                 };
                 if plugin.needs_data() && env_spec.data.is_none() {
                     report.at(Some(method.name.span()), format!("method[{mi}]"), format!("`{}` learns from data, but env `{}` has no `[env.data]` table (e.g. `data = {{ source = \"optimal\", x0 = [[0.0, 0.0]] }}`)", plugin.name(), env_spec.label));
                 }
                 if plugin.needs_learned_params() && env_spec.learn.is_empty() {
-                    report.at(
-                        Some(method.name.span()),
-                        format!("method[{mi}]"),
-                        format!(
-                            "`{}` learns parameters, but env `{}` lists none in `learn = [...]`",
-                            plugin.name(),
-                            env_spec.label
-                        ),
-                    );
+                    report.at(Some(method.name.span()), format!("method[{mi}]"), format!("`{}` learns parameters, but env `{}` lists none in `learn = [...]`", plugin.name(), env_spec.label));
                 }
+                let sweep: Vec<String> =
+                    point.iter().map(|(s, v)| format!("{}.{} = {v}", s.target.get_ref(), s.setting.get_ref())).collect();
                 for &seed in &seeds {
                     runs.push(RunSpec {
                         experiment: name.clone(),
                         env: env_spec.clone(),
                         method: method_spec.clone(),
                         seed,
-                        sweep: point
-                            .iter()
-                            .map(|(s, v)| {
-                                format!("{}.{} = {v}", s.target.get_ref(), s.setting.get_ref())
-                            })
-                            .collect(),
+                        sweep: sweep.clone(),
                         iterate_every,
                     });
                 }
+                if report.errors.len() > before {
+                    break;
+                }
             }
         }
-        if report.errors.len() > before {
-            break; // the same mistake would repeat at every grid point
+    }
+    // Methods are checked even when no environment is valid (or given).
+    if envs.is_empty() {
+        for (mi, method) in methods.iter().enumerate() {
+            resolve_method(method, mi, registry, report);
         }
     }
     dedup_errors(&mut report.errors);

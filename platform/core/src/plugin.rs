@@ -3,8 +3,10 @@
 //! initial states and data — never which robot it drives.
 
 use crate::context::RunContext;
+use crate::scene::{Geometry, PhysicsChecks};
 use crate::settings::{SettingSpec, Settings};
-use oclab_oc::{Discretization, DynModel, OcError, OcResult, Problem, Trajectory};
+use oclab_oc::{Discretization, DynModel, DynObservation, OcError, OcResult, Problem, Trajectory};
+use std::collections::BTreeMap;
 use std::sync::Arc;
 
 /// One named parameter θ_i of an environment.
@@ -29,7 +31,8 @@ impl ParamSpec {
     }
 }
 
-/// An environment instance built from its options: the model and its reference set-up.
+/// An environment instance built from its options: the model and its reference set-up, plus
+/// what experiments need around it (geometry, physics checks, observation maps).
 #[derive(Clone)]
 pub struct BuiltEnv {
     /// The differentiable system.
@@ -42,6 +45,35 @@ pub struct BuiltEnv {
     pub horizon: usize,
     /// Reference time step.
     pub dt: f64,
+    /// How to draw (and collide) the bodies, if the environment describes them.
+    pub geometry: Option<Arc<dyn Geometry>>,
+    /// Physics-engine cross-checks, if the environment offers them.
+    pub physics: Option<Arc<dyn PhysicsChecks>>,
+    /// Named observation maps `y = g(x)` (for sparse demonstrations).
+    pub observations: BTreeMap<String, Arc<dyn DynObservation>>,
+}
+
+impl BuiltEnv {
+    /// An environment with no geometry, physics checks or observation maps (add them with the
+    /// `with_*` methods).
+    pub fn new(model: Arc<dyn DynModel>, params: Vec<ParamSpec>, x0: Vec<f64>, horizon: usize, dt: f64) -> Self {
+        Self { model, params, x0, horizon, dt, geometry: None, physics: None, observations: BTreeMap::new() }
+    }
+    /// Adds the geometry.
+    pub fn with_geometry(mut self, geometry: Arc<dyn Geometry>) -> Self {
+        self.geometry = Some(geometry);
+        self
+    }
+    /// Adds physics checks.
+    pub fn with_physics(mut self, physics: Arc<dyn PhysicsChecks>) -> Self {
+        self.physics = Some(physics);
+        self
+    }
+    /// Adds an observation map.
+    pub fn with_observation(mut self, name: &str, obs: Arc<dyn DynObservation>) -> Self {
+        self.observations.insert(name.to_string(), obs);
+        self
+    }
 }
 
 /// An environment plugin: a named family of systems (e.g. `pendulum`).

@@ -46,13 +46,7 @@ impl Environment for PendulumEnv {
             "cost weight on u² (fixed in imitation)",
             "gravity [m/s²]",
         ];
-        Ok(BuiltEnv {
-            model: Arc::new(Pendulum::new()),
-            params: specs(&Pendulum::PARAMS, &Pendulum::DEFAULTS, &help),
-            x0: vec![0.0, 0.0],
-            horizon: 20,
-            dt: 0.1,
-        })
+        Ok(BuiltEnv::new(Arc::new(Pendulum::new()), specs(&Pendulum::PARAMS, &Pendulum::DEFAULTS, &help), vec![0.0, 0.0], 20, 0.1))
     }
 }
 
@@ -78,13 +72,7 @@ impl Environment for CartPoleEnv {
             "cost weight on u² (fixed in imitation)",
             "gravity [m/s²]",
         ];
-        Ok(BuiltEnv {
-            model: Arc::new(CartPole::new()),
-            params: specs(&CartPole::PARAMS, &CartPole::DEFAULTS, &help),
-            x0: vec![0.0; 4],
-            horizon: 30,
-            dt: 0.1,
-        })
+        Ok(BuiltEnv::new(Arc::new(CartPole::new()), specs(&CartPole::PARAMS, &CartPole::DEFAULTS, &help), vec![0.0; 4], 30, 0.1))
     }
 }
 
@@ -138,13 +126,7 @@ impl Environment for ArmEnv {
             .collect();
         let mut x0 = vec![0.0; 2 * k];
         x0[0] = -FRAC_PI_2;
-        Ok(BuiltEnv {
-            model: Arc::new(arm),
-            params,
-            x0,
-            horizon: 35,
-            dt: 0.1,
-        })
+        Ok(BuiltEnv::new(Arc::new(arm), params, x0, 35, 0.1))
     }
 }
 
@@ -176,13 +158,7 @@ impl Environment for QuadrotorEnv {
         let mut x0 = vec![0.0; 13];
         x0[..3].copy_from_slice(&[-8.0, -6.0, 9.0]);
         x0[6] = 1.0;
-        Ok(BuiltEnv {
-            model: Arc::new(Quadrotor::new()),
-            params: specs(&Quadrotor::PARAMS, &Quadrotor::DEFAULTS, &help),
-            x0,
-            horizon: 35,
-            dt: 0.1,
-        })
+        Ok(BuiltEnv::new(Arc::new(Quadrotor::new()), specs(&Quadrotor::PARAMS, &Quadrotor::DEFAULTS, &help), x0, 35, 0.1))
     }
 }
 
@@ -214,12 +190,6 @@ impl Environment for RocketEnv {
         let mut x0 = vec![0.0; 13];
         x0[..6].copy_from_slice(&[10.0, -8.0, 5.0, -0.5, 0.0, 0.0]);
         x0[6..10].copy_from_slice(&quaternion_from_axis_angle(1.0, [0.0, 1.0, -1.0]));
-        Ok(BuiltEnv {
-            model: Arc::new(Rocket::new()),
-            params: specs(&Rocket::PARAMS, &Rocket::DEFAULTS, &help),
-            x0,
-            horizon: 40,
-            dt: 0.1,
-        })
+        Ok(BuiltEnv::new(Arc::new(Rocket::new()), specs(&Rocket::PARAMS, &Rocket::DEFAULTS, &help), x0, 40, 0.1))
     }
 }

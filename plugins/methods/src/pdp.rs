@@ -214,7 +214,7 @@ impl Method for PdpSysId {
                 forward_ms += ms;
                 let (traj, sens) =
                     out.map_err(|e| MethodError::at(k, format!("rollout of trajectory {i}: {e}")))?;
-                let no_u = vec![DVector::zeros(0); 0];
+                let no_u: Vec<DVector<f64>> = Vec::new();
                 let (l, gx, _) = tracking(&traj.x, &demo.traj.x, &no_u, &no_u);
                 let (g, ms) = timed(|| sens.chain(&gx, &[]));
                 backward_ms += ms;

@@ -1,0 +1,1620 @@
+//! The platform core end to end: manifest errors (located, all at once), the CLI's exit codes
+//! on bad input (and that it leaves foreign files alone), the runner (resume, force, failure
+//! isolation, Ctrl-C) and what a run killed with SIGKILL leaves behind.
+//!
+//! Test-only method plugins (`test.panic`, `test.fail_at`, `test.slow`) are registered next to
+//! the real ones; runs of them go through `run_manifest` exactly as `oclab run` does.
+
+use nalgebra::DVector;
+use oclab_core::manifest::{self, Manifest, ManifestError};
+use oclab_core::runner::{open_results, run_id, run_manifest, RunOptions, CODE_VERSION};
+use oclab_core::store::{sha256_file, ParamKind, RunFilter, RunStatus, Store, StoreError};
+use oclab_core::trajlog::{read_trajectories, Channel};
+use oclab_core::Task;
+use oclab_core::{Method, MethodError, Registry, RunContext, SettingSpec, SettingValue, Settings};
+use oclab_oc::Trajectory;
+use std::collections::BTreeSet;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+// ---------------------------------------------------------------------------------------------
+// Test plugins and helpers.
+
+/// One iteration of a test method: an iterate in the MCAP log, then metric `loss` at `step`.
+fn iterate(task: &Task, ctx: &mut RunContext, step: usize) -> Result<(), MethodError> {
+    let info = task.model().info();
+    let (n, m) = (info.n(), info.m());
+    let traj = Trajectory {
+        x: vec![DVector::from_element(n, step as f64); task.horizon + 1],
+        u: vec![DVector::zeros(m); task.horizon],
+    };
+    let loss = 1.0 / (step as f64 + 1.0);
+    ctx.trajectory(Channel::Iterate, step as u64, &traj, None, None, Some(loss))?;
+    ctx.metric("loss", step as u64, loss)
+}
+
+/// `test.panic`: three iterations, then a panic.
+struct Panics;
+
+impl Method for Panics {
+    fn name(&self) -> &'static str {
+        "test.panic"
+    }
+    fn summary(&self) -> &'static str {
+        "test: logs three iterations, then panics"
+    }
+    fn settings(&self) -> Vec<SettingSpec> {
+        Vec::new()
+    }
+    fn run(&self, task: &Task, _: &Settings, ctx: &mut RunContext) -> Result<(), MethodError> {
+        for step in 0..3 {
+            iterate(task, ctx, step)?;
+        }
+        panic!("deliberate test panic after 3 iterations");
+    }
+}
+
+/// `test.fail_at`: iterates until iteration `fail_at`, where it fails.
+struct FailsAt;
+
+impl Method for FailsAt {
+    fn name(&self) -> &'static str {
+        "test.fail_at"
+    }
+    fn summary(&self) -> &'static str {
+        "test: fails at iteration `fail_at`"
+    }
+    fn settings(&self) -> Vec<SettingSpec> {
+        vec![SettingSpec::int("fail_at", 3, "iteration that fails")]
+    }
+    fn run(&self, task: &Task, s: &Settings, ctx: &mut RunContext) -> Result<(), MethodError> {
+        let fail_at = s.count("fail_at");
+        for step in 0.. {
+            if step == fail_at {
+                return Err(MethodError::at(step, "the test method gave up"));
+            }
+            iterate(task, ctx, step)?;
+        }
+        unreachable!()
+    }
+}
+
+/// `test.slow`: iterates with a sleep until cancelled (or `max_iterations`), flushing metrics
+/// every `flush_every` iterations (0: only when the context decides to).
+struct Slow;
+
+impl Method for Slow {
+    fn name(&self) -> &'static str {
+        "test.slow"
+    }
+    fn summary(&self) -> &'static str {
+        "test: sleeps and logs every iteration until cancelled"
+    }
+    fn settings(&self) -> Vec<SettingSpec> {
+        vec![
+            SettingSpec::int("sleep_ms", 10, "sleep per iteration"),
+            SettingSpec::int("max_iterations", 1000, "iteration cap"),
+            SettingSpec::int("flush_every", 1, "flush metrics every k iterations"),
+        ]
+    }
+    fn run(&self, task: &Task, s: &Settings, ctx: &mut RunContext) -> Result<(), MethodError> {
+        let sleep = Duration::from_millis(s.count("sleep_ms") as u64);
+        let flush_every = s.count("flush_every");
+        for step in 0..s.count("max_iterations") {
+            ctx.check_cancel()?;
+            iterate(task, ctx, step)?;
+            if flush_every > 0 && (step + 1) % flush_every == 0 {
+                ctx.flush()?;
+            }
+            std::thread::sleep(sleep);
+        }
+        Ok(())
+    }
+}
+
+/// The real environments and methods, plus the test methods.
+fn registry() -> Registry {
+    let mut registry = Registry::new();
+    oclab_envs::register(&mut registry);
+    oclab_methods::register(&mut registry);
+    registry.add_method(Panics);
+    registry.add_method(FailsAt);
+    registry.add_method(Slow);
+    registry
+}
+
+/// Where parsed manifests pretend to come from.
+const FILE: &str = "/virtual/experiment.toml";
+
+fn parse(text: &str) -> Result<Manifest, Vec<ManifestError>> {
+    manifest::parse(Path::new(FILE), text, &registry()).map_err(|e| e.0)
+}
+
+fn parse_ok(text: &str) -> Manifest {
+    match parse(text) {
+        Ok(m) => m,
+        Err(e) => panic!("manifest should be valid, got {e:#?}"),
+    }
+}
+
+fn errors(text: &str) -> Vec<ManifestError> {
+    match parse(text) {
+        Ok(m) => panic!(
+            "manifest should be refused, but it gave {} runs",
+            m.runs.len()
+        ),
+        Err(e) => e,
+    }
+}
+
+fn only_error(text: &str) -> ManifestError {
+    let mut e = errors(text);
+    assert_eq!(e.len(), 1, "expected exactly one error, got {e:#?}");
+    e.remove(0)
+}
+
+/// 1-based line of the only line of `text` containing `needle`.
+fn line_of(text: &str, needle: &str) -> usize {
+    let lines: Vec<usize> = text
+        .lines()
+        .enumerate()
+        .filter(|(_, l)| l.contains(needle))
+        .map(|(i, _)| i + 1)
+        .collect();
+    assert_eq!(lines.len(), 1, "`{needle}` should be on exactly one line");
+    lines[0]
+}
+
+/// Asserts that `e` is located at the line of `needle`, names `field`, and says all of `says`.
+#[track_caller]
+fn assert_error(e: &ManifestError, text: &str, needle: &str, field: &str, says: &[&str]) {
+    assert_eq!(e.file, Path::new(FILE), "{e:?}");
+    assert_eq!(e.line, line_of(text, needle), "line of {e:?}");
+    assert!(e.column >= 1, "{e:?}");
+    assert_eq!(e.field, field, "field of {e:?}");
+    for s in says {
+        assert!(e.reason.contains(s), "reason of {e:?} should contain {s:?}");
+    }
+    let shown = e.to_string();
+    assert!(
+        shown.starts_with(&format!("{FILE}:{}:{}: ", e.line, e.column)),
+        "{shown}"
+    );
+}
+
+fn find<'a>(errors: &'a [ManifestError], field: &str) -> &'a ManifestError {
+    errors
+        .iter()
+        .find(|e| e.field == field)
+        .unwrap_or_else(|| panic!("no error on `{field}` in {errors:#?}"))
+}
+
+fn opts(results: &Path) -> RunOptions {
+    RunOptions {
+        results: results.to_path_buf(),
+        jobs: 2,
+        force: false,
+        progress: false,
+    }
+}
+
+/// `oclab ARGS...` through the CLI library; returns the exit code.
+fn cli(args: &[&str]) -> u8 {
+    oclab_cli::run(std::iter::once("oclab").chain(args.iter().copied()))
+}
+
+fn s(p: &Path) -> &str {
+    p.to_str().expect("temporary paths are UTF-8")
+}
+
+fn key_of(m: &Manifest, method: &str) -> String {
+    m.runs
+        .iter()
+        .find(|r| r.method.label == method)
+        .unwrap_or_else(|| panic!("no run of `{method}`"))
+        .key(CODE_VERSION)
+}
+
+fn mcap_path(results: &Path, key: &str) -> PathBuf {
+    results
+        .join("runs")
+        .join(run_id(key))
+        .join("trajectories.mcap")
+}
+
+/// Writes a manifest file `name` into `dir`.
+fn write_manifest(dir: &Path, name: &str, text: &str) -> PathBuf {
+    let path = dir.join(name);
+    std::fs::write(&path, text).unwrap();
+    path
+}
+
+fn quickstart_path() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../experiments/quickstart.toml")
+}
+
+/// All files (names) in `dir`, sorted.
+fn listing(dir: &Path) -> Vec<String> {
+    let mut names: Vec<String> = std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    names.sort();
+    names
+}
+
+// ---------------------------------------------------------------------------------------------
+// 1. Manifest errors.
+
+#[test]
+fn manifest_malformed_toml_is_located() {
+    let text = "name = \"broken\"\nseeds = [0]\n\n[[env]]\nname = \"pendulum\"\nhorizon = = 20\n";
+    let e = only_error(text);
+    assert_error(&e, text, "horizon = = 20", "", &["not valid TOML"]);
+}
+
+#[test]
+fn manifest_unknown_keys_suggest_the_right_one() {
+    let text = r#"name = "typos"
+seed = [0]
+
+[[env]]
+name = "pendulum"
+horizn = 20
+
+[[method]]
+name = "oc.ddp"
+settings = { tolerence = 1e-8 }
+"#;
+    let e = errors(text);
+    assert_eq!(e.len(), 3, "{e:#?}");
+    assert_error(
+        &e[0],
+        text,
+        "seed = [0]",
+        "",
+        &["unknown field `seed`", "did you mean `seeds`?", "allowed:"],
+    );
+    assert_error(
+        &e[1],
+        text,
+        "horizn",
+        "env[0]",
+        &["unknown field `horizn`", "did you mean `horizon`?", "x0"],
+    );
+    assert_error(
+        &e[2],
+        text,
+        "tolerence",
+        "method[0].settings.tolerence",
+        &[
+            "`oc.ddp` has no setting `tolerence`",
+            "did you mean `tolerance`?",
+            "allowed: max_iterations, tolerance",
+        ],
+    );
+}
+
+#[test]
+fn manifest_wrong_types_are_reported_with_what_was_given() {
+    let text = r#"name = "types"
+
+[[env]]
+name = "pendulum"
+horizon = "twenty"
+dt = "fast"
+params = { wq = "ten" }
+
+[[method]]
+name = "oc.ddp"
+settings = { max_iterations = 2.5 }
+"#;
+    let e = errors(text);
+    assert_eq!(e.len(), 4, "{e:#?}");
+    assert_error(
+        find(&e, "env[0].horizon"),
+        text,
+        "twenty",
+        "env[0].horizon",
+        &["positive whole number", "the string \"twenty\""],
+    );
+    assert_error(
+        find(&e, "env[0].dt"),
+        text,
+        "fast",
+        "env[0].dt",
+        &["positive number of seconds", "the string \"fast\""],
+    );
+    assert_error(
+        find(&e, "env[0].params.wq"),
+        text,
+        "ten",
+        "env[0].params.wq",
+        &["expected a number", "the string \"ten\""],
+    );
+    assert_error(
+        find(&e, "method[0].settings.max_iterations"),
+        text,
+        "2.5",
+        "method[0].settings.max_iterations",
+        &["expected integer", "the float 2.5"],
+    );
+
+    // A header field of the wrong type.
+    let text = "name = \"types\"\nseeds = \"0\"\n\n[[env]]\nname = \"pendulum\"\n\n[[method]]\nname = \"oc.ddp\"\n";
+    let e = only_error(text);
+    assert_eq!(e.line, line_of(text, "seeds"), "{e:?}");
+    assert!(
+        e.reason.contains("invalid type") && e.reason.contains("\"0\""),
+        "{e:?}"
+    );
+}
+
+#[test]
+fn manifest_unknown_plugins_list_the_known_ones() {
+    let env =
+        "name = \"plugins\"\n\n[[env]]\nname = \"pendulm\"\n\n[[method]]\nname = \"oc.ddp\"\n";
+    let e = only_error(env);
+    assert_error(
+        &e,
+        env,
+        "pendulm",
+        "env[0].name",
+        &[
+            "unknown environment `pendulm`",
+            "did you mean `pendulum`?",
+            "known: ",
+            "cartpole",
+            "oclab plugins",
+        ],
+    );
+    let method =
+        "name = \"plugins\"\n\n[[env]]\nname = \"pendulum\"\n\n[[method]]\nname = \"oc.dd\"\n";
+    let e = only_error(method);
+    assert_error(
+        &e,
+        method,
+        "oc.dd",
+        "method[0].name",
+        &[
+            "unknown method `oc.dd`",
+            "did you mean `oc.ddp`?",
+            "known: ",
+            "oc.ilqr",
+        ],
+    );
+
+    // Nothing close: no made-up suggestion, but the list.
+    let text = "name = \"p\"\n[[env]]\nname = \"submarine\"\n[[method]]\nname = \"oc.ddp\"\n";
+    let e = only_error(text);
+    assert!(!e.reason.contains("did you mean"), "{e:?}");
+    assert!(e.reason.contains("known: ") && e.reason.contains("pendulum"));
+}
+
+/// Every error at once: a misspelt environment must not hide the errors of the methods.
+#[test]
+fn manifest_an_unknown_env_does_not_hide_method_errors() {
+    let text = r#"name = "plugins"
+
+[[env]]
+name = "pendulm"
+
+[[method]]
+name = "oc.dd"
+
+[[method]]
+name = "oc.ilqr"
+settings = { max_iterations = "many" }
+"#;
+    let e = errors(text);
+    let fields: Vec<&str> = e.iter().map(|e| e.field.as_str()).collect();
+    assert_eq!(
+        fields,
+        vec![
+            "env[0].name",
+            "method[0].name",
+            "method[1].settings.max_iterations"
+        ],
+        "{e:#?}"
+    );
+    assert_error(
+        &e[1],
+        text,
+        "oc.dd\"",
+        "method[0].name",
+        &["did you mean `oc.ddp`?"],
+    );
+}
+
+#[test]
+fn manifest_parameters_the_environment_does_not_have() {
+    let text = r#"name = "params"
+
+[[env]]
+name = "pendulum"
+params = { wqq = 3.0 }
+learn = ["gravity"]
+
+[[method]]
+name = "oc.ddp"
+"#;
+    let e = errors(text);
+    assert_eq!(e.len(), 2, "{e:#?}");
+    assert_error(
+        find(&e, "env[0].params.wqq"),
+        text,
+        "wqq",
+        "env[0].params.wqq",
+        &[
+            "`pendulum` has no parameter `wqq`",
+            "did you mean `wq`?",
+            "parameters: l, m, damping, wq, wdq, wu, g",
+        ],
+    );
+    assert_error(
+        find(&e, "env[0].learn"),
+        text,
+        "gravity",
+        "env[0].learn",
+        &["`pendulum` has no parameter `gravity`", "parameters: "],
+    );
+}
+
+#[test]
+fn manifest_vectors_of_the_wrong_dimension() {
+    let text = r#"name = "dims"
+
+[[env]]
+name = "pendulum"
+x0 = [[0.0, 0.0], [1.0, 0.0, 0.0]]
+bounds = { lower = [-1.0, -1.0], upper = [1.0] }
+
+[[method]]
+name = "oc.ddp"
+"#;
+    let e = errors(text);
+    assert_eq!(e.len(), 2, "{e:#?}");
+    assert_error(
+        find(&e, "env[0].x0"),
+        text,
+        "x0 =",
+        "env[0].x0",
+        &["state 1 has 3 entries", "the state [q, dq] has 2"],
+    );
+    assert_error(
+        find(&e, "env[0].bounds"),
+        text,
+        "bounds",
+        "env[0].bounds",
+        &["need 1 entries each", "controls: u", "got 2 and 1"],
+    );
+}
+
+#[test]
+fn manifest_negative_horizon_and_empty_seeds() {
+    let text = "name = \"h\"\n\n[[env]]\nname = \"pendulum\"\nhorizon = -5\n\n[[method]]\nname = \"oc.ddp\"\n";
+    let e = only_error(text);
+    assert_error(
+        &e,
+        text,
+        "horizon",
+        "env[0].horizon",
+        &["positive whole number of steps", "the integer -5"],
+    );
+
+    let text = "name = \"s\"\nseeds = []\n\n[[env]]\nname = \"pendulum\"\n\n[[method]]\nname = \"oc.ddp\"\n";
+    let e = only_error(text);
+    assert_error(&e, text, "seeds", "seeds", &["at least one seed"]);
+}
+
+#[test]
+fn manifest_reports_every_error_sorted_by_line() {
+    // Discovery order is not file order: unknown keys come first, a method after its env.
+    let text = r#"name = "multi"
+seeds = []
+iterate_every = 0
+
+[[method]]
+name = "oc.dd"
+
+[[env]]
+name = "pendulum"
+horizon = -1
+x0 = [1.0]
+params = { wqq = 1.0 }
+dt = 0.0
+bogus = 1
+"#;
+    let e = errors(text);
+    let got: Vec<(usize, &str)> = e.iter().map(|e| (e.line, e.field.as_str())).collect();
+    assert_eq!(
+        got,
+        vec![
+            (2, "seeds"),
+            (3, "iterate_every"),
+            (6, "method[0].name"),
+            (10, "env[0].horizon"),
+            (11, "env[0].x0"),
+            (12, "env[0].params.wqq"),
+            (13, "env[0].dt"),
+            (14, "env[0]"),
+        ],
+        "{e:#?}"
+    );
+    assert!(e
+        .windows(2)
+        .all(|w| (w[0].line, w[0].column) <= (w[1].line, w[1].column)));
+    let all = manifest::parse(Path::new(FILE), text, &registry())
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(all.ends_with("8 errors in the manifest"), "{all}");
+    assert_eq!(all.matches("error: ").count(), 8, "{all}");
+}
+
+const EXPANSION: &str = r#"name = "grid"
+seeds = [0, 1]
+
+[[env]]
+name = "pendulum"
+x0 = [1.0, 0.0]
+
+[[method]]
+name = "oc.ddp"
+
+[[method]]
+name = "oc.ilqr"
+
+[[sweep]]
+target = "pendulum"
+setting = "params.wq"
+values = [5.0, 20.0]
+"#;
+
+#[test]
+fn manifest_expands_env_method_seed_sweep_in_a_fixed_order() {
+    let m = parse_ok(EXPANSION);
+    let got: Vec<(String, u64, f64, Vec<String>)> = m
+        .runs
+        .iter()
+        .map(|r| {
+            (
+                r.method.label.clone(),
+                r.seed,
+                r.env.params["wq"],
+                r.sweep.clone(),
+            )
+        })
+        .collect();
+    let mut want = Vec::new();
+    // Order: env, method, sweep point, seed.
+    for method in ["oc.ddp", "oc.ilqr"] {
+        for wq in [5.0, 20.0] {
+            for seed in [0, 1] {
+                want.push((
+                    method.to_string(),
+                    seed,
+                    wq,
+                    vec![format!("pendulum.params.wq = {wq:?}")],
+                ));
+            }
+        }
+    }
+    assert_eq!(got, want);
+    // Everything else keeps its resolved default.
+    for r in &m.runs {
+        assert_eq!(r.env.params["g"], 10.0);
+        assert_eq!(r.env.x0, vec![vec![1.0, 0.0]]);
+        assert_eq!(r.env.horizon, 20);
+        assert_eq!(r.experiment, "grid");
+    }
+    let keys: Vec<String> = m.runs.iter().map(|r| r.key(CODE_VERSION)).collect();
+    let distinct: BTreeSet<&String> = keys.iter().collect();
+    assert_eq!(distinct.len(), keys.len(), "run keys must be distinct");
+    // Same text, same runs in the same order.
+    let again: Vec<String> = parse_ok(EXPANSION)
+        .runs
+        .iter()
+        .map(|r| r.key(CODE_VERSION))
+        .collect();
+    assert_eq!(keys, again);
+}
+
+#[test]
+fn manifest_sweeps_a_method_setting_and_a_parameter() {
+    let text = r#"name = "sweeps"
+
+[[env]]
+name = "pendulum"
+
+[[method]]
+name = "oc.ddp"
+settings = { tolerance = 1e-8 }
+
+[[sweep]]
+target = "oc.ddp"
+setting = "max_iterations"
+values = [50, 100, 200]
+
+[[sweep]]
+target = "pendulum"
+setting = "params.g"
+values = [9.81, 10.0]
+"#;
+    let m = parse_ok(text);
+    let got: Vec<(SettingValue, f64)> = m
+        .runs
+        .iter()
+        .map(|r| {
+            assert_eq!(
+                r.method.settings.0["tolerance"],
+                SettingValue::Float(1e-8),
+                "a swept run keeps its other settings"
+            );
+            (
+                r.method.settings.0["max_iterations"].clone(),
+                r.env.params["g"],
+            )
+        })
+        .collect();
+    let want: Vec<(SettingValue, f64)> = [50, 100, 200]
+        .into_iter()
+        .flat_map(|it| [9.81, 10.0].map(|g| (SettingValue::Int(it), g)))
+        .collect();
+    assert_eq!(got, want);
+    assert_eq!(
+        m.runs[0].sweep,
+        vec![
+            "oc.ddp.max_iterations = 50".to_string(),
+            "pendulum.params.g = 9.81".to_string()
+        ]
+    );
+
+    // A swept value of the wrong type is reported at the sweep, under the setting's name.
+    let bad = text.replace("[50, 100, 200]", "[50, \"many\"]");
+    let e = only_error(&bad);
+    assert_error(
+        &e,
+        &bad,
+        "\"many\"",
+        "method[0].settings.max_iterations",
+        &["expected integer", "the string \"many\""],
+    );
+    // A sweep of a parameter the environment lacks.
+    let bad = text.replace("params.g", "params.gee");
+    let e = only_error(&bad);
+    assert_eq!(e.field, "env[0].params.gee", "{e:?}");
+    assert!(e.reason.contains("did you mean `g`?"), "{e:?}");
+}
+
+/// A sweep over one method's setting must not run the other methods once per sweep value:
+/// those runs have identical resolved settings (only their `sweep` label, naming a setting
+/// they do not have, differs), so they would be computed twice under two keys.
+#[test]
+fn manifest_sweep_of_one_method_does_not_duplicate_the_others() {
+    let text = r#"name = "dup"
+
+[[env]]
+name = "pendulum"
+
+[[method]]
+name = "oc.ddp"
+
+[[method]]
+name = "oc.ilqr"
+
+[[sweep]]
+target = "oc.ddp"
+setting = "max_iterations"
+values = [50, 100]
+"#;
+    let m = parse_ok(text);
+    let keys: Vec<String> = m.runs.iter().map(|r| r.key(CODE_VERSION)).collect();
+    let distinct: BTreeSet<&String> = keys.iter().collect();
+    let labels: Vec<(&str, &[String])> = m
+        .runs
+        .iter()
+        .map(|r| (r.method.label.as_str(), r.sweep.as_slice()))
+        .collect();
+    assert_eq!(
+        distinct.len(),
+        keys.len(),
+        "duplicate run keys in {labels:?}"
+    );
+    let ddp = m.runs.iter().filter(|r| r.method.label == "oc.ddp").count();
+    let ilqr = m
+        .runs
+        .iter()
+        .filter(|r| r.method.label == "oc.ilqr")
+        .count();
+    assert_eq!((ddp, ilqr), (2, 1), "{labels:?}");
+}
+
+const KEYED: &str = r#"name = "keys"
+description = "run keys"
+seeds = [0]
+iterate_every = 10
+
+[[env]]
+name = "pendulum"
+x0 = [1.0, 0.0]
+horizon = 20
+dt = 0.1
+integrator = "euler"
+params = { wq = 10.0 }
+learn = []
+
+[[method]]
+name = "oc.ddp"
+settings = { tolerance = 1e-9 }
+"#;
+
+fn single_key(text: &str) -> String {
+    let m = parse_ok(text);
+    assert_eq!(m.runs.len(), 1);
+    m.runs[0].key(CODE_VERSION)
+}
+
+#[test]
+fn manifest_run_keys_are_stable_and_change_with_every_setting() {
+    let base = single_key(KEYED);
+    assert_eq!(base.len(), 64);
+    assert!(base.chars().all(|c| c.is_ascii_hexdigit()));
+    assert_eq!(single_key(KEYED), base, "two parses, one key");
+
+    // The same resolved run: comments, layout, description, explicit defaults.
+    let same = [
+        KEYED.replace("seeds = [0]", "# a comment\nseeds   =   [ 0 ]"),
+        KEYED.replace("run keys", "another description"),
+        KEYED.replace("params = { wq = 10.0 }\n", ""),
+        KEYED.replace("tolerance = 1e-9", "tolerance = 1e-9, max_iterations = 500"),
+        KEYED.replace("integrator = \"euler\"\n", ""),
+    ];
+    for text in &same {
+        assert_eq!(
+            single_key(text),
+            base,
+            "same resolved run, same key:\n{text}"
+        );
+    }
+
+    let changes = [
+        ("horizon = 20", "horizon = 21"),
+        ("dt = 0.1", "dt = 0.05"),
+        ("x0 = [1.0, 0.0]", "x0 = [1.0, 0.5]"),
+        ("wq = 10.0", "wq = 10.5"),
+        ("seeds = [0]", "seeds = [1]"),
+        ("tolerance = 1e-9", "tolerance = 1e-8"),
+        ("tolerance = 1e-9", "tolerance = 1e-9, max_iterations = 499"),
+        ("integrator = \"euler\"", "integrator = \"rk4\""),
+        ("name = \"keys\"", "name = \"keys2\""),
+        ("iterate_every = 10", "iterate_every = 5"),
+        ("name = \"oc.ddp\"", "name = \"oc.ilqr\""),
+        ("learn = []", "learn = [\"wq\"]"),
+        (
+            "learn = []",
+            "learn = []\nbounds = { lower = [-5.0], upper = [5.0] }",
+        ),
+        (
+            "name = \"pendulum\"",
+            "name = \"pendulum\"\nlabel = \"pend\"",
+        ),
+    ];
+    let mut seen = BTreeSet::from([base.clone()]);
+    for (from, to) in changes {
+        let text = KEYED.replacen(from, to, 1);
+        assert_ne!(text, KEYED, "`{from}` not in the manifest");
+        let key = single_key(&text);
+        assert!(seen.insert(key), "changing `{from}` to `{to}` kept a key");
+    }
+}
+
+#[test]
+fn manifest_quickstart_example_is_valid() {
+    let m = manifest::load(&quickstart_path(), &registry()).unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!(m.name, "quickstart");
+    let got: Vec<(&str, &str, u64)> = m
+        .runs
+        .iter()
+        .map(|r| (r.env.label.as_str(), r.method.label.as_str(), r.seed))
+        .collect();
+    assert_eq!(
+        got,
+        vec![("pendulum", "oc.ddp", 0), ("pendulum", "oc.ilqr", 0)]
+    );
+    assert_eq!(m.runs[0].env.x0, vec![vec![0.0, 0.0], vec![1.0, 0.0]]);
+    assert_eq!(m.leaderboard.metric, "cost");
+}
+
+// ---------------------------------------------------------------------------------------------
+// 2. CLI exit codes on bad input.
+
+const BAD: &str =
+    "name = \"bad\"\n\n[[env]]\nname = \"pendulm\"\n\n[[method]]\nname = \"oc.ddp\"\n";
+
+/// One pendulum swing-up, DDP and iLQR.
+const SMALL: &str = r#"name = "small"
+seeds = [0]
+
+[leaderboard]
+metric = "cost"
+
+[[env]]
+name = "pendulum"
+x0 = [1.0, 0.0]
+horizon = 20
+
+[[method]]
+name = "oc.ddp"
+
+[[method]]
+name = "oc.ilqr"
+"#;
+
+#[test]
+fn cli_validate_exit_codes() {
+    let dir = tempfile::tempdir().unwrap();
+    let bad = write_manifest(dir.path(), "bad.toml", BAD);
+    let good = quickstart_path();
+    assert_eq!(cli(&["validate", s(&good)]), 0);
+    assert_eq!(cli(&["validate", s(&bad)]), 2);
+    assert_eq!(cli(&["validate", s(&good), s(&bad)]), 2);
+    assert_eq!(cli(&["validate", s(&dir.path().join("missing.toml"))]), 2);
+    assert_eq!(cli(&["validate"]), 2, "no file given");
+
+    let e = manifest::load(&dir.path().join("missing.toml"), &registry()).err();
+    let e = e.expect("a missing file is an error").0;
+    assert_eq!(e.len(), 1);
+    assert!(e[0].reason.contains("cannot read the manifest"), "{e:?}");
+    assert!(e[0].to_string().contains("missing.toml"), "{e:?}");
+}
+
+#[test]
+fn cli_run_of_a_bad_manifest_creates_no_store() {
+    let dir = tempfile::tempdir().unwrap();
+    let bad = write_manifest(dir.path(), "bad.toml", BAD);
+    let results = dir.path().join("results");
+    std::fs::create_dir(&results).unwrap();
+    assert_eq!(
+        cli(&["run", s(&bad), "--results", s(&results), "--quiet"]),
+        2
+    );
+    assert_eq!(listing(&results), Vec::<String>::new(), "nothing written");
+    let absent = dir.path().join("absent");
+    assert_eq!(
+        cli(&["run", s(&bad), "--results", s(&absent), "--quiet"]),
+        2
+    );
+    assert!(!absent.exists(), "the results folder was not created");
+    assert_eq!(
+        cli(&[
+            "run",
+            s(&dir.path().join("missing.toml")),
+            "--results",
+            s(&results)
+        ]),
+        2
+    );
+    assert_eq!(listing(&results), Vec::<String>::new());
+}
+
+#[test]
+fn cli_run_with_an_impossible_results_path() {
+    let dir = tempfile::tempdir().unwrap();
+    let good = write_manifest(dir.path(), "small.toml", SMALL);
+    let blocker = dir.path().join("blocker");
+    std::fs::write(&blocker, b"a regular file").unwrap();
+    let results = blocker.join("results");
+    assert_eq!(
+        cli(&["run", s(&good), "--results", s(&results), "--quiet"]),
+        2
+    );
+    assert_eq!(std::fs::read(&blocker).unwrap(), b"a regular file");
+
+    let e = open_results(&results).unwrap_err().to_string();
+    assert!(e.contains(s(&results)), "{e}");
+    assert!(e.contains("cannot create it"), "{e}");
+    assert!(e.contains("--results"), "{e}");
+}
+
+#[test]
+fn cli_run_refuses_a_store_that_is_not_sqlite_and_leaves_it_alone() {
+    let dir = tempfile::tempdir().unwrap();
+    let good = write_manifest(dir.path(), "small.toml", SMALL);
+    let results = dir.path().join("results");
+    std::fs::create_dir(&results).unwrap();
+    let db = results.join("oclab.db");
+    let text: Vec<u8> = "these are my notes, not a database\n"
+        .repeat(200)
+        .into_bytes();
+    std::fs::write(&db, &text).unwrap();
+
+    assert_eq!(
+        cli(&["run", s(&good), "--results", s(&results), "--quiet"]),
+        2
+    );
+    assert_eq!(cli(&["runs", "--results", s(&results)]), 2);
+    assert_eq!(std::fs::read(&db).unwrap(), text, "the file is untouched");
+    assert_eq!(listing(&results), vec!["oclab.db".to_string()]);
+
+    let e = Store::open(&db).unwrap_err();
+    assert!(matches!(e, StoreError::NotADatabase { .. }), "{e:?}");
+    let e = e.to_string();
+    assert!(
+        e.contains(s(&db)) && e.contains("not an oclab store"),
+        "{e}"
+    );
+    assert!(e.contains("left untouched"), "{e}");
+    assert_eq!(std::fs::read(&db).unwrap(), text);
+}
+
+#[test]
+fn cli_run_refuses_a_store_with_a_newer_schema_and_leaves_it_alone() {
+    let dir = tempfile::tempdir().unwrap();
+    let good = write_manifest(dir.path(), "small.toml", SMALL);
+    let results = dir.path().join("results");
+    std::fs::create_dir(&results).unwrap();
+    let db = results.join("oclab.db");
+    drop(Store::open(&db).unwrap());
+    {
+        let conn = rusqlite::Connection::open(&db).unwrap();
+        conn.pragma_update(None, "user_version", 99).unwrap();
+    }
+    let before = std::fs::read(&db).unwrap();
+
+    assert_eq!(
+        cli(&["run", s(&good), "--results", s(&results), "--quiet"]),
+        2
+    );
+    assert_eq!(cli(&["runs", "--results", s(&results)]), 2);
+    assert_eq!(std::fs::read(&db).unwrap(), before, "the file is untouched");
+
+    match Store::open(&db) {
+        Err(e @ StoreError::NewerSchema { found: 99, .. }) => {
+            let e = e.to_string();
+            assert!(e.contains(s(&db)) && e.contains("schema v99"), "{e}");
+            assert!(e.contains("newer oclab"), "{e}");
+        }
+        other => panic!("expected NewerSchema, got {other:?}"),
+    }
+    let version: i64 = rusqlite::Connection::open(&db)
+        .unwrap()
+        .pragma_query_value(None, "user_version", |r| r.get(0))
+        .unwrap();
+    assert_eq!(version, 99);
+}
+
+#[test]
+fn cli_plugins_exit_codes() {
+    assert_eq!(cli(&["plugins"]), 0);
+    assert_eq!(cli(&["plugins", "pendulum"]), 0);
+    assert_eq!(cli(&["plugins", "oc.ddp"]), 0);
+    assert_eq!(cli(&["plugins", "nope"]), 2);
+    assert_eq!(cli(&["no-such-command"]), 2);
+    assert_eq!(cli(&["--help"]), 0);
+}
+
+#[test]
+fn cli_solve_exit_codes() {
+    assert_eq!(cli(&["solve", "pendulum", "--json"]), 0);
+    assert_eq!(
+        cli(&["solve", "pendulum", "--param", "wq=5", "--x0", "1,0"]),
+        0
+    );
+    assert_eq!(cli(&["solve", "pendulum", "--x0", "1,2,3"]), 2);
+    assert_eq!(cli(&["solve", "pendulum", "--horizon", "0"]), 2);
+    assert_eq!(cli(&["solve", "pendulum", "--horizon", "-3"]), 2);
+    assert_eq!(cli(&["solve", "pendulum", "--param", "nope=1"]), 2);
+    assert_eq!(cli(&["solve", "pendulum", "--param", "wq"]), 2);
+    assert_eq!(cli(&["solve", "pendulum", "--integrator", "rk5"]), 2);
+    assert_eq!(cli(&["solve", "nope"]), 2);
+}
+
+#[test]
+fn cli_inspecting_a_missing_store_is_bad_input() {
+    let dir = tempfile::tempdir().unwrap();
+    let none = dir.path().join("none");
+    let none = s(&none);
+    assert_eq!(cli(&["runs", "--results", none]), 2);
+    assert_eq!(cli(&["show", "abcdef", "--results", none]), 2);
+    assert_eq!(cli(&["export", "quickstart", "--results", none]), 2);
+    assert!(!Path::new(none).exists(), "inspecting creates nothing");
+}
+
+#[test]
+fn cli_run_with_a_failing_run_exits_1() {
+    let dir = tempfile::tempdir().unwrap();
+    let text = SMALL.replace(
+        "name = \"oc.ilqr\"",
+        "name = \"oc.ilqr\"\nsettings = { max_iterations = 1 }",
+    );
+    let manifest = write_manifest(dir.path(), "failing.toml", &text);
+    let results = dir.path().join("results");
+    assert_eq!(
+        cli(&["run", s(&manifest), "--results", s(&results), "--quiet"]),
+        1
+    );
+    let store = Store::open(&results.join("oclab.db")).unwrap();
+    let runs = store.list_runs(&RunFilter::default()).unwrap();
+    let status: Vec<(&str, RunStatus)> =
+        runs.iter().map(|r| (r.method.as_str(), r.status)).collect();
+    assert_eq!(
+        status,
+        vec![
+            ("oc.ddp", RunStatus::Finished),
+            ("oc.ilqr", RunStatus::Failed)
+        ]
+    );
+    let error = runs[1].error.as_deref().unwrap();
+    assert!(
+        error.contains("not converged after 1 iterations"),
+        "{error}"
+    );
+    // Rerunning skips the finished run and retries the failed one: still 1.
+    assert_eq!(
+        cli(&["run", s(&manifest), "--results", s(&results), "--quiet"]),
+        1
+    );
+}
+
+// ---------------------------------------------------------------------------------------------
+// 3. The runner: runs, resume, force, and what each run leaves.
+
+#[test]
+fn runner_quickstart_runs_resumes_and_forces() {
+    let dir = tempfile::tempdir().unwrap();
+    let results = dir.path().join("results");
+    let registry = registry();
+    let m = manifest::load(&quickstart_path(), &registry).unwrap();
+    let cancel = AtomicBool::new(false);
+
+    let report = run_manifest(&m, &registry, &opts(&results), &cancel).unwrap();
+    assert_eq!(
+        (report.finished, report.skipped, report.failed.len()),
+        (2, 0, 0),
+        "{report:?}"
+    );
+    assert_eq!(
+        (report.interrupted, report.not_started, report.stale),
+        (0, 0, 0)
+    );
+
+    let store = Store::open(&results.join("oclab.db")).unwrap();
+    let exp = store.experiment("quickstart").unwrap().expect("recorded");
+    assert_eq!(
+        exp.manifest_text,
+        std::fs::read_to_string(quickstart_path()).unwrap()
+    );
+    let mut shas = Vec::new();
+    for spec in &m.runs {
+        let key = spec.key(CODE_VERSION);
+        let run = store.find_run(&key).unwrap();
+        assert_eq!(run.status, RunStatus::Finished, "{run:?}");
+        assert_eq!((run.env.as_str(), run.seed), ("pendulum", 0));
+        assert_eq!(run.error, None);
+        assert_eq!(run.code_version, CODE_VERSION);
+
+        let names = store.metric_names(&key).unwrap();
+        for name in [
+            "cost",
+            "pmp_residual",
+            "iterations",
+            "solve0/cost",
+            "solve1/residual",
+        ] {
+            assert!(names.iter().any(|n| n == name), "no `{name}` in {names:?}");
+        }
+        let finals = store.final_metrics(&key).unwrap();
+        let value = |n: &str| finals.iter().find(|(m, _, _)| m == n).unwrap().1;
+        assert!(value("cost").is_finite() && value("cost") > 0.0);
+        let residual = value("pmp_residual");
+        assert!(residual <= 1e-9, "PMP residual {residual:e}");
+        let params = store.params(&key).unwrap();
+        assert!(
+            params.contains(&(ParamKind::True, "g".into(), 10.0)),
+            "{params:?}"
+        );
+
+        let artifacts = store.artifacts(&key).unwrap();
+        assert_eq!(artifacts.len(), 1, "{artifacts:?}");
+        let a = &artifacts[0];
+        assert_eq!(a.kind, "trajectories");
+        assert_eq!(
+            a.rel_path,
+            format!("runs/{}/trajectories.mcap", run_id(&key))
+        );
+        let (sha, bytes) = sha256_file(&results.join(&a.rel_path)).unwrap();
+        assert_eq!((&a.sha256, a.bytes), (&sha, bytes));
+        shas.push(sha);
+
+        let file = read_trajectories(&mcap_path(&results, &key)).unwrap();
+        assert!(file.complete);
+        assert_eq!(file.meta.run_key, key);
+        assert_eq!(file.meta.method, spec.method.plugin);
+        assert_eq!(file.meta.states, vec!["q", "dq"]);
+        assert_eq!(file.meta.controls, vec!["u"]);
+        let finals: Vec<_> = file.on(Channel::Final).collect();
+        assert_eq!(finals.len(), 2, "one final trajectory per initial state");
+        for (i, (rec, x0)) in finals.iter().zip([[0.0, 0.0], [1.0, 0.0]]).enumerate() {
+            assert_eq!(rec.index, i as u64);
+            assert_eq!(rec.x.len(), 21);
+            assert_eq!(rec.u.len(), 20);
+            assert!(rec.x.iter().all(|x| x.len() == 2));
+            assert!(rec.u.iter().all(|u| u.len() == 1));
+            assert_eq!(rec.x[0], x0);
+            assert!(rec.costate.is_some() && rec.cost.is_some());
+        }
+        assert!(file.on(Channel::Iterate).count() >= 1);
+    }
+
+    // Resume: everything finished is skipped, and nothing is rewritten.
+    let report = run_manifest(&m, &registry, &opts(&results), &cancel).unwrap();
+    assert_eq!((report.finished, report.skipped), (0, 2), "{report:?}");
+    for (spec, sha) in m.runs.iter().zip(&shas) {
+        let key = spec.key(CODE_VERSION);
+        assert_eq!(&sha256_file(&mcap_path(&results, &key)).unwrap().0, sha);
+    }
+
+    // Force: everything reruns, and the store describes the new files.
+    let forced = RunOptions {
+        force: true,
+        ..opts(&results)
+    };
+    let report = run_manifest(&m, &registry, &forced, &cancel).unwrap();
+    assert_eq!((report.finished, report.skipped), (2, 0), "{report:?}");
+    for spec in &m.runs {
+        let key = spec.key(CODE_VERSION);
+        assert_eq!(store.run_status(&key).unwrap(), Some(RunStatus::Finished));
+        let artifacts = store.artifacts(&key).unwrap();
+        assert_eq!(artifacts.len(), 1);
+        let (sha, _) = sha256_file(&mcap_path(&results, &key)).unwrap();
+        assert_eq!(artifacts[0].sha256, sha);
+        // One set of metrics, not two: the rerun replaced the first.
+        assert_eq!(store.metrics(&key, Some("cost")).unwrap().len(), 1);
+    }
+    assert_eq!(store.list_runs(&RunFilter::default()).unwrap().len(), 2);
+}
+
+// ---------------------------------------------------------------------------------------------
+// 4. Failure isolation.
+
+const ISOLATION: &str = r#"name = "isolation"
+
+[[env]]
+name = "pendulum"
+x0 = [1.0, 0.0]
+horizon = 20
+
+[[method]]
+name = "test.panic"
+
+[[method]]
+name = "oc.ddp"
+
+[[method]]
+name = "test.fail_at"
+settings = { fail_at = 3 }
+"#;
+
+#[test]
+fn runner_isolates_failing_and_panicking_runs() {
+    let dir = tempfile::tempdir().unwrap();
+    let results = dir.path().join("results");
+    let registry = registry();
+    let m = parse_ok(ISOLATION);
+    let report = run_manifest(&m, &registry, &opts(&results), &AtomicBool::new(false)).unwrap();
+    assert_eq!(report.finished, 1, "{report:?}");
+    let failed: Vec<(&str, &str)> = report
+        .failed
+        .iter()
+        .map(|(_, _, method, _, e)| (method.as_str(), e.as_str()))
+        .collect();
+    assert_eq!(failed.len(), 2, "{failed:?}");
+    let (panic_key, ddp_key, fail_key) = (
+        key_of(&m, "test.panic"),
+        key_of(&m, "oc.ddp"),
+        key_of(&m, "test.fail_at"),
+    );
+    assert!(report
+        .failed
+        .iter()
+        .any(|(id, _, method, seed, e)| id == run_id(&panic_key)
+            && method == "test.panic"
+            && *seed == 0
+            && e.contains("deliberate test panic after 3 iterations")));
+    assert!(report
+        .failed
+        .iter()
+        .any(|(id, _, _, _, e)| id == run_id(&fail_key) && e.contains("iteration 3")));
+
+    let store = Store::open(&results.join("oclab.db")).unwrap();
+    let panicked = store.find_run(&panic_key).unwrap();
+    assert_eq!(panicked.status, RunStatus::Failed);
+    let error = panicked.error.unwrap();
+    assert!(error.starts_with("panicked: "), "{error}");
+    assert!(
+        error.contains("deliberate test panic after 3 iterations"),
+        "{error}"
+    );
+    assert!(panicked.ended_at.is_some());
+
+    assert_eq!(
+        store.run_status(&ddp_key).unwrap(),
+        Some(RunStatus::Finished)
+    );
+    assert!(!store.metrics(&ddp_key, Some("cost")).unwrap().is_empty());
+
+    let failed = store.find_run(&fail_key).unwrap();
+    assert_eq!(failed.status, RunStatus::Failed);
+    let error = failed.error.unwrap();
+    assert_eq!(error, "iteration 3: the test method gave up");
+    let steps: Vec<u64> = store
+        .metrics(&fail_key, Some("loss"))
+        .unwrap()
+        .iter()
+        .map(|r| r.step)
+        .collect();
+    assert_eq!(
+        steps,
+        vec![0, 1, 2],
+        "the metrics before the failure are kept"
+    );
+    // Its trajectory log is closed properly and recorded.
+    let file = read_trajectories(&mcap_path(&results, &fail_key)).unwrap();
+    assert!(file.complete);
+    let iterates: Vec<u64> = file.on(Channel::Iterate).map(|r| r.index).collect();
+    assert_eq!(iterates, vec![0, 1, 2]);
+    assert_eq!(store.artifacts(&fail_key).unwrap().len(), 1);
+
+    // A rerun retries the failures only.
+    let report = run_manifest(&m, &registry, &opts(&results), &AtomicBool::new(false)).unwrap();
+    assert_eq!((report.skipped, report.failed.len()), (1, 2), "{report:?}");
+}
+
+/// "Whatever the outcome, keep what was logged" (runner.rs, `run_body`): that must hold for a
+/// method that panics too. It logged three iterations before its panic.
+#[test]
+fn runner_keeps_what_a_panicking_method_logged() {
+    let dir = tempfile::tempdir().unwrap();
+    let results = dir.path().join("results");
+    let registry = registry();
+    let m = parse_ok(ISOLATION);
+    run_manifest(&m, &registry, &opts(&results), &AtomicBool::new(false)).unwrap();
+    let key = key_of(&m, "test.panic");
+    let store = Store::open(&results.join("oclab.db")).unwrap();
+    assert_eq!(store.run_status(&key).unwrap(), Some(RunStatus::Failed));
+    let file = read_trajectories(&mcap_path(&results, &key)).unwrap();
+    let iterates: Vec<u64> = file.on(Channel::Iterate).map(|r| r.index).collect();
+    assert_eq!(
+        iterates,
+        vec![0, 1, 2],
+        "the MCAP log has the three iterates"
+    );
+    let steps: Vec<u64> = store
+        .metrics(&key, Some("loss"))
+        .unwrap()
+        .iter()
+        .map(|r| r.step)
+        .collect();
+    let artifacts = store.artifacts(&key).unwrap().len();
+    assert_eq!(
+        (steps, artifacts),
+        (vec![0, 1, 2], 1),
+        "(metric steps, artifacts) of the panicked run: its metrics and its MCAP log are lost"
+    );
+}
+
+// ---------------------------------------------------------------------------------------------
+// 5. Ctrl-C.
+
+/// Polls `cond` every 5 ms until it holds or `limit` passes.
+fn wait_for(limit: Duration, mut cond: impl FnMut() -> bool) -> bool {
+    let start = Instant::now();
+    while start.elapsed() < limit {
+        if cond() {
+            return true;
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    false
+}
+
+#[test]
+fn runner_ctrl_c_interrupts_and_keeps_the_logs() {
+    let dir = tempfile::tempdir().unwrap();
+    let results = dir.path().join("results");
+    std::fs::create_dir(&results).unwrap();
+    let registry = registry();
+    // Metrics reach the store every 4 iterations; those in between only at the end.
+    let text = r#"name = "ctrlc"
+seeds = [0, 1]
+
+[[env]]
+name = "pendulum"
+horizon = 5
+
+[[method]]
+name = "test.slow"
+settings = { sleep_ms = 10, max_iterations = 1000, flush_every = 4 }
+"#;
+    let m = parse_ok(text);
+    let keys: Vec<String> = m.runs.iter().map(|r| r.key(CODE_VERSION)).collect();
+    let store = Store::open(&results.join("oclab.db")).unwrap();
+    let cancel = AtomicBool::new(false);
+    let single = RunOptions {
+        jobs: 1,
+        ..opts(&results)
+    };
+    let (report, first, seen) = std::thread::scope(|scope| {
+        let runner = scope.spawn(|| run_manifest(&m, &registry, &single, &cancel));
+        let mut first = None;
+        let appeared = wait_for(Duration::from_secs(10), || {
+            first = keys
+                .iter()
+                .find(|k| !store.metrics(k, None).unwrap().is_empty())
+                .cloned();
+            first.is_some() || runner.is_finished()
+        });
+        cancel.store(true, Ordering::SeqCst);
+        assert!(appeared && first.is_some(), "no metrics appeared");
+        let first = first.unwrap();
+        let seen = store.metrics(&first, None).unwrap().len();
+        (runner.join().unwrap().unwrap(), first, seen)
+    });
+    assert_eq!(
+        (report.interrupted, report.not_started, report.finished),
+        (1, 1, 0),
+        "{report:?}"
+    );
+    assert!(report.failed.is_empty(), "{report:?}");
+    let other = keys.iter().find(|k| **k != first).unwrap();
+    assert_eq!(store.run_status(other).unwrap(), None, "never started");
+
+    let run = store.find_run(&first).unwrap();
+    assert_eq!(run.status, RunStatus::Interrupted);
+    assert_eq!(run.error.as_deref(), Some("interrupted by Ctrl-C"));
+    let steps: Vec<u64> = store
+        .metrics(&first, Some("loss"))
+        .unwrap()
+        .iter()
+        .map(|r| r.step)
+        .collect();
+    assert!(
+        steps.len() >= seen && seen >= 1,
+        "{seen} seen, {steps:?} kept"
+    );
+    assert_eq!(steps, (0..steps.len() as u64).collect::<Vec<_>>());
+
+    // The log was finished cleanly, and has one iterate for every metric kept.
+    let path = mcap_path(&results, &first);
+    let file = read_trajectories(&path).unwrap();
+    assert!(file.complete, "the interrupted run's MCAP log is finished");
+    let iterates: Vec<u64> = file.on(Channel::Iterate).map(|r| r.index).collect();
+    assert_eq!(iterates, steps, "every iterate logged has its metric");
+    let artifacts = store.artifacts(&first).unwrap();
+    assert_eq!(artifacts.len(), 1);
+    assert_eq!(artifacts[0].sha256, sha256_file(&path).unwrap().0);
+}
+
+// ---------------------------------------------------------------------------------------------
+// 6. SIGKILL.
+
+/// Set (to a results folder) in the child process of [`sigkill_leaves_a_readable_store_and_log`].
+const CHILD_RESULTS: &str = "OCLAB_TEST_SIGKILL_RESULTS";
+
+/// A slow run that logs a trajectory and flushes its metrics every iteration. The cap keeps a
+/// child that nobody kills from running longer than ~15 s.
+const SLOW: &str = r#"name = "sigkill"
+
+[[env]]
+name = "pendulum"
+horizon = 5
+
+[[method]]
+name = "test.slow"
+settings = { sleep_ms = 5, max_iterations = 3000, flush_every = 1 }
+"#;
+
+/// The child of the SIGKILL test; does nothing unless run by it.
+#[test]
+#[ignore = "run by sigkill_leaves_a_readable_store_and_log in a child process"]
+fn child_for_sigkill() {
+    let Some(results) = std::env::var_os(CHILD_RESULTS) else {
+        return;
+    };
+    let registry = registry();
+    let m = parse_ok(SLOW);
+    let single = RunOptions {
+        jobs: 1,
+        ..opts(Path::new(&results))
+    };
+    run_manifest(&m, &registry, &single, &AtomicBool::new(false)).unwrap();
+}
+
+#[test]
+fn sigkill_leaves_a_readable_store_and_log() {
+    use std::os::unix::process::ExitStatusExt;
+
+    let dir = tempfile::tempdir().unwrap();
+    let results = dir.path().join("results");
+    let log = dir.path().join("child.log");
+    let m = parse_ok(SLOW);
+    let key = m.runs[0].key(CODE_VERSION);
+    let db = results.join("oclab.db");
+    let mut child = Command::new(std::env::current_exe().unwrap())
+        .args([
+            "platform::child_for_sigkill",
+            "--exact",
+            "--nocapture",
+            "--ignored",
+        ])
+        .env(CHILD_RESULTS, &results)
+        .stdout(Stdio::null())
+        .stderr(std::fs::File::create(&log).unwrap())
+        .spawn()
+        .unwrap();
+
+    // Enough iterations for two MCAP chunks (16 iterates each) to be on disk.
+    let mut poll: Option<Store> = None;
+    let mut exited = None;
+    let ready = wait_for(Duration::from_secs(20), || {
+        if let Some(status) = child.try_wait().unwrap() {
+            exited = Some(status);
+            return true;
+        }
+        if poll.is_none() && db.exists() {
+            poll = Store::open_read_only(&db).ok();
+        }
+        poll.as_ref().is_some_and(|store| {
+            store.run_status(&key).ok().flatten() == Some(RunStatus::Running)
+                && store.metrics(&key, None).map_or(0, |m| m.len()) >= 40
+        })
+    });
+    if !ready || exited.is_some() {
+        let _ = child.kill();
+        let _ = child.wait();
+        panic!(
+            "the child did not get going (exit: {exited:?}); its stderr:\n{}",
+            std::fs::read_to_string(&log).unwrap_or_default()
+        );
+    }
+    drop(poll);
+    child.kill().unwrap();
+    let status = child.wait().unwrap();
+    assert_eq!(status.signal(), Some(9), "{status:?}");
+
+    let store = Store::open(&db).expect("a killed run's store opens");
+    let run = store.find_run(&key).unwrap();
+    assert_eq!(run.status, RunStatus::Running, "nobody ended it");
+    assert_ne!(run.pid, std::process::id());
+    let kept = store.metrics(&key, Some("loss")).unwrap();
+    assert!(kept.len() >= 40, "{} metrics kept", kept.len());
+    assert_eq!(store.mark_stale_runs().unwrap(), 1);
+    assert_eq!(store.mark_stale_runs().unwrap(), 0, "marked once");
+    let run = store.find_run(&key).unwrap();
+    assert_eq!(run.status, RunStatus::Interrupted);
+    assert!(run.error.unwrap().contains("stopped (killed?)"));
+    assert_eq!(run.ended_at, None, "when it died is unknown");
+    assert_eq!(store.metrics(&key, Some("loss")).unwrap(), kept);
+
+    let file = read_trajectories(&mcap_path(&results, &key)).expect("a cut-off log reads");
+    assert!(!file.complete, "the killed run's log has no summary");
+    assert_eq!(file.meta.run_key, key);
+    let iterates: Vec<u64> = file.on(Channel::Iterate).map(|r| r.index).collect();
+    assert!(iterates.len() >= 32, "{} iterates", iterates.len());
+    assert_eq!(iterates, (0..iterates.len() as u64).collect::<Vec<_>>());
+    assert!(
+        iterates.len() <= kept.len() + 1,
+        "{} iterates",
+        iterates.len()
+    );
+    drop(store);
+
+    assert_eq!(cli(&["runs", "--results", s(&results)]), 0);
+    assert_eq!(cli(&["show", run_id(&key), "--results", s(&results)]), 0);
+}
+
+// ---------------------------------------------------------------------------------------------
+// 7. Export.
+
+#[test]
+fn cli_run_then_inspect_and_export() {
+    let dir = tempfile::tempdir().unwrap();
+    let manifest = write_manifest(dir.path(), "small.toml", SMALL);
+    let results = dir.path().join("results");
+    let r = s(&results);
+    assert_eq!(cli(&["run", s(&manifest), "--results", r, "--quiet"]), 0);
+    assert_eq!(
+        cli(&["run", s(&manifest), "--results", r, "--quiet"]),
+        0,
+        "all skipped"
+    );
+    assert_eq!(cli(&["runs", "--results", r]), 0);
+    assert_eq!(cli(&["runs", "--results", r, "--status", "failed"]), 0);
+    assert_eq!(cli(&["runs", "--results", r, "--status", "bogus"]), 2);
+
+    let store = Store::open_read_only(&results.join("oclab.db")).unwrap();
+    let runs = store.list_runs(&RunFilter::default()).unwrap();
+    assert_eq!(runs.len(), 2);
+    let counts: Vec<usize> = runs
+        .iter()
+        .map(|r| store.metrics(&r.key, None).unwrap().len())
+        .collect();
+    assert!(counts.iter().all(|&c| c > 0));
+    let id = run_id(&runs[0].key);
+    assert_eq!(cli(&["show", id, "--results", r]), 0);
+    assert_eq!(cli(&["show", "zzzzzz", "--results", r]), 2);
+    assert_eq!(cli(&["show", "ab", "--results", r]), 2, "prefix too short");
+
+    let csv = dir.path().join("small.csv");
+    assert_eq!(
+        cli(&[
+            "export",
+            "small",
+            "--format",
+            "csv",
+            "--out",
+            s(&csv),
+            "--results",
+            r
+        ]),
+        0
+    );
+    let text = std::fs::read_to_string(&csv).unwrap();
+    let mut lines = text.lines();
+    assert_eq!(
+        lines.next(),
+        Some("run,experiment,env,method,seed,status,metric,step,value,wall_s")
+    );
+    let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
+    assert_eq!(rows.len(), counts.iter().sum::<usize>());
+    for (run, count) in runs.iter().zip(&counts) {
+        let mine: Vec<_> = rows.iter().filter(|r| r[0] == run_id(&run.key)).collect();
+        assert_eq!(mine.len(), *count);
+        assert!(mine.iter().all(|r| r.len() == 10 && r[5] == "finished"));
+    }
+    let cost = rows.iter().find(|r| r[6] == "cost").unwrap();
+    assert!(cost[8].parse::<f64>().unwrap() > 0.0);
+
+    let json = dir.path().join("small.json");
+    assert_eq!(
+        cli(&[
+            "export",
+            "small",
+            "--format",
+            "json",
+            "--out",
+            s(&json),
+            "--results",
+            r
+        ]),
+        0
+    );
+    let value: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let objects = value.as_array().unwrap();
+    assert_eq!(objects.len(), runs.len());
+    for (run, count) in runs.iter().zip(&counts) {
+        let o = objects
+            .iter()
+            .find(|o| o["key"] == run.key.as_str())
+            .unwrap();
+        assert_eq!(o["run"], run_id(&run.key));
+        assert_eq!(o["status"], "finished");
+        assert_eq!(o["metrics"].as_array().unwrap().len(), *count);
+    }
+
+    // One run by id prefix; an unknown target.
+    let one = dir.path().join("one.csv");
+    assert_eq!(cli(&["export", id, "--out", s(&one), "--results", r]), 0);
+    let lines = std::fs::read_to_string(&one).unwrap().lines().count();
+    assert_eq!(lines, 1 + counts[0]);
+    assert_eq!(cli(&["export", "nope-nothing", "--results", r]), 2);
+    let nowhere = dir.path().join("no/such/dir/out.csv");
+    assert_eq!(
+        cli(&["export", "small", "--out", s(&nowhere), "--results", r]),
+        2
+    );
+}
