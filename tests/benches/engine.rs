@@ -127,7 +127,14 @@ fn aux_vs_horizon(c: &mut Criterion) {
     let mut group = c.benchmark_group("arm_auxiliary_system");
     for horizon in [25, 50, 100, 200, 400] {
         let dt = 3.5 / horizon as f64;
-        let problem = Problem::new(&model, Discretization::euler(dt), ArmClosedForm::DEFAULTS.to_vec(), vec![-1.5, 0.0, 0.0, 0.0], horizon).unwrap();
+        let problem = Problem::new(
+            &model,
+            Discretization::euler(dt),
+            ArmClosedForm::DEFAULTS.to_vec(),
+            vec![-1.5, 0.0, 0.0, 0.0],
+            horizon,
+        )
+        .unwrap();
         let sol = solve(&problem, None, &DdpOptions::default()).unwrap();
         group.bench_with_input(BenchmarkId::from_parameter(horizon), &horizon, |b, _| {
             b.iter(|| black_box(optimal_sensitivity(&problem, &sol, &wrt).unwrap()))
@@ -143,10 +150,18 @@ fn derivatives(c: &mut Criterion) {
     let p = CartPole::DEFAULTS;
     let all: Vec<usize> = (0..7).collect();
     let mut group = c.benchmark_group("cartpole_stage");
-    group.bench_function("step", |b| b.iter(|| black_box(DynModel::step(&model, &disc, &x, &u, &p))));
-    group.bench_function("jacobian", |b| b.iter(|| black_box(model.stage_jacobian(&disc, &x, &u, &p, &[]))));
-    group.bench_function("hessian_xu", |b| b.iter(|| black_box(model.stage_derivs(&disc, &x, &u, &p, &lam, &[]))));
-    group.bench_function("hessian_xu_theta7", |b| b.iter(|| black_box(model.stage_derivs(&disc, &x, &u, &p, &lam, &all))));
+    group.bench_function("step", |b| {
+        b.iter(|| black_box(DynModel::step(&model, &disc, &x, &u, &p)))
+    });
+    group.bench_function("jacobian", |b| {
+        b.iter(|| black_box(model.stage_jacobian(&disc, &x, &u, &p, &[])))
+    });
+    group.bench_function("hessian_xu", |b| {
+        b.iter(|| black_box(model.stage_derivs(&disc, &x, &u, &p, &lam, &[])))
+    });
+    group.bench_function("hessian_xu_theta7", |b| {
+        b.iter(|| black_box(model.stage_derivs(&disc, &x, &u, &p, &lam, &all)))
+    });
     group.finish();
 }
 

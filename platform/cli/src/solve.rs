@@ -28,6 +28,12 @@ pub struct SolveArgs {
     /// Use iLQR (Gauss–Newton) instead of DDP.
     #[arg(long)]
     ilqr: bool,
+    /// Stop when the scaled PMP residual is at most this.
+    #[arg(long, default_value_t = 1e-9)]
+    tolerance: f64,
+    /// Iteration cap.
+    #[arg(long, default_value_t = 500)]
+    max_iterations: usize,
     /// Print one JSON object (cost, iterations, pmp_residual, solve_ms, x, u, costate).
     #[arg(long)]
     json: bool,

@@ -611,12 +611,17 @@ fn check(
     for (ei, env) in envs.iter().enumerate() {
         for (mi, method) in methods.iter().enumerate() {
             let (el, ml) = (&env_labels[ei], &method_labels[mi]);
-            let relevant: Vec<RawSweep> =
-                header.sweep.iter().filter(|s| s.target.get_ref() == el || s.target.get_ref() == ml).cloned().collect();
+            let relevant: Vec<RawSweep> = header
+                .sweep
+                .iter()
+                .filter(|s| s.target.get_ref() == el || s.target.get_ref() == ml)
+                .cloned()
+                .collect();
             let before = report.errors.len();
             for point in &sweep_grid(&relevant) {
                 // Both are resolved even when the other fails, so every error is reported.
-                let env_spec = resolve_env(&apply_env_sweep(env, point, el), ei, registry, base, report);
+                let env_spec =
+                    resolve_env(&apply_env_sweep(env, point, el), ei, registry, base, report);
                 let method = apply_method_sweep(method, point, ml);
                 let method_spec = resolve_method(&method, mi, registry, report);
                 let (Some(env_spec), Some((method_spec, plugin))) = (env_spec, method_spec) else {
@@ -626,10 +631,20 @@ fn check(
                     report.at(Some(method.name.span()), format!("method[{mi}]"), format!("`{}` learns from data, but env `{}` has no `[env.data]` table (e.g. `data = {{ source = \"optimal\", x0 = [[0.0, 0.0]] }}`)", plugin.name(), env_spec.label));
                 }
                 if plugin.needs_learned_params() && env_spec.learn.is_empty() {
-                    report.at(Some(method.name.span()), format!("method[{mi}]"), format!("`{}` learns parameters, but env `{}` lists none in `learn = [...]`", plugin.name(), env_spec.label));
+                    report.at(
+                        Some(method.name.span()),
+                        format!("method[{mi}]"),
+                        format!(
+                            "`{}` learns parameters, but env `{}` lists none in `learn = [...]`",
+                            plugin.name(),
+                            env_spec.label
+                        ),
+                    );
                 }
-                let sweep: Vec<String> =
-                    point.iter().map(|(s, v)| format!("{}.{} = {v}", s.target.get_ref(), s.setting.get_ref())).collect();
+                let sweep: Vec<String> = point
+                    .iter()
+                    .map(|(s, v)| format!("{}.{} = {v}", s.target.get_ref(), s.setting.get_ref()))
+                    .collect();
                 for &seed in &seeds {
                     runs.push(RunSpec {
                         experiment: name.clone(),

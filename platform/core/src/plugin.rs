@@ -56,8 +56,23 @@ pub struct BuiltEnv {
 impl BuiltEnv {
     /// An environment with no geometry, physics checks or observation maps (add them with the
     /// `with_*` methods).
-    pub fn new(model: Arc<dyn DynModel>, params: Vec<ParamSpec>, x0: Vec<f64>, horizon: usize, dt: f64) -> Self {
-        Self { model, params, x0, horizon, dt, geometry: None, physics: None, observations: BTreeMap::new() }
+    pub fn new(
+        model: Arc<dyn DynModel>,
+        params: Vec<ParamSpec>,
+        x0: Vec<f64>,
+        horizon: usize,
+        dt: f64,
+    ) -> Self {
+        Self {
+            model,
+            params,
+            x0,
+            horizon,
+            dt,
+            geometry: None,
+            physics: None,
+            observations: BTreeMap::new(),
+        }
     }
     /// Adds the geometry.
     pub fn with_geometry(mut self, geometry: Arc<dyn Geometry>) -> Self {

@@ -320,8 +320,15 @@ fn run_body(
         spec.iterate_every,
     );
     // A panic inside the method is a failure of this run; the logs below are kept either way.
-    let outcome = catch_unwind(AssertUnwindSafe(|| method.run(&task, &spec.method.settings, &mut ctx)))
-        .unwrap_or_else(|panic| Err(MethodError::Failed { iteration: None, reason: format!("panicked: {}", panic_message(&panic)) }));
+    let outcome = catch_unwind(AssertUnwindSafe(|| {
+        method.run(&task, &spec.method.settings, &mut ctx)
+    }))
+    .unwrap_or_else(|panic| {
+        Err(MethodError::Failed {
+            iteration: None,
+            reason: format!("panicked: {}", panic_message(&panic)),
+        })
+    });
     // Whatever the outcome, keep what was logged: flush metrics, close the MCAP file.
     let closed = ctx.close();
     if let Ok(Some(path)) = &closed {

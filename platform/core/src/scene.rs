@@ -107,7 +107,18 @@ pub struct Clearance {
 pub trait PhysicsChecks: Send + Sync {
     /// Simulates `x0` under `controls` (zero-order hold over steps of `dt`) in the physics
     /// engine and returns the states at the step boundaries (length T+1).
-    fn simulate(&self, x0: &[f64], controls: &[Vec<f64>], params: &[f64], dt: f64) -> Result<Vec<Vec<f64>>, String>;
+    fn simulate(
+        &self,
+        x0: &[f64],
+        controls: &[Vec<f64>],
+        params: &[f64],
+        dt: f64,
+    ) -> Result<Vec<Vec<f64>>, String>;
     /// Checks the bodies along `states` against `scene`.
-    fn clearance(&self, states: &[Vec<f64>], params: &[f64], scene: &[SceneObject]) -> Result<Clearance, String>;
+    fn clearance(
+        &self,
+        states: &[Vec<f64>],
+        params: &[f64],
+        scene: &[SceneObject],
+    ) -> Result<Clearance, String>;
 }

@@ -146,13 +146,22 @@ pub fn solve_observed(
                 let Some(gains) = backward(problem, &traj, mu, mode) else {
                     continue;
                 };
-                if let Some((next, next_cost)) =
-                    line_search(problem, &traj, cost, &gains, opts.min_step)
-                {
-                    traj = next;
-                    cost = next_cost;
-                    mu = (mu / 10.0).max(opts.mu_init);
-                    break 'regularize;
+                match line_search(problem, &traj, cost, pmp.residual, &gains, opts.min_step) {
+                    Step::Accepted(next, next_cost) => {
+                        traj = next;
+                        cost = next_cost;
+                        mu = (mu / 10.0).max(opts.mu_init);
+                        break 'regularize;
+                    }
+                    Step::Stalled => {
+                        let (residual, tolerance) = (pmp.residual, opts.tolerance);
+                        return Err(OcError::Stalled {
+                            iteration,
+                            residual,
+                            tolerance,
+                        });
+                    }
+                    Step::Rejected => {}
                 }
             }
             mu = (mu * 10.0).max(1e-8);
@@ -313,15 +322,28 @@ pub(crate) fn box_qp(
     Some((k, free))
 }
 
+/// What the line search found.
+enum Step {
+    /// A trajectory that decreases the cost enough (or, at rounding level, the residual).
+    Accepted(Trajectory, f64),
+    /// No step length worked at this regularization.
+    Rejected,
+    /// The predicted decrease is at rounding level and the full step does not lower the
+    /// residual: more iterations cannot help.
+    Stalled,
+}
+
 /// Backtracking on the step length α; accepts when the actual decrease is at least a small
-/// fraction of the predicted one (or, when the prediction is at rounding level, no increase).
+/// fraction of the predicted one. When the prediction is at rounding level the cost says
+/// nothing, so the full step is judged by the PMP residual instead.
 fn line_search(
     problem: &Problem,
     traj: &Trajectory,
     cost: f64,
+    residual: f64,
     gains: &Gains,
     min_step: f64,
-) -> Option<(Trajectory, f64)> {
+) -> Step {
     let model = problem.model;
     let p = &problem.params;
     let rounding = 1e-13 * (1.0 + cost.abs());
@@ -349,16 +371,23 @@ fn line_search(
             let cand = Trajectory { x, u };
             let new_cost = problem.cost(&cand);
             let expected = -(alpha * gains.d1 + alpha * alpha * gains.d2);
-            let accept = if expected > rounding {
-                cost - new_cost >= 1e-4 * expected
-            } else {
-                new_cost <= cost + rounding
-            };
-            if new_cost.is_finite() && accept {
-                return Some((cand, new_cost));
+            if new_cost.is_finite() {
+                if expected > rounding {
+                    if cost - new_cost >= 1e-4 * expected {
+                        return Step::Accepted(cand, new_cost);
+                    }
+                } else if alpha == 1.0 {
+                    let better = new_cost <= cost + rounding
+                        && costates(problem, &cand).is_ok_and(|c| c.residual < residual);
+                    return if better {
+                        Step::Accepted(cand, new_cost)
+                    } else {
+                        Step::Stalled
+                    };
+                }
             }
         }
         alpha *= 0.5;
     }
-    None
+    Step::Rejected
 }

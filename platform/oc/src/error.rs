@@ -51,6 +51,17 @@ pub enum OcError {
         /// The regularization reached.
         mu: f64,
     },
+    /// The cost no longer changes in double precision, yet the residual is above tolerance: the
+    /// problem is too ill-conditioned (long unstable horizons) for the tolerance asked.
+    #[error("stalled at iteration {iteration}: the cost no longer changes in double precision but the PMP residual is {residual:.3e} > tolerance {tolerance:.1e}; the problem is too ill-conditioned for this tolerance (shorter horizon, or a looser tolerance)")]
+    Stalled {
+        /// The iteration.
+        iteration: usize,
+        /// The residual reached.
+        residual: f64,
+        /// The tolerance asked for.
+        tolerance: f64,
+    },
     /// A matrix that must be invertible is not (H_uu in the auxiliary system, for example).
     #[error("{what} is singular or not positive definite at step {step}")]
     Singular {

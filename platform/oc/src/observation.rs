@@ -53,10 +53,17 @@ impl<O: Observation> DynObservation for O {
     }
 }
 
-fn jacobian_static<O: Observation, const K: usize>(obs: &O, x: &[f64], p: &[f64]) -> ObservationJacobian {
+fn jacobian_static<O: Observation, const K: usize>(
+    obs: &O,
+    x: &[f64],
+    p: &[f64],
+) -> ObservationJacobian {
     let n = x.len();
     let seed = |v: &[f64], off: usize| -> Vec<DualSVec64<K>> {
-        v.iter().enumerate().map(|(i, &a)| DualSVec64::<K>::from_re(a).derivative(off + i)).collect()
+        v.iter()
+            .enumerate()
+            .map(|(i, &a)| DualSVec64::<K>::from_re(a).derivative(off + i))
+            .collect()
     };
     let y = obs.observe(&seed(x, 0), &seed(p, n));
     let mut jac = DMatrix::zeros(y.len(), K);

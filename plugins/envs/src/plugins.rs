@@ -46,7 +46,13 @@ impl Environment for PendulumEnv {
             "cost weight on u² (fixed in imitation)",
             "gravity [m/s²]",
         ];
-        Ok(BuiltEnv::new(Arc::new(Pendulum::new()), specs(&Pendulum::PARAMS, &Pendulum::DEFAULTS, &help), vec![0.0, 0.0], 20, 0.1))
+        Ok(BuiltEnv::new(
+            Arc::new(Pendulum::new()),
+            specs(&Pendulum::PARAMS, &Pendulum::DEFAULTS, &help),
+            vec![0.0, 0.0],
+            20,
+            0.1,
+        ))
     }
 }
 
@@ -72,7 +78,13 @@ impl Environment for CartPoleEnv {
             "cost weight on u² (fixed in imitation)",
             "gravity [m/s²]",
         ];
-        Ok(BuiltEnv::new(Arc::new(CartPole::new()), specs(&CartPole::PARAMS, &CartPole::DEFAULTS, &help), vec![0.0; 4], 30, 0.1))
+        Ok(BuiltEnv::new(
+            Arc::new(CartPole::new()),
+            specs(&CartPole::PARAMS, &CartPole::DEFAULTS, &help),
+            vec![0.0; 4],
+            30,
+            0.1,
+        ))
     }
 }
 
@@ -158,7 +170,13 @@ impl Environment for QuadrotorEnv {
         let mut x0 = vec![0.0; 13];
         x0[..3].copy_from_slice(&[-8.0, -6.0, 9.0]);
         x0[6] = 1.0;
-        Ok(BuiltEnv::new(Arc::new(Quadrotor::new()), specs(&Quadrotor::PARAMS, &Quadrotor::DEFAULTS, &help), x0, 35, 0.1))
+        Ok(BuiltEnv::new(
+            Arc::new(Quadrotor::new()),
+            specs(&Quadrotor::PARAMS, &Quadrotor::DEFAULTS, &help),
+            x0,
+            35,
+            0.1,
+        ))
     }
 }
 
@@ -190,6 +208,12 @@ impl Environment for RocketEnv {
         let mut x0 = vec![0.0; 13];
         x0[..6].copy_from_slice(&[10.0, -8.0, 5.0, -0.5, 0.0, 0.0]);
         x0[6..10].copy_from_slice(&quaternion_from_axis_angle(1.0, [0.0, 1.0, -1.0]));
-        Ok(BuiltEnv::new(Arc::new(Rocket::new()), specs(&Rocket::PARAMS, &Rocket::DEFAULTS, &help), x0, 40, 0.1))
+        Ok(BuiltEnv::new(
+            Arc::new(Rocket::new()),
+            specs(&Rocket::PARAMS, &Rocket::DEFAULTS, &help),
+            x0,
+            40,
+            0.1,
+        ))
     }
 }

@@ -47,14 +47,20 @@ impl Environment for PointMassEnv {
         "example plugin: a point mass on a line (double integrator); states [x, v]"
     }
     fn build(&self, _: &Settings) -> Result<BuiltEnv, String> {
-        Ok(BuiltEnv::new(Arc::new(PointMass {
+        Ok(BuiltEnv::new(
+            Arc::new(PointMass {
                 info: ModelInfo::new(&["x", "v"], &["f"], &["m", "wx", "wv", "wu"]),
-            }), vec![
+            }),
+            vec![
                 ParamSpec::new("m", 1.0, "mass [kg]"),
                 ParamSpec::new("wx", 1.0, "cost weight on x²"),
                 ParamSpec::new("wv", 0.1, "cost weight on v²"),
                 ParamSpec::new("wu", 0.01, "cost weight on f²"),
-            ], vec![1.0, 0.0], 20, 0.1))
+            ],
+            vec![1.0, 0.0],
+            20,
+            0.1,
+        ))
     }
 }
 
