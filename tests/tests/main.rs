@@ -1,6 +1,7 @@
 //! All cross-crate tests, one binary (builds are slow; one link is cheaper than many).
 
 mod engine_errors;
+mod environments;
 mod platform;
 mod reference_optima;
 mod sensitivities;

@@ -9,6 +9,7 @@ use nalgebra::DVector;
 use oclab_oc::Trajectory;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
@@ -32,6 +33,8 @@ pub struct RunContext<'a> {
     cancel: &'a AtomicBool,
     progress: ProgressBar,
     iterate_every: usize,
+    /// The last `/final` trajectory written under each index (for the physics checks).
+    finals: BTreeMap<u64, Trajectory>,
 }
 
 impl<'a> RunContext<'a> {
@@ -61,6 +64,7 @@ impl<'a> RunContext<'a> {
             cancel,
             progress,
             iterate_every: iterate_every.max(1),
+            finals: BTreeMap::new(),
         }
     }
 
@@ -125,6 +129,9 @@ impl<'a> RunContext<'a> {
         cost: Option<f64>,
         loss: Option<f64>,
     ) -> Result<(), MethodError> {
+        if channel == Channel::Final {
+            self.finals.insert(index, traj.clone());
+        }
         let Some(writer) = self.traj.as_mut() else {
             return Ok(());
         };
@@ -132,6 +139,11 @@ impl<'a> RunContext<'a> {
         writer
             .write(channel, &rec)
             .map_err(|e| MethodError::Log(e.to_string()))
+    }
+
+    /// The last `/final` trajectory written under each index, by index (what the run ends with).
+    pub fn final_trajectories(&self) -> Vec<(u64, &Trajectory)> {
+        self.finals.iter().map(|(&i, t)| (i, t)).collect()
     }
 
     /// Shows progress: `iteration` of `total`, with the current loss.

@@ -35,8 +35,13 @@ pub fn generate(env: &EnvSpec, seed: u64) -> Result<Vec<Demo>, String> {
             .iter()
             .enumerate()
             .map(|(i, x)| {
-                let sol = solve(&problem(x, *horizon)?, None, &DdpOptions::default())
-                    .map_err(|e| format!("demonstration {i} (x0 = {x:?}): {e}"))?;
+                let guess = built.cold_start(&params, *horizon);
+                let sol = solve(
+                    &problem(x, *horizon)?,
+                    guess.as_deref(),
+                    &DdpOptions::default(),
+                )
+                .map_err(|e| format!("demonstration {i} (x0 = {x:?}): {e}"))?;
                 Ok(Demo {
                     traj: sol.traj,
                     cost: Some(sol.cost),

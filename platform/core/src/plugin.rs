@@ -51,7 +51,13 @@ pub struct BuiltEnv {
     pub physics: Option<Arc<dyn PhysicsChecks>>,
     /// Named observation maps `y = g(x)` (for sparse demonstrations).
     pub observations: BTreeMap<String, Arc<dyn DynObservation>>,
+    /// A good constant initial control guess for cold solves, from the parameters (e.g. hover
+    /// thrust); zeros when `None`.
+    pub initial_guess: Option<InitialGuess>,
 }
+
+/// A constant control guess as a function of θ (hover thrust depends on mass and gravity).
+pub type InitialGuess = Arc<dyn Fn(&[f64]) -> Vec<f64> + Send + Sync>;
 
 impl BuiltEnv {
     /// An environment with no geometry, physics checks or observation maps (add them with the
@@ -72,6 +78,7 @@ impl BuiltEnv {
             geometry: None,
             physics: None,
             observations: BTreeMap::new(),
+            initial_guess: None,
         }
     }
     /// Adds the geometry.
@@ -83,6 +90,23 @@ impl BuiltEnv {
     pub fn with_physics(mut self, physics: Arc<dyn PhysicsChecks>) -> Self {
         self.physics = Some(physics);
         self
+    }
+    /// Sets the initial control guess of cold solves.
+    pub fn with_initial_guess(
+        mut self,
+        guess: impl Fn(&[f64]) -> Vec<f64> + Send + Sync + 'static,
+    ) -> Self {
+        self.initial_guess = Some(Arc::new(guess));
+        self
+    }
+    /// The initial control sequence of a cold solve over `horizon` steps with parameters `params`.
+    pub fn cold_start(
+        &self,
+        params: &[f64],
+        horizon: usize,
+    ) -> Option<Vec<nalgebra::DVector<f64>>> {
+        let guess = self.initial_guess.as_ref()?;
+        Some(vec![nalgebra::DVector::from_vec(guess(params)); horizon])
     }
     /// Adds an observation map.
     pub fn with_observation(mut self, name: &str, obs: Arc<dyn DynObservation>) -> Self {

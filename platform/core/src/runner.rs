@@ -329,6 +329,17 @@ fn run_body(
             reason: format!("panicked: {}", panic_message(&panic)),
         })
     });
+    // The physics checks the manifest asked for, on the trajectories the method ended with.
+    let outcome = outcome.and_then(|()| {
+        catch_unwind(AssertUnwindSafe(|| physics_checks(env, &task, &mut ctx))).unwrap_or_else(
+            |panic| {
+                Err(MethodError::Failed {
+                    iteration: None,
+                    reason: format!("physics check panicked: {}", panic_message(&panic)),
+                })
+            },
+        )
+    });
     // Whatever the outcome, keep what was logged: flush metrics, close the MCAP file.
     let closed = ctx.close();
     if let Ok(Some(path)) = &closed {
@@ -341,4 +352,90 @@ fn run_body(
     }
     outcome?;
     closed.map(|_| ()).map_err(|e| log(&e))
+}
+
+// ---------------------------------------------------------------------------------------------
+// Physics checks (`checks = ["dynamics", "collision"]` of an `[[env]]`).
+
+/// Runs the env's requested checks on the run's final trajectories (at the true parameters θ*:
+/// the real system executes the controls) and logs, at step 0:
+///
+/// * `dynamics`: `physics/max_state_deviation` (physics engine vs the analytic model under the
+///   same controls, see [`crate::scene::cross_check`]) and `physics/max_plan_deviation`
+///   (physics engine vs the final trajectory's own states), the largest over the trajectories;
+/// * `collision`: `collision/min_clearance` (smallest over the trajectories; not logged when the
+///   scene has no obstacle), `collision/collides` (1 if any trajectory touches an obstacle) and
+///   `collision/gates_passed` (the fewest gates any one trajectory passed).
+fn physics_checks(
+    env: &crate::manifest::EnvSpec,
+    task: &Task,
+    ctx: &mut RunContext,
+) -> Result<(), MethodError> {
+    if env.checks.is_empty() {
+        return Ok(());
+    }
+    let fail = |what: &str, reason: String| MethodError::Failed {
+        iteration: None,
+        reason: format!("{what} check: {reason}"),
+    };
+    let Some(physics) = task.env.physics.as_ref() else {
+        return Err(fail(
+            "physics",
+            "the environment offers no physics checks".into(),
+        ));
+    };
+    let finals: Vec<(u64, oclab_oc::Trajectory)> = ctx
+        .final_trajectories()
+        .into_iter()
+        .map(|(i, t)| (i, t.clone()))
+        .collect();
+    if finals.is_empty() {
+        return Err(fail(
+            "physics",
+            "the method wrote no /final trajectory to check".into(),
+        ));
+    }
+    let rows = |v: &[nalgebra::DVector<f64>]| -> Vec<Vec<f64>> {
+        v.iter().map(|r| r.iter().copied().collect()).collect()
+    };
+    if env.checks.iter().any(|c| c == "dynamics") {
+        let (mut state, mut plan) = (0.0_f64, 0.0_f64);
+        for (i, traj) in &finals {
+            let states = rows(&traj.x);
+            let Some(x0) = states.first() else {
+                return Err(fail("dynamics", format!("final trajectory {i} is empty")));
+            };
+            let c = crate::scene::cross_check(
+                task.model(),
+                physics.as_ref(),
+                x0,
+                &rows(&traj.u),
+                &task.params,
+                task.disc.dt,
+                Some(&states),
+            )
+            .map_err(|e| fail("dynamics", format!("final trajectory {i}: {e}")))?;
+            state = state.max(c.max_state_deviation);
+            plan = plan.max(c.max_plan_deviation.unwrap_or(0.0));
+        }
+        ctx.metric("physics/max_state_deviation", 0, state)?;
+        ctx.metric("physics/max_plan_deviation", 0, plan)?;
+    }
+    if env.checks.iter().any(|c| c == "collision") {
+        let (mut clearance, mut collides, mut gates) = (f64::INFINITY, false, usize::MAX);
+        for (i, traj) in &finals {
+            let c = physics
+                .clearance(&rows(&traj.x), &task.params, &env.scene)
+                .map_err(|e| fail("collision", format!("final trajectory {i}: {e}")))?;
+            clearance = clearance.min(c.min_clearance);
+            collides |= c.first_collision.is_some();
+            gates = gates.min(c.gates_passed);
+        }
+        if clearance.is_finite() {
+            ctx.metric("collision/min_clearance", 0, clearance)?;
+        }
+        ctx.metric("collision/collides", 0, f64::from(u8::from(collides)))?;
+        ctx.metric("collision/gates_passed", 0, gates as f64)?;
+    }
+    Ok(())
 }

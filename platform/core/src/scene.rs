@@ -122,3 +122,86 @@ pub trait PhysicsChecks: Send + Sync {
         scene: &[SceneObject],
     ) -> Result<Clearance, String>;
 }
+
+/// The outcome of a dynamics cross-check (see [`cross_check`]).
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct CrossCheck {
+    /// Largest `|x_physics − x_model|` over every state entry and step, against the model
+    /// integrated with RK4 in substeps of at most [`CROSS_CHECK_RK4_STEP`].
+    pub max_state_deviation: f64,
+    /// Largest `|x_physics − x_plan|` against the given trajectory's states (which carry the
+    /// run's own discretization error), if states were given.
+    pub max_plan_deviation: Option<f64>,
+}
+
+/// Largest RK4 substep of the analytic reference in [`cross_check`] [s]: small enough that the
+/// reference's own error (O(h⁴)) is far below any physics-engine deviation.
+pub const CROSS_CHECK_RK4_STEP: f64 = 1e-3;
+
+/// Simulates `x0` under `controls` (held over steps of `dt`) both in the physics engine and with
+/// the analytic `model` (RK4, fine substeps) and compares them; with `plan` (T + 1 states, e.g.
+/// the trajectory a method produced) the physics states are compared with it as well.
+pub fn cross_check(
+    model: &dyn oclab_oc::DynModel,
+    physics: &dyn PhysicsChecks,
+    x0: &[f64],
+    controls: &[Vec<f64>],
+    params: &[f64],
+    dt: f64,
+    plan: Option<&[Vec<f64>]>,
+) -> Result<CrossCheck, String> {
+    let info = model.info();
+    if x0.len() != info.n() || params.len() != info.r() {
+        return Err(format!(
+            "state/parameters of sizes {}/{} do not fit the model ({}/{})",
+            x0.len(),
+            params.len(),
+            info.n(),
+            info.r()
+        ));
+    }
+    if controls.iter().any(|u| u.len() != info.m()) {
+        return Err(format!("every control needs {} entries", info.m()));
+    }
+    if !(dt > 0.0 && dt.is_finite()) {
+        return Err(format!("time step must be positive, got {dt}"));
+    }
+    let simulated = physics.simulate(x0, controls, params, dt)?;
+    if simulated.len() != controls.len() + 1 {
+        return Err(format!(
+            "the physics engine returned {} states for {} controls",
+            simulated.len(),
+            controls.len()
+        ));
+    }
+    let substeps = (dt / CROSS_CHECK_RK4_STEP).ceil().max(1.0) as usize;
+    let disc = oclab_oc::Discretization::rk4(dt / substeps as f64);
+    let worst = |a: &[f64], b: &[f64]| {
+        a.iter()
+            .zip(b)
+            .map(|(x, y)| (x - y).abs())
+            .fold(0.0_f64, f64::max)
+    };
+    let mut x = x0.to_vec();
+    let mut max_state_deviation = worst(&simulated[0], &x);
+    for (u, sim) in controls.iter().zip(&simulated[1..]) {
+        for _ in 0..substeps {
+            x = model.step(&disc, &x, u, params).as_slice().to_vec();
+        }
+        max_state_deviation = max_state_deviation.max(worst(sim, &x));
+    }
+    let max_plan_deviation = plan.map(|states| {
+        simulated
+            .iter()
+            .zip(states)
+            .map(|(s, p)| worst(s, p))
+            .fold(0.0_f64, f64::max)
+    });
+    if !max_state_deviation.is_finite() {
+        return Err("the deviation is not finite (the simulation diverged)".into());
+    }
+    Ok(CrossCheck {
+        max_state_deviation,
+        max_plan_deviation,
+    })
+}

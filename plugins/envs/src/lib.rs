@@ -2,7 +2,11 @@
 
 pub mod arm_closed_form;
 pub mod cartpole;
+pub mod features;
+pub mod geometry;
+pub mod observations;
 pub mod pendulum;
+pub mod physics;
 pub mod plugins;
 pub mod quadrotor;
 pub mod rocket;
@@ -13,4 +17,4 @@ pub use pendulum::Pendulum;
 pub use plugins::register;
 pub use quadrotor::Quadrotor;
 pub use rocket::Rocket;
-pub use urdf_arm::{UrdfArm, UrdfArmError};
+pub use urdf_arm::{LinkData, UrdfArm, UrdfArmError};

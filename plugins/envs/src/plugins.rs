@@ -1,9 +1,21 @@
-//! The environment plugins: each wraps a model with its reference set-up and parameter docs.
+//! The environment plugins: each wraps a model with its reference set-up and parameter docs,
+//! its geometry, its rapier physics checks and its observation maps, and offers the
+//! weighted-feature cost family (`cost = "features"`) next to its own weighted-distance cost.
 
+use crate::features::{
+    ArmFeatures, CartPoleFeatures, Family, FeatureModel, FeatureSet, PendulumFeatures,
+    QuadrotorFeatures, Remapped, RocketFeatures,
+};
+use crate::geometry::{
+    ArmGeometry, CartPoleGeometry, PendulumGeometry, QuadrotorGeometry, RocketGeometry,
+};
+use crate::observations::{EndEffector, EnvObservation, StateComponents};
+use crate::physics::{RapierChecks, System};
 use crate::quadrotor::quaternion_from_axis_angle;
 use crate::{CartPole, Pendulum, Quadrotor, Rocket, UrdfArm};
-use oclab_core::{BuiltEnv, Environment, ParamSpec, Registry, SettingSpec, Settings};
-use oclab_oc::DynModel;
+use oclab_core::scene::{Geometry, PhysicsChecks};
+use oclab_core::{BuiltEnv, Environment, ParamSpec, Registry, SettingSpec, SettingValue, Settings};
+use oclab_oc::Model;
 use std::f64::consts::FRAC_PI_2;
 use std::path::Path;
 use std::sync::Arc;
@@ -15,6 +27,146 @@ pub fn register(registry: &mut Registry) {
     registry.add_env(ArmEnv);
     registry.add_env(QuadrotorEnv);
     registry.add_env(RocketEnv);
+}
+
+/// The options every environment has: which cost family.
+fn cost_options() -> Vec<SettingSpec> {
+    vec![
+        SettingSpec::choice(
+            "cost",
+            &["weights", "features"],
+            "cost family: the environment's weighted distances (`weights`, parameters w*) or a weighted feature sum c = ωᵀφ(x,u), h = ω_fᵀφ_f(x) (`features`, parameters w_<feature>, wf_<feature>)",
+        ),
+        SettingSpec::choice(
+            "features",
+            Family::NAMES,
+            "with cost = \"features\": `distance` (the weighted distances as features) or `poly` (q², q per coordinate and ‖u‖², thesis ch. 4–5)",
+        ),
+    ]
+}
+
+/// A text option, or `default` when the options do not carry it (e.g. built from no options).
+fn option<'a>(options: &'a Settings, name: &str, default: &'a str) -> &'a str {
+    match options.0.get(name) {
+        Some(SettingValue::Text(v)) => v,
+        _ => default,
+    }
+}
+
+/// A constant control guess from the model's own θ.
+type Guess = fn(&[f64]) -> Vec<f64>;
+
+/// What an environment is made of, for its model's own θ.
+struct Parts {
+    params: Vec<ParamSpec>,
+    x0: Vec<f64>,
+    horizon: usize,
+    dt: f64,
+    geometry: Arc<dyn Geometry>,
+    system: System,
+    /// Indices of the physical parameters (kept by the feature model).
+    physical: Vec<usize>,
+    observations: Vec<(&'static str, EnvObservation)>,
+    /// A constant control guess for cold solves from the model's own θ (e.g. hover thrust).
+    initial_guess: Option<Guess>,
+}
+
+/// Builds the environment: `model` with its own cost, or wrapped in a [`FeatureModel`] with
+/// the family the options ask for; geometry, physics and observations read θ accordingly.
+fn assemble<M, F>(
+    model: M,
+    parts: Parts,
+    options: &Settings,
+    features: impl FnOnce(Family) -> F,
+) -> Result<BuiltEnv, String>
+where
+    M: Model + 'static,
+    F: FeatureSet + 'static,
+{
+    let physics: Arc<dyn PhysicsChecks> =
+        Arc::new(RapierChecks::new(parts.system, parts.geometry.clone()));
+    let env = match option(options, "cost", "weights") {
+        "features" => {
+            let name = option(options, "features", Family::NAMES[0]);
+            let family = Family::parse(name).ok_or_else(|| {
+                format!(
+                    "unknown feature set `{name}` (allowed: {})",
+                    Family::NAMES.join(", ")
+                )
+            })?;
+            let defaults: Vec<f64> = parts.params.iter().map(|p| p.default).collect();
+            let fm = FeatureModel::new(model, &defaults, &parts.physical, features(family));
+            let map = fm.param_map().clone();
+            let mut params: Vec<ParamSpec> = parts
+                .physical
+                .iter()
+                .map(|&i| parts.params[i].clone())
+                .collect();
+            let set = fm.features();
+            params.extend(set.stage_specs().iter().map(|f| {
+                ParamSpec::new(
+                    &format!("w_{}", f.name),
+                    f.default,
+                    &format!("weight of the stage feature {}", f.formula),
+                )
+            }));
+            params.extend(set.terminal_specs().iter().map(|f| {
+                ParamSpec::new(
+                    &format!("wf_{}", f.name),
+                    f.default,
+                    &format!("weight of the final feature {}", f.formula),
+                )
+            }));
+            let mut env = BuiltEnv::new(Arc::new(fm), params, parts.x0, parts.horizon, parts.dt)
+                .with_geometry(Arc::new(Remapped {
+                    inner: parts.geometry,
+                    map: map.clone(),
+                }))
+                .with_physics(Arc::new(Remapped {
+                    inner: physics,
+                    map: map.clone(),
+                }));
+            for (name, obs) in parts.observations {
+                env = env.with_observation(
+                    name,
+                    Arc::new(Remapped {
+                        inner: obs,
+                        map: map.clone(),
+                    }),
+                );
+            }
+            if let Some(guess) = parts.initial_guess {
+                env = env.with_initial_guess(move |theta: &[f64]| guess(&map.base(theta)));
+            }
+            env
+        }
+        _ => {
+            let mut env = BuiltEnv::new(
+                Arc::new(model),
+                parts.params,
+                parts.x0,
+                parts.horizon,
+                parts.dt,
+            )
+            .with_geometry(parts.geometry)
+            .with_physics(physics);
+            for (name, obs) in parts.observations {
+                env = env.with_observation(name, Arc::new(obs));
+            }
+            if let Some(guess) = parts.initial_guess {
+                env = env.with_initial_guess(guess);
+            }
+            env
+        }
+    };
+    Ok(env)
+}
+
+/// Named state components of `model` as an observation (names fixed by this file).
+fn components(model: &impl Model, names: &[&str]) -> EnvObservation {
+    let obs = StateComponents::new(model.info(), names)
+        .unwrap_or_else(|| panic!("plugin bug: {names:?} are not all states"));
+    EnvObservation::State(obs)
 }
 
 fn specs(names: &[&str], defaults: &[f64], help: &[&str]) -> Vec<ParamSpec> {
@@ -36,7 +188,10 @@ impl Environment for PendulumEnv {
     fn summary(&self) -> &'static str {
         "inverted pendulum (rod, torque input), swing-up to q = π; states [q, dq]"
     }
-    fn build(&self, _: &Settings) -> Result<BuiltEnv, String> {
+    fn options(&self) -> Vec<SettingSpec> {
+        cost_options()
+    }
+    fn build(&self, options: &Settings) -> Result<BuiltEnv, String> {
         let help = [
             "rod length [m]",
             "rod mass [kg]",
@@ -46,13 +201,19 @@ impl Environment for PendulumEnv {
             "cost weight on u² (fixed in imitation)",
             "gravity [m/s²]",
         ];
-        Ok(BuiltEnv::new(
-            Arc::new(Pendulum::new()),
-            specs(&Pendulum::PARAMS, &Pendulum::DEFAULTS, &help),
-            vec![0.0, 0.0],
-            20,
-            0.1,
-        ))
+        let model = Pendulum::new();
+        let parts = Parts {
+            params: specs(&Pendulum::PARAMS, &Pendulum::DEFAULTS, &help),
+            x0: vec![0.0, 0.0],
+            horizon: 20,
+            dt: 0.1,
+            geometry: Arc::new(PendulumGeometry::default()),
+            system: System::Pendulum,
+            physical: vec![0, 1, 2, 6],
+            observations: vec![("angle", components(&model, &["q"]))],
+            initial_guess: None,
+        };
+        assemble(model, parts, options, PendulumFeatures)
     }
 }
 
@@ -66,7 +227,10 @@ impl Environment for CartPoleEnv {
     fn summary(&self) -> &'static str {
         "cart-pole (force on the cart), swing-up to q = π; states [x, q, dx, dq]"
     }
-    fn build(&self, _: &Settings) -> Result<BuiltEnv, String> {
+    fn options(&self) -> Vec<SettingSpec> {
+        cost_options()
+    }
+    fn build(&self, options: &Settings) -> Result<BuiltEnv, String> {
         let help = [
             "cart mass [kg]",
             "pole mass [kg]",
@@ -78,13 +242,22 @@ impl Environment for CartPoleEnv {
             "cost weight on u² (fixed in imitation)",
             "gravity [m/s²]",
         ];
-        Ok(BuiltEnv::new(
-            Arc::new(CartPole::new()),
-            specs(&CartPole::PARAMS, &CartPole::DEFAULTS, &help),
-            vec![0.0; 4],
-            30,
-            0.1,
-        ))
+        let model = CartPole::new();
+        let parts = Parts {
+            params: specs(&CartPole::PARAMS, &CartPole::DEFAULTS, &help),
+            x0: vec![0.0; 4],
+            horizon: 30,
+            dt: 0.1,
+            geometry: Arc::new(CartPoleGeometry::default()),
+            system: System::CartPole,
+            physical: vec![0, 1, 2, 8],
+            observations: vec![
+                ("angle", components(&model, &["q"])),
+                ("configuration", components(&model, &["x", "q"])),
+            ],
+            initial_guess: None,
+        };
+        assemble(model, parts, options, CartPoleFeatures)
     }
 }
 
@@ -99,17 +272,19 @@ impl Environment for ArmEnv {
         "serial revolute arm from a URDF (default: the thesis's two-link arm), joint torques, reach q1 = π/2"
     }
     fn options(&self) -> Vec<SettingSpec> {
-        vec![
+        let mut options = vec![
             SettingSpec::text("urdf", "", "URDF of a serial revolute chain (relative to the manifest); empty: plugins/envs/assets/two_link_arm.urdf"),
             SettingSpec::choice("gravity_axis", &["-y", "-z"], "world direction of gravity: -y (arm in a vertical x–y plane, as in the thesis) or -z (ROS convention)"),
-        ]
+        ];
+        options.extend(cost_options());
+        options
     }
     fn build(&self, options: &Settings) -> Result<BuiltEnv, String> {
-        let arm = match options.text("urdf") {
+        let arm = match option(options, "urdf", "") {
             "" => UrdfArm::two_link_default(),
             path => UrdfArm::from_file(Path::new(path)).map_err(|e| e.to_string())?,
         };
-        let arm = match options.text("gravity_axis") {
+        let arm = match option(options, "gravity_axis", "-y") {
             "-z" => arm.with_gravity_direction(UrdfArm::GRAVITY_ROS),
             _ => arm,
         };
@@ -138,12 +313,49 @@ impl Environment for ArmEnv {
             .collect();
         let mut x0 = vec![0.0; 2 * k];
         x0[0] = -FRAC_PI_2;
-        Ok(BuiltEnv::new(Arc::new(arm), params, x0, 35, 0.1))
+        let shared = Arc::new(arm.clone());
+        let mut physical: Vec<usize> = (0..2 * k).collect();
+        physical.push(4 * k + 1);
+        let parts = Parts {
+            params,
+            x0,
+            horizon: 35,
+            dt: 0.1,
+            geometry: Arc::new(ArmGeometry::new(shared.clone())),
+            system: System::Arm(shared.clone()),
+            physical,
+            observations: vec![
+                (
+                    "joints",
+                    EnvObservation::State(StateComponents::leading(arm.info(), k)),
+                ),
+                (
+                    "end_effector",
+                    EnvObservation::EndEffector(EndEffector { arm: shared }),
+                ),
+            ],
+            initial_guess: None,
+        };
+        assemble(arm, parts, options, |family| ArmFeatures {
+            family,
+            joints: k,
+        })
     }
 }
 
 /// `quadrotor`: the 6-DoF quadrotor with four rotor thrusts.
 struct QuadrotorEnv;
+
+/// The position and pose observations of a rigid body with state `[r, v, q, ω]`.
+fn rigid_observations(model: &impl Model) -> Vec<(&'static str, EnvObservation)> {
+    vec![
+        ("position", components(model, &["rx", "ry", "rz"])),
+        (
+            "pose",
+            components(model, &["rx", "ry", "rz", "q0", "q1", "q2", "q3"]),
+        ),
+    ]
+}
 
 impl Environment for QuadrotorEnv {
     fn name(&self) -> &'static str {
@@ -152,7 +364,10 @@ impl Environment for QuadrotorEnv {
     fn summary(&self) -> &'static str {
         "6-DoF quadrotor (4 rotor thrusts), fly to the origin level; states [r, v, q (scalar first), ω]"
     }
-    fn build(&self, _: &Settings) -> Result<BuiltEnv, String> {
+    fn options(&self) -> Vec<SettingSpec> {
+        cost_options()
+    }
+    fn build(&self, options: &Settings) -> Result<BuiltEnv, String> {
         let help = [
             "inertia about body x [kg·m²]",
             "inertia about body y [kg·m²]",
@@ -170,13 +385,20 @@ impl Environment for QuadrotorEnv {
         let mut x0 = vec![0.0; 13];
         x0[..3].copy_from_slice(&[-8.0, -6.0, 9.0]);
         x0[6] = 1.0;
-        Ok(BuiltEnv::new(
-            Arc::new(Quadrotor::new()),
-            specs(&Quadrotor::PARAMS, &Quadrotor::DEFAULTS, &help),
+        let model = Quadrotor::new();
+        let parts = Parts {
+            params: specs(&Quadrotor::PARAMS, &Quadrotor::DEFAULTS, &help),
             x0,
-            35,
-            0.1,
-        ))
+            horizon: 35,
+            dt: 0.1,
+            geometry: Arc::new(QuadrotorGeometry::default()),
+            system: System::Quadrotor,
+            physical: vec![0, 1, 2, 3, 4, 5, 11],
+            observations: rigid_observations(&model),
+            // Hover: each rotor carries a quarter of m g.
+            initial_guess: Some(|p: &[f64]| vec![p[3] * p[11] / 4.0; 4]),
+        };
+        assemble(model, parts, options, QuadrotorFeatures)
     }
 }
 
@@ -190,7 +412,10 @@ impl Environment for RocketEnv {
     fn summary(&self) -> &'static str {
         "6-DoF rocket powered landing (body-frame thrust vector, +x up); states [r, v, q (scalar first), ω]"
     }
-    fn build(&self, _: &Settings) -> Result<BuiltEnv, String> {
+    fn options(&self) -> Vec<SettingSpec> {
+        cost_options()
+    }
+    fn build(&self, options: &Settings) -> Result<BuiltEnv, String> {
         let help = [
             "inertia about body x [kg·m²]",
             "inertia about body y [kg·m²]",
@@ -208,12 +433,104 @@ impl Environment for RocketEnv {
         let mut x0 = vec![0.0; 13];
         x0[..6].copy_from_slice(&[10.0, -8.0, 5.0, -0.5, 0.0, 0.0]);
         x0[6..10].copy_from_slice(&quaternion_from_axis_angle(1.0, [0.0, 1.0, -1.0]));
-        Ok(BuiltEnv::new(
-            Arc::new(Rocket::new()),
-            specs(&Rocket::PARAMS, &Rocket::DEFAULTS, &help),
+        let model = Rocket::new();
+        let parts = Parts {
+            params: specs(&Rocket::PARAMS, &Rocket::DEFAULTS, &help),
             x0,
-            40,
-            0.1,
-        ))
+            horizon: 40,
+            dt: 0.1,
+            geometry: Arc::new(RocketGeometry::default()),
+            system: System::Rocket,
+            physical: vec![0, 1, 2, 3, 4, 11],
+            observations: rigid_observations(&model),
+            // Hover: m g along the body axis (the rocket's DDP finds the direct landing from it).
+            initial_guess: Some(|p: &[f64]| vec![p[3] * p[11], 0.0, 0.0]),
+        };
+        assemble(model, parts, options, RocketFeatures)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn envs() -> Vec<Box<dyn Environment>> {
+        vec![
+            Box::new(PendulumEnv),
+            Box::new(CartPoleEnv),
+            Box::new(ArmEnv),
+            Box::new(QuadrotorEnv),
+            Box::new(RocketEnv),
+        ]
+    }
+
+    fn settings(env: &dyn Environment, cost: &str, features: &str) -> Settings {
+        let mut s = Settings::defaults(&env.options());
+        s.0.insert("cost".into(), SettingValue::Text(cost.into()));
+        s.0.insert("features".into(), SettingValue::Text(features.into()));
+        s
+    }
+
+    #[test]
+    fn every_environment_has_geometry_physics_and_observations_in_both_cost_families() {
+        let observed = |name: &str| -> Vec<&'static str> {
+            match name {
+                "pendulum" => vec!["angle"],
+                "cartpole" => vec!["angle", "configuration"],
+                "arm" => vec!["end_effector", "joints"],
+                _ => vec!["pose", "position"],
+            }
+        };
+        for env in envs() {
+            for (cost, features) in [
+                ("weights", "distance"),
+                ("features", "distance"),
+                ("features", "poly"),
+            ] {
+                let built = env.build(&settings(env.as_ref(), cost, features)).unwrap();
+                let info = built.model.info();
+                assert_eq!(info.r(), built.params.len());
+                let theta: Vec<f64> = built.params.iter().map(|p| p.default).collect();
+                let names: Vec<&str> = built.observations.keys().map(String::as_str).collect();
+                assert_eq!(names, observed(env.name()), "{}", env.name());
+                let geometry = built.geometry.as_ref().expect("geometry");
+                let bodies = geometry.bodies(&built.x0, None, &theta);
+                assert!(!bodies.is_empty(), "{} {cost}", env.name());
+                for obs in built.observations.values() {
+                    let jac = obs.jacobian(&built.x0, &theta);
+                    assert_eq!(jac.y.len(), obs.names().len());
+                    assert_eq!(jac.gp.ncols(), theta.len());
+                }
+                let physics = built.physics.as_ref().expect("physics");
+                let u = vec![vec![0.0; info.m()]; 2];
+                let states = physics.simulate(&built.x0, &u, &theta, 0.01).unwrap();
+                assert_eq!(states.len(), 3);
+                let c = physics.clearance(&states, &theta, &[]).unwrap();
+                assert_eq!(c.gates_passed, 0);
+                if cost == "features" {
+                    assert!(info.params.iter().any(|p| p.starts_with("w_")));
+                    assert!(info.params.iter().any(|p| p.starts_with("wf_")));
+                    assert!(!info.params.iter().any(|p| p == "wu" || p == "wthrust"));
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn feature_geometry_reads_the_physical_parameters_through_the_map() {
+        let built = PendulumEnv
+            .build(&settings(&PendulumEnv, "features", "poly"))
+            .unwrap();
+        let mut theta: Vec<f64> = built.params.iter().map(|p| p.default).collect();
+        theta[0] = 2.0; // l, still first
+        let bodies = built.geometry.unwrap().bodies(&[0.0, 0.0], None, &theta);
+        match &bodies[0].shape {
+            oclab_core::scene::Shape::Capsule { to, .. } => assert_eq!(*to, [0.0, 0.0, -2.0]),
+            other => panic!("{other:?}"),
+        }
+        match PendulumEnv.build(&settings(&PendulumEnv, "features", "nope")) {
+            Err(e) => assert!(e.contains("unknown feature set `nope`"), "{e}"),
+            Ok(_) => panic!("an unknown feature set must be refused"),
+        }
     }
 }

@@ -298,6 +298,27 @@ impl UrdfArm {
         points.windows(2).map(|w| (w[0], w[1])).collect()
     }
 
+    /// The moving links at parameters θ (lengths and masses scaled as in the dynamics), for
+    /// building the same chain in a physics engine.
+    pub fn links_at(&self, p: &[f64]) -> Vec<LinkData> {
+        let body = self.bodies(&vec![0.0; self.dof()], p);
+        (0..self.dof())
+            .map(|i| LinkData {
+                origin_xyz: body.pos[i],
+                origin_rot: body.rot[i],
+                axis: self.chain[i].axis,
+                mass: body.mass[i],
+                com: body.com[i],
+                inertia: body.inertia[i],
+            })
+            .collect()
+    }
+
+    /// The gravity acceleration vector `g · dir` in the world frame at parameters θ.
+    pub fn gravity_vector(&self, p: &[f64]) -> [f64; 3] {
+        self.gravity_acceleration(p)
+    }
+
     /// Joint-space mass matrix `M(q)`, row-major k×k.
     pub fn mass_matrix<D: Scalar>(&self, q: &[D], p: &[D]) -> Vec<D> {
         self.mass_matrix_of(&self.bodies(q, p))
@@ -487,6 +508,23 @@ impl UrdfArm {
         }
         c
     }
+}
+
+/// One moving link of a [`UrdfArm`] at given parameters (see [`UrdfArm::links_at`]).
+#[derive(Clone, Debug, PartialEq)]
+pub struct LinkData {
+    /// Joint origin in the parent link's frame (the world frame for the first joint).
+    pub origin_xyz: [f64; 3],
+    /// Rotation parent frame ← link frame at q = 0 (row-major).
+    pub origin_rot: [[f64; 3]; 3],
+    /// Unit joint axis in the link frame.
+    pub axis: [f64; 3],
+    /// Mass [kg].
+    pub mass: f64,
+    /// Centre of mass in the link frame.
+    pub com: [f64; 3],
+    /// Inertia about the centre of mass, link-frame axes (row-major).
+    pub inertia: [[f64; 3]; 3],
 }
 
 /// Per-evaluation kinematic and inertial data of the chain, in scalar `D`.

@@ -103,7 +103,12 @@ impl Method for PdpIoc {
         let iterations = settings.count("iterations");
         let start = initial_params(&task.params, &task.learn, settings, ctx)?;
         let start: Vec<f64> = task.learn.iter().map(|&i| start[i]).collect();
-        let mut warm: Vec<Option<Vec<DVector<f64>>>> = vec![None; task.data.len()];
+        // The first solves start from the environment's cold-start guess; later ones are warm.
+        let mut warm: Vec<Option<Vec<DVector<f64>>>> = task
+            .data
+            .iter()
+            .map(|d| task.env.cold_start(&task.params, d.traj.horizon()))
+            .collect();
         let mut last: Vec<Solution> = Vec::new();
         let names = task.learned_names();
         let learned = run_loop(ctx, settings, &names, start, |theta, k, ctx| {
@@ -361,12 +366,14 @@ impl Method for PdpControl {
                 Some(*cost),
                 Some(*cost),
             )?;
-            let sol = solve(&problems[i], None, &DdpOptions::default()).map_err(|e| {
-                MethodError::Failed {
-                    iteration: None,
-                    reason: format!("reference optimum from x0 {i}: {e}"),
-                }
-            })?;
+            let guess = task.env.cold_start(&task.params, task.horizon);
+            let sol =
+                solve(&problems[i], guess.as_deref(), &DdpOptions::default()).map_err(|e| {
+                    MethodError::Failed {
+                        iteration: None,
+                        reason: format!("reference optimum from x0 {i}: {e}"),
+                    }
+                })?;
             optimum += sol.cost;
             achieved += cost;
         }

@@ -39,7 +39,8 @@ impl Method for OcSolve {
         "Solves min Σ c(x,u,θ*) + h(x_T,θ*) from every initial state of the env entry (x0), with \
          backtracking line search and adaptive regularization, until the scaled PMP residual \
          max_t ‖∂H_t/∂u_t‖∞ is below `tolerance`. Logs per solve i the metrics solve<i>/cost and \
-         solve<i>/residual at every iteration, and at step 0 the totals cost (sum over initial \
+         solve<i>/residual at every iteration, and loss = solve0/cost at every iteration (the planning \
+         leaderboard's metric, comparable with pdp.control's control cost from the same single x0), and at step 0 the totals cost (sum over initial \
          states), pmp_residual (max), iterations (sum) and time/solve_ms. Iterates of solve 0 \
          and every final trajectory (with costates) go to the MCAP log."
     }
@@ -73,10 +74,17 @@ impl Method for OcSolve {
             let mut log_error = None;
             let cost_name = format!("solve{i}/cost");
             let res_name = format!("solve{i}/residual");
-            let sol = solve_observed(&problem, None, &opts, &mut |it| {
+            let guess = task.env.cold_start(&task.params, task.horizon);
+            let sol = solve_observed(&problem, guess.as_deref(), &opts, &mut |it| {
                 let step = it.iteration as u64;
+                // Solve 0's cost is also `loss`, so the planner sits on the same leaderboard as
+                // pdp.control (whose loss is the control cost) on a one-x0 task.
                 let logged = ctx
                     .metrics(step, &[(&cost_name, it.cost), (&res_name, it.residual)])
+                    .and_then(|_| match i {
+                        0 => ctx.metric("loss", step, it.cost),
+                        _ => Ok(()),
+                    })
                     .and_then(|_| match i == 0 && ctx.log_iterate(it.iteration, false) {
                         true => ctx.trajectory(
                             Channel::Iterate,
