@@ -1,5 +1,6 @@
 //! All cross-crate tests, one binary (builds are slow; one link is cheaper than many).
 
+mod baselines;
 mod engine_errors;
 mod environments;
 mod platform;

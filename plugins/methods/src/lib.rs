@@ -1,6 +1,7 @@
 //! oclab's method plugins. Each sees only the [`oclab_core::Task`] interface: a model behind
 //! `dyn DynModel`, its parameters, initial states and data.
 
+pub mod baselines;
 pub mod learning;
 pub mod pdp;
 pub mod planning;
@@ -15,4 +16,9 @@ pub fn register(registry: &mut Registry) {
     registry.add_method(pdp::PdpIoc);
     registry.add_method(pdp::PdpSysId);
     registry.add_method(pdp::PdpControl);
+    registry.add_method(baselines::InverseKkt);
+    registry.add_method(baselines::PolicyCloning);
+    registry.add_method(baselines::Dmdc);
+    registry.add_method(baselines::NnSysId);
+    registry.add_method(baselines::Gps);
 }
