@@ -4,11 +4,9 @@
 //! closed form recovers a linear system exactly, and the GPS wrapper model's derivatives are
 //! exact. `oc.ilqr` logs `loss` too, for the planning leaderboard.
 
+use super::harness::{run_with, Ran};
 use nalgebra::{DMatrix, DVector};
-use oclab_core::manifest::{self, Manifest};
-use oclab_core::runner::{run_manifest, RunOptions, CODE_VERSION};
-use oclab_core::store::{RunStatus, Store};
-use oclab_core::trajlog::{read_trajectories, Channel};
+use oclab_core::store::RunStatus;
 use oclab_core::{BuiltEnv, Environment, ParamSpec, Registry, Settings};
 use oclab_envs::{CartPole, Pendulum};
 use oclab_methods::baselines::gps::{policy_objective, Guided};
@@ -19,8 +17,6 @@ use oclab_oc::{
     costates, solve, DdpOptions, Discretization, DynModel, Model, ModelInfo, Problem, Scalar,
     Trajectory,
 };
-use std::path::Path;
-use std::sync::atomic::AtomicBool;
 use std::sync::Arc;
 
 // ---------------------------------------------------------------------------------------------
@@ -78,82 +74,9 @@ fn registry() -> Registry {
     registry
 }
 
-/// A finished manifest run: its store, the manifest and the temporary results folder.
-struct Ran {
-    store: Store,
-    manifest: Manifest,
-    results: std::path::PathBuf,
-    _dir: tempfile::TempDir,
-}
-
-impl Ran {
-    fn key(&self, label: &str) -> String {
-        self.manifest
-            .runs
-            .iter()
-            .find(|r| r.method.label == label)
-            .unwrap_or_else(|| panic!("no run of `{label}`"))
-            .key(CODE_VERSION)
-    }
-    /// `(step, value)` of metric `name` of the run of `label`, by step.
-    fn series(&self, label: &str, name: &str) -> Vec<(u64, f64)> {
-        let mut rows: Vec<(u64, f64)> = self
-            .store
-            .metrics(&self.key(label), Some(name))
-            .unwrap()
-            .iter()
-            .map(|r| (r.step, r.value))
-            .collect();
-        rows.sort_by_key(|r| r.0);
-        rows
-    }
-    fn first_last(&self, label: &str, name: &str) -> (f64, f64) {
-        let s = self.series(label, name);
-        assert!(s.len() >= 2, "`{name}` of {label} has {} values", s.len());
-        (s[0].1, s[s.len() - 1].1)
-    }
-    /// Iterates and final trajectories are in the run's MCAP log.
-    fn assert_trajectories(&self, label: &str, finals: usize) {
-        let key = self.key(label);
-        let path = self
-            .results
-            .join("runs")
-            .join(oclab_core::runner::run_id(&key))
-            .join("trajectories.mcap");
-        let file = read_trajectories(&path).unwrap();
-        assert!(file.complete);
-        assert!(file.on(Channel::Iterate).count() >= 2, "{label}: iterates");
-        assert_eq!(file.on(Channel::Final).count(), finals, "{label}: finals");
-    }
-}
-
-/// Parses and runs `text`; every run must finish unless `may_fail`.
+/// Parses and runs `text` with this file's registry; every run must finish unless `may_fail`.
 fn run_text(text: &str, may_fail: bool) -> Ran {
-    let registry = registry();
-    let manifest = match manifest::parse(Path::new("/virtual/baselines.toml"), text, &registry) {
-        Ok(m) => m,
-        Err(e) => panic!("manifest should be valid: {:#?}", e.0),
-    };
-    let dir = tempfile::tempdir().unwrap();
-    let results = dir.path().join("results");
-    let opts = RunOptions {
-        results: results.clone(),
-        jobs: 1,
-        force: false,
-        progress: false,
-    };
-    let report = run_manifest(&manifest, &registry, &opts, &AtomicBool::new(false)).unwrap();
-    if !may_fail {
-        assert!(report.failed.is_empty(), "{:#?}", report.failed);
-        assert_eq!(report.finished, manifest.runs.len(), "{report:?}");
-    }
-    let store = Store::open(&results.join("oclab.db")).unwrap();
-    Ran {
-        store,
-        manifest,
-        results,
-        _dir: dir,
-    }
+    run_with(&registry(), text, may_fail)
 }
 
 fn report(label: &str, name: &str, (first, last): (f64, f64)) {

@@ -3,6 +3,8 @@
 mod baselines;
 mod engine_errors;
 mod environments;
+mod harness;
+mod pdp;
 mod platform;
 mod reference_optima;
 mod sensitivities;

@@ -159,7 +159,7 @@ pub fn run_loop(
         let e = evaluate(&theta, k, ctx)?;
         let grad_norm = e.gradient.iter().map(|g| g * g).sum::<f64>().sqrt();
         if !e.loss.is_finite() || !grad_norm.is_finite() {
-            return Err(MethodError::at(k, format!("the loss or its gradient is not finite (loss {}, |g| {grad_norm}); try a smaller lr", e.loss)));
+            return Err(MethodError::at(k, format!("the loss or its gradient is not finite (loss {:e}, |g| {grad_norm:e}); try a smaller lr", e.loss)));
         }
         let step = k as u64;
         ctx.metrics(

@@ -122,7 +122,10 @@ impl Method for PdpIoc {
                 let (sol, ms) = timed(|| solve(&problem, warm[i].as_deref(), &opts));
                 forward_ms += ms;
                 let sol = sol.map_err(|e| {
-                    MethodError::at(k, format!("forward solve of demonstration {i}: {e}"))
+                    MethodError::at(
+                        k,
+                        format!("forward solve of demonstration {i} at θ = {theta:?}: {e}"),
+                    )
                 })?;
                 let (sens, ms) = timed(|| optimal_sensitivity(&problem, &sol, &task.learn));
                 let sens = sens.map_err(|e| {

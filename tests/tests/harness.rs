@@ -1,0 +1,87 @@
+//! Running a manifest given as text in a temporary results folder, and reading back what the
+//! runs logged (shared by the method-plugin tests).
+
+use oclab_core::manifest::{self, Manifest};
+use oclab_core::runner::{run_manifest, RunOptions, CODE_VERSION};
+use oclab_core::store::Store;
+use oclab_core::trajlog::{read_trajectories, Channel};
+use oclab_core::Registry;
+use std::path::Path;
+use std::sync::atomic::AtomicBool;
+
+/// A finished manifest run: its store, the manifest and the temporary results folder.
+pub struct Ran {
+    pub store: Store,
+    pub manifest: Manifest,
+    pub results: std::path::PathBuf,
+    _dir: tempfile::TempDir,
+}
+
+impl Ran {
+    pub fn key(&self, label: &str) -> String {
+        self.manifest
+            .runs
+            .iter()
+            .find(|r| r.method.label == label)
+            .unwrap_or_else(|| panic!("no run of `{label}`"))
+            .key(CODE_VERSION)
+    }
+    /// `(step, value)` of metric `name` of the run of `label`, by step.
+    pub fn series(&self, label: &str, name: &str) -> Vec<(u64, f64)> {
+        let mut rows: Vec<(u64, f64)> = self
+            .store
+            .metrics(&self.key(label), Some(name))
+            .unwrap()
+            .iter()
+            .map(|r| (r.step, r.value))
+            .collect();
+        rows.sort_by_key(|r| r.0);
+        rows
+    }
+    pub fn first_last(&self, label: &str, name: &str) -> (f64, f64) {
+        let s = self.series(label, name);
+        assert!(s.len() >= 2, "`{name}` of {label} has {} values", s.len());
+        (s[0].1, s[s.len() - 1].1)
+    }
+    /// Iterates and final trajectories are in the run's MCAP log.
+    pub fn assert_trajectories(&self, label: &str, finals: usize) {
+        let key = self.key(label);
+        let path = self
+            .results
+            .join("runs")
+            .join(oclab_core::runner::run_id(&key))
+            .join("trajectories.mcap");
+        let file = read_trajectories(&path).unwrap();
+        assert!(file.complete);
+        assert!(file.on(Channel::Iterate).count() >= 2, "{label}: iterates");
+        assert_eq!(file.on(Channel::Final).count(), finals, "{label}: finals");
+    }
+}
+
+/// Parses and runs `text`; every run must finish unless `may_fail`.
+pub fn run_with(registry: &Registry, text: &str, may_fail: bool) -> Ran {
+    let manifest = match manifest::parse(Path::new("/virtual/test.toml"), text, registry) {
+        Ok(m) => m,
+        Err(e) => panic!("manifest should be valid: {:#?}", e.0),
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let results = dir.path().join("results");
+    let opts = RunOptions {
+        results: results.clone(),
+        jobs: 1,
+        force: false,
+        progress: false,
+    };
+    let report = run_manifest(&manifest, registry, &opts, &AtomicBool::new(false)).unwrap();
+    if !may_fail {
+        assert!(report.failed.is_empty(), "{:#?}", report.failed);
+        assert_eq!(report.finished, manifest.runs.len(), "{report:?}");
+    }
+    let store = Store::open(&results.join("oclab.db")).unwrap();
+    Ran {
+        store,
+        manifest,
+        results,
+        _dir: dir,
+    }
+}

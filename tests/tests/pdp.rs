@@ -1,0 +1,217 @@
+//! The PDP method plugins end to end (`run_manifest` on small tasks): the update pdp.ioc takes
+//! is the exact gradient of the loss it reports (central differences through whole runs),
+//! pdp.sysid identifies the cart-pole to machine precision, pdp.control's per-step plan reaches
+//! the DDP optimum, and a forward solve that fails inside learning fails the run at its
+//! iteration with its history kept.
+
+use super::harness::{run_with, Ran};
+use oclab_core::store::RunStatus;
+use oclab_core::Registry;
+
+fn registry() -> Registry {
+    let mut registry = Registry::new();
+    oclab_envs::register(&mut registry);
+    oclab_methods::register(&mut registry);
+    oclab_example_plugin::register(&mut registry);
+    registry
+}
+
+/// The pendulum imitation task with `learn = [wq, wdq, l]` (cost and dynamics), two
+/// demonstrations, and pdp.ioc from the explicit `theta` for `iterations` steps of size `lr`.
+fn pendulum_ioc(theta: &[f64], iterations: usize, lr: f64) -> String {
+    format!(
+        r#"name = "pdp-ioc-test"
+seeds = [0]
+[[env]]
+name = "pendulum"
+horizon = 10
+dt = 0.1
+learn = ["wq", "wdq", "l"]
+x0 = [[0.0, 0.0], [0.5, 0.0]]
+[env.data]
+source = "optimal"
+[[method]]
+name = "pdp.ioc"
+settings = {{ init = "explicit", init_values = {theta:?}, iterations = {iterations}, lr = {lr:e}, gradient = "sum", tolerance = 1e-11 }}
+"#
+    )
+}
+
+#[test]
+fn pdp_ioc_steps_along_the_exact_gradient_of_its_loss() {
+    let registry = registry();
+    let theta = [8.0, 1.5, 1.2];
+    let lr = 1e-3;
+    // One gradient-descent step: θ_1 = θ_0 − lr·g, so g = (θ_0 − θ_1)/lr.
+    let ran = run_with(&registry, &pendulum_ioc(&theta, 1, lr), false);
+    let names = ["wq", "wdq", "l"];
+    let gradient: Vec<f64> = names
+        .iter()
+        .zip(theta)
+        .map(|(name, t0)| {
+            let s = ran.series("pdp.ioc", &format!("theta/{name}"));
+            assert_eq!(s[0].1, t0, "{name} starts where asked");
+            (t0 - s[1].1) / lr
+        })
+        .collect();
+    // The reported loss is the mean over the two demonstrations; `gradient = "sum"` is the
+    // gradient of their sum.
+    let total = |theta: &[f64]| -> f64 {
+        let ran: Ran = run_with(&registry, &pendulum_ioc(theta, 0, lr), false);
+        2.0 * ran.series("pdp.ioc", "loss")[0].1
+    };
+    let h = 1e-5;
+    for (j, name) in names.iter().enumerate() {
+        let (mut up, mut down) = (theta, theta);
+        up[j] += h;
+        down[j] -= h;
+        let fd = (total(&up) - total(&down)) / (2.0 * h);
+        let rel = (gradient[j] - fd).abs() / fd.abs().max(1e-8);
+        println!(
+            "∂L/∂{name}: update {:.9e}, central {fd:.9e}, rel {rel:.1e}",
+            gradient[j]
+        );
+        assert!(
+            rel < 1e-5,
+            "∂L/∂{name}: {} vs {fd} (rel {rel:e})",
+            gradient[j]
+        );
+    }
+}
+
+#[test]
+fn pdp_sysid_identifies_the_cartpole_to_machine_precision() {
+    // The reference set-up of experiments/pdp/cartpole_sysid.toml, seed 0, 1500 iterations.
+    let ran = run_with(
+        &registry(),
+        r#"name = "pdp-sysid-test"
+seeds = [0]
+[[env]]
+name = "cartpole"
+params = { mc = 1.0, mp = 1.0, l = 1.0 }
+learn = ["mc", "mp", "l"]
+dt = 0.05
+horizon = 20
+[env.data]
+source = "random_inputs"
+inputs = [-10.0, 10.0]
+x0 = [[0.9417, -1.3966, -0.6797, 0.3705], [-1.0163, -0.0721, 0.1792, -0.8311], [-1.309, 0.1939, 0.9932, -0.647]]
+[[method]]
+name = "pdp.sysid"
+settings = { lr = 1e-3, iterations = 1500, init_width = 1.0 }
+"#,
+        false,
+    );
+    let (first, last) = ran.first_last("pdp.sysid", "loss");
+    let error = ran.series("pdp.sysid", "final/theta_error")[0].1;
+    println!("pdp.sysid cart-pole: loss {first:e} -> {last:e}, relative θ error {error:e}");
+    assert!(first > 1.0, "the start is off the truth: {first}");
+    assert!(last < 1e-12, "loss {last:e}");
+    assert!(error < 1e-6, "θ error {error:e}");
+    ran.assert_trajectories("pdp.sysid", 3);
+}
+
+/// pdp.control with one control per step on the example point mass (a convex LQ problem)
+/// from x0 = [1, 0], by plain gradient descent at `lr` for `iterations`.
+fn point_mass_plan(lr: f64, iterations: usize) -> String {
+    format!(
+        r#"name = "pdp-control-test"
+seeds = [0]
+[[env]]
+name = "example.point_mass"
+horizon = 20
+dt = 0.1
+x0 = [1.0, 0.0]
+[[method]]
+name = "pdp.control"
+settings = {{ policy = "per_step", lr = {lr:e}, iterations = {iterations}, init_std = 1.0 }}
+"#
+    )
+}
+
+#[test]
+fn pdp_control_per_step_plan_reaches_the_ddp_optimum() {
+    // One control per step is the OC problem itself; on a convex problem gradient descent
+    // must end at the solver's optimum (logged by the method as oc_optimum).
+    let ran = run_with(&registry(), &point_mass_plan(0.3, 2000), false);
+    let (first, last) = ran.first_last("pdp.control", "loss");
+    let optimum = ran.series("pdp.control", "oc_optimum")[0].1;
+    let gap = ran.series("pdp.control", "optimality_gap")[0].1;
+    println!(
+        "pdp.control per_step: loss {first:.6} -> {last:.9}, optimum {optimum:.9}, gap {gap:e}"
+    );
+    assert!(
+        first > 2.0 * optimum,
+        "the start is far from optimal: {first} vs {optimum}"
+    );
+    assert!(gap >= -1e-12, "no plan beats the optimum: gap {gap:e}");
+    assert!(gap < 1e-9, "gap {gap:e}");
+}
+
+/// The iteration a failed run's error names (`iteration K: …`).
+fn failed_iteration(ran: &Ran, label: &str) -> usize {
+    let run = ran.store.find_run(&ran.key(label)).unwrap();
+    assert_eq!(run.status, RunStatus::Failed);
+    let error = run.error.unwrap_or_default();
+    println!("failed run: {error}");
+    error
+        .strip_prefix("iteration ")
+        .and_then(|rest| rest.split(':').next())
+        .and_then(|k| k.parse().ok())
+        .unwrap_or_else(|| panic!("no iteration in `{error}`"))
+}
+
+#[test]
+fn a_failing_forward_solve_fails_the_run_at_its_iteration_and_keeps_the_history() {
+    // From wq = 12 a unit step overshoots to a negative weight on (q − π)²: a cost unbounded
+    // below, which the forward solve cannot converge on.
+    let text = r#"name = "pdp-fail-test"
+seeds = [0]
+[[env]]
+name = "pendulum"
+horizon = 10
+dt = 0.1
+learn = ["wq"]
+x0 = [[0.0, 0.0], [0.5, 0.0]]
+[env.data]
+source = "optimal"
+[[method]]
+name = "pdp.ioc"
+settings = { init = "explicit", init_values = [12.0], iterations = 20, lr = 1.0, gradient = "sum" }
+"#;
+    let ran = run_with(&registry(), text, true);
+    let k = failed_iteration(&ran, "pdp.ioc");
+    assert_eq!(k, 1);
+    let error = ran
+        .store
+        .find_run(&ran.key("pdp.ioc"))
+        .unwrap()
+        .error
+        .unwrap();
+    assert!(
+        error.contains("forward solve of demonstration 0"),
+        "{error}"
+    );
+    let losses = ran.series("pdp.ioc", "loss");
+    assert_eq!(
+        losses.len(),
+        k,
+        "the iterations before the failure are kept"
+    );
+    assert!(ran.series("pdp.ioc", "theta/wq")[0].1 == 12.0);
+}
+
+#[test]
+fn a_diverging_loss_fails_the_run_instead_of_logging_nan() {
+    // Gradient descent at lr 1 on the point-mass plan is unstable: the loss blows up.
+    let ran = run_with(&registry(), &point_mass_plan(1.0, 2000), true);
+    let k = failed_iteration(&ran, "pdp.control");
+    let losses = ran.series("pdp.control", "loss");
+    assert!(k > 1 && k < 2000, "{k}");
+    assert_eq!(
+        losses.len(),
+        k,
+        "every finite loss before the failure is kept"
+    );
+    assert!(losses.iter().all(|(_, l)| l.is_finite()));
+}
