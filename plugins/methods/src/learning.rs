@@ -2,7 +2,7 @@
 //! that logs every iteration.
 
 use oclab_core::store::ParamKind;
-use oclab_core::{MethodError, RunContext, SettingSpec, Settings};
+use oclab_core::{MethodError, RunContext, SettingSpec, Settings, Task};
 use rand::Rng;
 use std::time::Instant;
 
@@ -182,4 +182,16 @@ pub fn run_loop(
     let last: Vec<(String, f64)> = names.iter().cloned().zip(theta.iter().copied()).collect();
     ctx.params(ParamKind::Final, &last)?;
     Ok(theta)
+}
+
+/// Relative distance `‖θ − θ*‖ / ‖θ*‖` of the learned entries to their true values.
+pub fn relative_error(task: &Task, learned: &[f64]) -> f64 {
+    let truth: Vec<f64> = task.learn.iter().map(|&i| task.params[i]).collect();
+    let num: f64 = learned
+        .iter()
+        .zip(&truth)
+        .map(|(a, b)| (a - b).powi(2))
+        .sum();
+    let den: f64 = truth.iter().map(|b| b * b).sum();
+    (num / den.max(1e-300)).sqrt()
 }

@@ -4,7 +4,9 @@
 //! The forward pass is the engine's solver or a rollout, the backward pass its auxiliary
 //! control system; these plugins only run the outer loop.
 
-use crate::learning::{init_settings, initial_params, run_loop, settings, timed, Evaluation};
+use crate::learning::{
+    init_settings, initial_params, relative_error, run_loop, settings, timed, Evaluation,
+};
 use crate::policies::{Lagrange, Mlp, PerStep};
 use nalgebra::DVector;
 use oclab_core::trajlog::Channel;
@@ -41,17 +43,6 @@ fn combine(gradients: Vec<DVector<f64>>, convention: &str) -> Vec<f64> {
         .unwrap_or_else(|| DVector::zeros(0));
     let scale = if convention == "sum" { 1.0 } else { 0.5 / n };
     (sum * scale).iter().copied().collect()
-}
-
-fn relative_error(task: &Task, learned: &[f64]) -> f64 {
-    let truth: Vec<f64> = task.learn.iter().map(|&i| task.params[i]).collect();
-    let num: f64 = learned
-        .iter()
-        .zip(&truth)
-        .map(|(a, b)| (a - b).powi(2))
-        .sum();
-    let den: f64 = truth.iter().map(|b| b * b).sum();
-    (num / den.max(1e-300)).sqrt()
 }
 
 /// `pdp.ioc`.

@@ -1,7 +1,8 @@
 //! `baseline.inverse_kkt` (spec §8.1, thesis eq. 3.31): learn θ and the costates of every
 //! demonstration by gradient descent on the squared PMP (KKT) residual of the demonstrations.
 
-use super::{ensure_finite, failed, relative_error, trajectory_distance};
+use super::{ensure_finite, failed, trajectory_distance};
+use crate::learning::relative_error;
 use crate::learning::{init_settings, initial_params, settings, timed, Optimizer};
 use nalgebra::DVector;
 use oclab_core::store::ParamKind;

@@ -26,7 +26,8 @@ pub use nn_sysid::NnSysId;
 pub use policy_cloning::PolicyCloning;
 
 use nalgebra::DVector;
-use oclab_core::{MethodError, Task};
+use oclab_core::trajlog::Channel;
+use oclab_core::{MethodError, RunContext};
 use oclab_oc::{OcError, Policy, Problem, Scalar, Trajectory};
 use rand::Rng;
 use rand_distr::{Distribution, Normal};
@@ -231,18 +232,6 @@ pub fn init_pytorch(rng: &mut impl Rng, sizes: &[usize]) -> Vec<f64> {
     theta
 }
 
-/// Relative distance `‖θ − θ*‖ / ‖θ*‖` of the learned entries to their true values.
-pub fn relative_error(task: &Task, learned: &[f64]) -> f64 {
-    let truth: Vec<f64> = task.learn.iter().map(|&i| task.params[i]).collect();
-    let num: f64 = learned
-        .iter()
-        .zip(&truth)
-        .map(|(a, b)| (a - b).powi(2))
-        .sum();
-    let den: f64 = truth.iter().map(|b| b * b).sum();
-    (num / den.max(1e-300)).sqrt()
-}
-
 /// A failure outside the iterations.
 pub fn failed(reason: impl std::fmt::Display) -> MethodError {
     MethodError::Failed {
@@ -384,4 +373,33 @@ mod tests {
             }
         }
     }
+}
+
+/// Logs a SysID baseline's rollouts: rollout 0 as the iterate of iteration `k` (when the run
+/// logs iterates there), labelled with its state distance to the recorded trajectory.
+pub fn log_sysid_iterate(
+    ctx: &mut RunContext,
+    k: usize,
+    last: bool,
+    rolls: &[Trajectory],
+    recorded: &[Trajectory],
+) -> Result<(), MethodError> {
+    if ctx.log_iterate(k, last) {
+        let l = state_distance(&rolls[0].x, &recorded[0].x);
+        ctx.trajectory(Channel::Iterate, k as u64, &rolls[0], None, None, Some(l))?;
+    }
+    Ok(())
+}
+
+/// Logs a SysID baseline's final rollouts, one per recorded trajectory.
+pub fn log_sysid_finals(
+    ctx: &mut RunContext,
+    rolls: &[Trajectory],
+    recorded: &[Trajectory],
+) -> Result<(), MethodError> {
+    for (i, (roll, tr)) in rolls.iter().zip(recorded).enumerate() {
+        let l = state_distance(&roll.x, &tr.x);
+        ctx.trajectory(Channel::Final, i as u64, roll, None, None, Some(l))?;
+    }
+    Ok(())
 }

@@ -3,13 +3,12 @@
 //! backpropagation through time) and judged by its rollout under the recorded inputs.
 
 use super::{
-    ensure_finite, failed, init_normal, layer_sizes, state_distance, transitions, Activation, Net,
-    Transition,
+    ensure_finite, failed, init_normal, layer_sizes, log_sysid_finals, log_sysid_iterate,
+    state_distance, transitions, Activation, Net, Transition,
 };
 use crate::learning::{settings, Optimizer};
 use nalgebra::DVector;
 use oclab_core::store::ParamKind;
-use oclab_core::trajlog::Channel;
 use oclab_core::{Method, MethodError, RunContext, SettingSpec, Settings, Task};
 use oclab_oc::Trajectory;
 use std::time::Instant;
@@ -212,17 +211,11 @@ impl Method for NnSysId {
                     ("time/iteration_ms", iteration_ms),
                 ],
             )?;
-            if ctx.log_iterate(k, k == iterations) {
-                let l = state_distance(&rolls[0].x, &trajs[0].x);
-                ctx.trajectory(Channel::Iterate, step, &rolls[0], None, None, Some(l))?;
-            }
+            log_sysid_iterate(ctx, k, k == iterations, &rolls, &trajs)?;
             last = rolls;
             ctx.progress(step, iterations as u64, loss);
         }
-        for (i, (roll, tr)) in last.iter().zip(&trajs).enumerate() {
-            let l = state_distance(&roll.x, &tr.x);
-            ctx.trajectory(Channel::Final, i as u64, roll, None, None, Some(l))?;
-        }
+        log_sysid_finals(ctx, &last, &trajs)?;
         ctx.params(ParamKind::Final, &named(&theta))
     }
 }
