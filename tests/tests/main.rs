@@ -1,5 +1,6 @@
 //! All cross-crate tests, one binary (builds are slow; one link is cheaper than many).
 
+mod compare;
 mod engine_errors;
 mod platform;
 mod reference_optima;

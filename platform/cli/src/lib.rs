@@ -3,7 +3,9 @@
 //! It is a library so that tests drive it exactly as the binary does ([`run`]).
 
 mod inspect;
+mod leaderboard;
 mod plugins;
+mod replay;
 mod run;
 mod solve;
 
@@ -58,6 +60,30 @@ enum Command {
     ///
     /// Example: oclab solve pendulum --param wq=5 --x0 1,0 --horizon 30 --json
     Solve(solve::SolveArgs),
+    /// Rank the methods of each experiment and environment by the manifest's metric.
+    ///
+    /// Per method: the final value's mean ± std and best over seeds, runs with a value out of
+    /// the seeds asked for (failed, interrupted and missing runs are counted, never averaged
+    /// in), wall time per iteration. `=2` marks a tie.
+    ///
+    /// Example: oclab leaderboard quickstart --format table
+    Leaderboard(leaderboard::LeaderboardArgs),
+    /// Write the static HTML dashboard: experiments, leaderboards and plots (no server).
+    ///
+    /// Example: oclab dashboard --out dashboards/site, then open dashboards/site/index.html
+    Dashboard(leaderboard::DashboardArgs),
+    /// Plot one metric of a run over iterations as an SVG file.
+    ///
+    /// Example: oclab plot 37f0 --metric loss --out loss.svg
+    Plot(leaderboard::PlotArgs),
+    /// Build a run's rerun recording (.rrd) from its MCAP log; --spawn opens the viewer.
+    ///
+    /// The recording holds the 3-D scene, demonstrations and learned trajectories (time line
+    /// `step`), iterates (time line `iteration`) and every metric; entity paths are listed in
+    /// platform/viz/README.md. The viewer: pip install rerun-sdk==0.36.3.
+    ///
+    /// Example: oclab replay 37f0 --spawn
+    Replay(replay::ReplayArgs),
 }
 
 /// A failure to report: message and exit code.
@@ -109,6 +135,10 @@ pub fn run(args: impl IntoIterator<Item = impl Into<OsString> + Clone>) -> u8 {
         Command::Show(args) => inspect::show(args),
         Command::Export(args) => inspect::export(args),
         Command::Solve(args) => solve::solve(args),
+        Command::Leaderboard(args) => leaderboard::leaderboard(args),
+        Command::Dashboard(args) => leaderboard::dashboard(args),
+        Command::Plot(args) => leaderboard::plot(args),
+        Command::Replay(args) => replay::replay(args),
     };
     match result {
         Ok(()) => 0,

@@ -25,6 +25,9 @@ pub struct RunArgs {
     /// No progress bars.
     #[arg(long, short)]
     quiet: bool,
+    /// Also write each run's rerun recording, results/runs/<run-id>/run.rrd (see `oclab replay`).
+    #[arg(long)]
+    rerun: bool,
 }
 
 pub fn run(args: RunArgs) -> Result<(), Failure> {
@@ -69,6 +72,13 @@ pub fn run(args: RunArgs) -> Result<(), Failure> {
     );
     for (id, env, method, seed, error) in &report.failed {
         println!("  failed {id} {env} × {method} seed {seed}: {error}");
+    }
+    if args.rerun {
+        let n = crate::replay::after_run(&manifest, &registry, &args.results);
+        println!(
+            "rerun: {n} recording(s) written ({}/runs/<run-id>/run.rrd; view one with `rerun FILE`)",
+            args.results.display()
+        );
     }
     println!(
         "results in {} (see `oclab runs --results {}`)",

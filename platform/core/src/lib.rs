@@ -5,10 +5,13 @@
 //! * [`manifest`] — TOML experiment manifests, validated with located errors;
 //! * [`runner`] — expansion into runs, the thread pool, resume, failure isolation;
 //! * [`store`] — the SQLite run store; [`trajlog`] — MCAP trajectory logs;
-//! * [`context`] — what a running method logs through; [`data`] — demonstrations.
+//! * [`context`] — what a running method logs through; [`data`] — demonstrations;
+//! * [`leaderboard`] — methods ranked over seeds; [`dashboard`] — the static HTML/SVG site.
 
 pub mod context;
+pub mod dashboard;
 pub mod data;
+pub mod leaderboard;
 pub mod manifest;
 pub mod plugin;
 pub mod registry;

@@ -192,6 +192,18 @@ impl Store {
         )
     }
 
+    /// For each metric of a run, ordered by name: `(name, number of distinct steps)`, the
+    /// length of its series (what the leaderboard counts as iterations).
+    pub fn metric_step_counts(&self, key: &str) -> Result<Vec<(String, u64)>, StoreError> {
+        self.rows(
+            "counting metric steps",
+            "SELECT name, count(DISTINCT step) FROM metrics WHERE run_key = ?1
+             GROUP BY name ORDER BY name",
+            [key],
+            |r| Ok((r.get(0)?, r.get(1)?)),
+        )
+    }
+
     /// A run's artifacts, ordered by path.
     pub fn artifacts(&self, key: &str) -> Result<Vec<ArtifactRow>, StoreError> {
         self.rows(
