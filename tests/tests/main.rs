@@ -1,7 +1,9 @@
 //! All cross-crate tests, one binary (builds are slow; one link is cheaper than many).
 
+mod baselines;
 mod compare;
 mod engine_errors;
+mod environments;
 mod platform;
 mod reference_optima;
 mod sensitivities;
