@@ -121,8 +121,13 @@ fn synthetic_store(dir: &Path) -> Store {
 /// No script and nothing fetched: no `src`, no `<link>`, no `url(...)`/`@import` in the CSS, and
 /// links only to the site's own pages (an SVG's `xmlns` URI names a namespace, fetches nothing).
 fn assert_self_contained(html: &str) {
-    for bad in ["<script", "<link", "src=", "url(", "@import", "<iframe", "<img"] {
-        assert!(!html.contains(bad), "`{bad}` in a page that must be self-contained");
+    for bad in [
+        "<script", "<link", "src=", "url(", "@import", "<iframe", "<img",
+    ] {
+        assert!(
+            !html.contains(bad),
+            "`{bad}` in a page that must be self-contained"
+        );
     }
     for href in html.split("href=\"").skip(1) {
         let target = &href[..href.find('"').unwrap()];
@@ -455,6 +460,9 @@ fn replay_and_run_rerun_write_recordings() {
         "/world/final/0/trace",
         "/world/final/1/trace",
         "/world/iterates/trace",
+        "/world/final/0/rod",
+        "/world/final/0/torque",
+        "/world/iterates/rod",
         "/states/final/0/q",
         "/controls/final/0/u",
         "/iterates/cost",
@@ -511,5 +519,138 @@ fn replay_and_run_rerun_write_recordings() {
             "{}",
             f.display()
         );
+    }
+}
+
+const SCENES: &str = r#"
+name = "scenes"
+seeds = [0]
+[leaderboard]
+metric = "cost"
+[[env]]
+name = "pendulum"
+horizon = 10
+scene = [
+  { name = "ceiling", role = "obstacle", shape = "box", center = [0.0, 0.0, 1.75], size = [4.0, 4.0, 0.5] },
+  { name = "top", role = "gate", shape = "sphere", center = [0.0, 0.0, 1.0], size = [0.3] },
+  { name = "hoop", role = "waypoint", shape = "cylinder", center = [0.0, 0.0, -1.0], size = [0.2, 0.05] },
+]
+[[env]]
+name = "cartpole"
+horizon = 10
+[[env]]
+name = "arm"
+horizon = 10
+[[env]]
+name = "quadrotor"
+horizon = 10
+[[env]]
+name = "rocket"
+horizon = 10
+[[method]]
+name = "oc.ddp"
+"#;
+
+#[test]
+fn recordings_draw_every_environment_and_its_scene() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("scenes.toml");
+    std::fs::write(&path, SCENES).unwrap();
+    let results = dir.path().join("results");
+    let registry = oclab_cli::registry();
+    let m = manifest::load(&path, &registry).unwrap();
+    assert_eq!(
+        cli(&["run", s(&path), "--results", s(&results), "--quiet"]),
+        0
+    );
+    let store = Store::open(&results.join("oclab.db")).unwrap();
+    // The bodies each environment's geometry names (plugins/envs/src/geometry.rs), and the
+    // arm's links from its URDF.
+    let arm_links: Vec<String> = {
+        let arm = registry.env("arm").unwrap();
+        let built = arm
+            .build(&oclab_core::Settings::defaults(&arm.options()))
+            .unwrap();
+        let g = built.geometry.expect("the arm has geometry");
+        let p: Vec<f64> = built.params.iter().map(|p| p.default).collect();
+        let bodies = g.bodies(&built.x0, None, &p);
+        bodies.into_iter().map(|b| b.name).collect()
+    };
+    assert!(arm_links.len() >= 2, "{arm_links:?}");
+    let mut quad: Vec<String> = vec!["hub".into()];
+    for part in ["arm", "rotor", "thrust"] {
+        quad.extend((1..=4).map(|i| format!("{part}{i}")));
+    }
+    let expected: Vec<(&str, Vec<String>)> = vec![
+        ("pendulum", vec!["rod".into(), "torque".into()]),
+        (
+            "cartpole",
+            vec!["cart".into(), "pole".into(), "force".into()],
+        ),
+        ("arm", arm_links),
+        ("quadrotor", quad),
+        ("rocket", vec!["body".into(), "thrust".into()]),
+    ];
+    for spec in &m.runs {
+        let key = spec.key(CODE_VERSION);
+        let mcap = results
+            .join("runs")
+            .join(run_id(&key))
+            .join("trajectories.mcap");
+        let out = dir.path().join(format!("{}.rrd", spec.env.label));
+        let sum = write_recording(&mcap, &out, Some(&store), &registry, &Default::default())
+            .unwrap_or_else(|e| panic!("{}: {e}", spec.env.label));
+        assert!(sum.geometry, "{}: {:?}", spec.env.label, sum.notes);
+        assert!(
+            sum.trajectories.2 >= 1,
+            "{}: a final trajectory",
+            spec.env.label
+        );
+        let bodies = &expected
+            .iter()
+            .find(|(e, _)| *e == spec.env.label)
+            .unwrap()
+            .1;
+        // Iterates show their bodies at the last state, which has no control: no arrows.
+        let arrow = |b: &str| {
+            ["torque", "force", "thrust"]
+                .iter()
+                .any(|a| b.starts_with(a))
+        };
+        for b in bodies {
+            let roots: &[&str] = if arrow(b) {
+                &["/world/final/0"]
+            } else {
+                &["/world/final/0", "/world/iterates"]
+            };
+            for root in roots {
+                let e = format!("{root}/{b}");
+                assert!(
+                    sum.entities.contains(&e),
+                    "{}: no {e} in {:?}",
+                    spec.env.label,
+                    sum.entities
+                );
+            }
+        }
+        let scene: Vec<&String> = sum
+            .entities
+            .iter()
+            .filter(|e| e.starts_with("/world/scene/"))
+            .collect();
+        if spec.env.label == "pendulum" {
+            assert_eq!(
+                scene,
+                [
+                    "/world/scene/ceiling",
+                    "/world/scene/hoop",
+                    "/world/scene/top"
+                ]
+            );
+        } else {
+            assert!(scene.is_empty(), "{scene:?}");
+        }
+        let bytes = std::fs::metadata(&out).unwrap().len();
+        assert!(bytes > 10_000, "{}: {bytes} bytes", out.display());
     }
 }

@@ -124,8 +124,8 @@ pub fn leaderboard(args: LeaderboardArgs) -> Result<(), Failure> {
         BoardFormat::Table => render_text(&boards),
         BoardFormat::Csv => render_csv(&boards),
         BoardFormat::Json => {
-            let mut s = serde_json::to_string_pretty(&boards)
-                .map_err(|e| Failure::runs(e.to_string()))?;
+            let mut s =
+                serde_json::to_string_pretty(&boards).map_err(|e| Failure::runs(e.to_string()))?;
             s.push('\n');
             s
         }

@@ -83,35 +83,35 @@ pub fn replay(args: ReplayArgs) -> Result<(), Failure> {
     }
     let target = args.run.clone().unwrap_or_default();
     let as_path = PathBuf::from(&target);
-    let (mcap, store, key) = if as_path.extension().is_some_and(|e| e == "mcap") && as_path.is_file()
-    {
-        // A file: use the store of the results folder it sits in, if any.
-        let store = as_path
-            .parent()
-            .and_then(Path::parent)
-            .and_then(Path::parent)
-            .map(|r| r.join("oclab.db"))
-            .filter(|db| db.is_file())
-            .and_then(|db| Store::open_read_only(&db).ok());
-        (as_path.clone(), store, None)
-    } else {
-        let store = open_store(&args.results)?;
-        let run = store.find_run(&target).map_err(Failure::input)?;
-        let mcap = args
-            .results
-            .join("runs")
-            .join(run_id(&run.key))
-            .join("trajectories.mcap");
-        if !mcap.is_file() {
-            return Err(Failure::input(format!(
-                "run {} has no trajectory log at {} (status {}): nothing to replay",
-                run_id(&run.key),
-                mcap.display(),
-                run.status
-            )));
-        }
-        (mcap, Some(store), Some(run.key))
-    };
+    let (mcap, store, key) =
+        if as_path.extension().is_some_and(|e| e == "mcap") && as_path.is_file() {
+            // A file: use the store of the results folder it sits in, if any.
+            let store = as_path
+                .parent()
+                .and_then(Path::parent)
+                .and_then(Path::parent)
+                .map(|r| r.join("oclab.db"))
+                .filter(|db| db.is_file())
+                .and_then(|db| Store::open_read_only(&db).ok());
+            (as_path.clone(), store, None)
+        } else {
+            let store = open_store(&args.results)?;
+            let run = store.find_run(&target).map_err(Failure::input)?;
+            let mcap = args
+                .results
+                .join("runs")
+                .join(run_id(&run.key))
+                .join("trajectories.mcap");
+            if !mcap.is_file() {
+                return Err(Failure::input(format!(
+                    "run {} has no trajectory log at {} (status {}): nothing to replay",
+                    run_id(&run.key),
+                    mcap.display(),
+                    run.status
+                )));
+            }
+            (mcap, Some(store), Some(run.key))
+        };
     let out = args
         .out
         .clone()

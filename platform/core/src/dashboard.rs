@@ -328,7 +328,11 @@ pub fn bar_chart_svg(
                 .pos(Pos::new(h, VPos::Center))
         };
         ctx.draw_series(bars.iter().enumerate().map(|(i, (_, _, v))| {
-            Text::new(format!(" {}", fmt_num(*v)), (*v, row(i) + 0.5), font(HPos::Left))
+            Text::new(
+                format!(" {}", fmt_num(*v)),
+                (*v, row(i) + 0.5),
+                font(HPos::Left),
+            )
         }))
         .map_err(e)?;
         // The names, left of the axis (outside the plotting area).

@@ -66,6 +66,22 @@ pub struct Body {
 pub trait Geometry: Send + Sync {
     /// The bodies in state `x` with controls `u` (if known) and parameters `p`.
     fn bodies(&self, x: &[f64], u: Option<&[f64]>, p: &[f64]) -> Vec<Body>;
+    /// The world axis that points up (against gravity): what a 3-D viewer keeps upright.
+    fn up(&self) -> Axis {
+        Axis::Z
+    }
+}
+
+/// A world coordinate axis.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Axis {
+    /// The x axis.
+    X,
+    /// The y axis.
+    Y,
+    /// The z axis.
+    Z,
 }
 
 /// What a scene object is for.

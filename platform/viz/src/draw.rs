@@ -2,12 +2,12 @@
 
 use crate::paths::{self, part};
 use crate::Context;
-use oclab_core::scene::{Body, Role, SceneObject, Shape};
+use oclab_core::scene::{Axis, Body, Role, SceneObject, Shape};
 use oclab_core::store::MetricRow;
 use oclab_core::trajlog::{Channel, TrajMeta, TrajectoryRecord};
 use rerun::archetypes::{
-    Arrows3D, Boxes3D, Capsules3D, Cylinders3D, Ellipsoids3D, LineStrips3D, Points3D, Scalars,
-    SeriesLines, TextDocument, ViewCoordinates,
+    Arrows3D, Boxes3D, Capsules3D, Clear, Cylinders3D, Ellipsoids3D, LineStrips3D, Points3D,
+    Scalars, SeriesLines, TextDocument, ViewCoordinates,
 };
 use rerun::components::{FillMode, MediaType, Radius};
 use rerun::datatypes::Quaternion;
@@ -86,6 +86,9 @@ fn phase_point(x: &[f64]) -> [f32; 3] {
 pub(crate) struct Logger<'a> {
     rec: &'a RecordingStream,
     entities: &'a mut BTreeSet<String>,
+    /// The bodies last drawn under each root, so a body missing at a later time (a control
+    /// arrow at the last state, which has no control) is cleared instead of left standing.
+    drawn: BTreeMap<String, BTreeSet<String>>,
 }
 
 type Res = Result<(), String>;
@@ -96,7 +99,11 @@ fn e(err: impl std::fmt::Display) -> String {
 
 impl<'a> Logger<'a> {
     pub(crate) fn new(rec: &'a RecordingStream, entities: &'a mut BTreeSet<String>) -> Self {
-        Self { rec, entities }
+        Self {
+            rec,
+            entities,
+            drawn: BTreeMap::new(),
+        }
     }
 
     fn log(&mut self, path: &str, what: &impl AsComponents) -> Res {
@@ -111,25 +118,30 @@ impl<'a> Logger<'a> {
 
     /// A scalar series as one column (`values` by `times` on `timeline`), finite values only.
     fn series(&mut self, path: &str, timeline: &'static str, points: &[(i64, f64)]) -> Res {
-        let (times, values): (Vec<i64>, Vec<f64>) =
-            points.iter().filter(|(_, v)| v.is_finite()).copied().unzip();
+        let (times, values): (Vec<i64>, Vec<f64>) = points
+            .iter()
+            .filter(|(_, v)| v.is_finite())
+            .copied()
+            .unzip();
         if values.is_empty() {
             return Ok(());
         }
         self.entities.insert(path.to_string());
         let columns = Scalars::new(values).columns_of_unit_batches().map_err(e)?;
         self.rec
-            .send_columns(
-                path,
-                [TimeColumn::new_sequence(timeline, times)],
-                columns,
-            )
+            .send_columns(path, [TimeColumn::new_sequence(timeline, times)], columns)
             .map_err(e)
     }
 
     /// The coordinate frame and a note on the run.
     pub(crate) fn header(&mut self, meta: &TrajMeta, ctx: &Context, complete: bool) -> Res {
-        self.log_static(paths::WORLD, &ViewCoordinates::RIGHT_HAND_Z_UP())?;
+        let up = ctx.geometry.as_ref().map_or(Axis::Z, |g| g.up());
+        let coordinates = match up {
+            Axis::X => ViewCoordinates::RIGHT_HAND_X_UP(),
+            Axis::Y => ViewCoordinates::RIGHT_HAND_Y_UP(),
+            Axis::Z => ViewCoordinates::RIGHT_HAND_Z_UP(),
+        };
+        self.log_static(paths::WORLD, &coordinates)?;
         let mut md = format!(
             "# {} × {}\n\n* run key `{}`\n* time step {} s\n* states: {}\n* controls: {}\n",
             meta.env,
@@ -216,24 +228,30 @@ impl<'a> Logger<'a> {
             Shape::Capsule { from, to, radius } => {
                 let d = [to[0] - from[0], to[1] - from[1], to[2] - from[2]];
                 let len = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
-                put!(Capsules3D::from_lengths_and_radii([len as f32], [radius as f32])
-                    .with_translations([f3(from)])
-                    .with_quaternions([z_to(d)])
-                    .with_colors([color])
-                    .with_fill_mode(FillMode::Solid))
+                put!(
+                    Capsules3D::from_lengths_and_radii([len as f32], [radius as f32])
+                        .with_translations([f3(from)])
+                        .with_quaternions([z_to(d)])
+                        .with_colors([color])
+                        .with_fill_mode(FillMode::Solid)
+                )
             }
             Shape::Cuboid {
                 center,
                 half_extents,
                 rotation,
-            } => put!(Boxes3D::from_centers_and_half_sizes([f3(center)], [f3(half_extents)])
-                .with_quaternions([quat(rotation)])
-                .with_colors([color])
-                .with_fill_mode(FillMode::Solid)),
-            Shape::Ball { center, radius } => {
-                put!(Ellipsoids3D::from_centers_and_radii([f3(center)], [radius as f32])
+            } => put!(
+                Boxes3D::from_centers_and_half_sizes([f3(center)], [f3(half_extents)])
+                    .with_quaternions([quat(rotation)])
                     .with_colors([color])
-                    .with_fill_mode(FillMode::Solid))
+                    .with_fill_mode(FillMode::Solid)
+            ),
+            Shape::Ball { center, radius } => {
+                put!(
+                    Ellipsoids3D::from_centers_and_radii([f3(center)], [radius as f32])
+                        .with_colors([color])
+                        .with_fill_mode(FillMode::Solid)
+                )
             }
             Shape::Cylinder {
                 center,
@@ -257,6 +275,7 @@ impl<'a> Logger<'a> {
     /// Bodies under `root/<name>` at the current time.
     fn bodies(&mut self, root: &str, bodies: &[Body], demo: bool) -> Res {
         let mut used: BTreeMap<String, usize> = BTreeMap::new();
+        let mut now = BTreeSet::new();
         for (i, b) in bodies.iter().enumerate() {
             let mut name = part(&b.name);
             let n = used.entry(name.clone()).or_default();
@@ -272,6 +291,13 @@ impl<'a> Logger<'a> {
                 BODY_COLORS[i % BODY_COLORS.len()]
             };
             self.shape(&format!("{root}/{name}"), &b.shape, color, false, None)?;
+            now.insert(name);
+        }
+        let before = self.drawn.insert(root.to_string(), now.clone());
+        for gone in before.unwrap_or_default().difference(&now) {
+            self.rec
+                .log(format!("{root}/{gone}"), &Clear::flat())
+                .map_err(e)?;
         }
         Ok(())
     }

@@ -219,7 +219,10 @@ pub fn write_recording(
     for obj in &ctx.scene {
         log.scene_object(obj).map_err(|e| err(&e))?;
     }
-    let wanted: Option<BTreeSet<u64>> = opts.iterations.as_ref().map(|v| v.iter().copied().collect());
+    let wanted: Option<BTreeSet<u64>> = opts
+        .iterations
+        .as_ref()
+        .map(|v| v.iter().copied().collect());
     let mut seen_iterates = BTreeSet::new();
     for (channel, record) in &file.records {
         if *channel == Channel::Iterate {
@@ -353,12 +356,19 @@ fn context(
             stored
                 .get(&p.name)
                 .copied()
-                .or_else(|| resolved.and_then(|r| r.get(&p.name)).and_then(|v| v.as_f64()))
+                .or_else(|| {
+                    resolved
+                        .and_then(|r| r.get(&p.name))
+                        .and_then(|v| v.as_f64())
+                })
                 .unwrap_or(p.default)
         })
         .collect();
     if ctx.run.is_none() {
-        notes.push("no store entry for the run: geometry uses the plugin's default options and parameters".into());
+        notes.push(
+            "no store entry for the run: geometry uses the plugin's default options and parameters"
+                .into(),
+        );
     }
     match built.geometry {
         Some(g) => ctx.geometry = Some(g),

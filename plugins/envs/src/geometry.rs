@@ -19,7 +19,7 @@
 
 use crate::quadrotor::dcm_body_from_inertial;
 use crate::UrdfArm;
-use oclab_core::scene::{Body, Geometry, Shape};
+use oclab_core::scene::{Axis, Body, Geometry, Shape};
 use std::sync::Arc;
 
 /// Length of an input arrow per unit of force [m/N] (or of torque [m/(N·m)]).
@@ -313,6 +313,10 @@ impl Default for RocketGeometry {
 }
 
 impl Geometry for RocketGeometry {
+    /// The rocket model has x up (gravity along −x).
+    fn up(&self) -> Axis {
+        Axis::X
+    }
     fn bodies(&self, x: &[f64], u: Option<&[f64]>, p: &[f64]) -> Vec<Body> {
         if x.len() < 10 || p.len() < 5 {
             return Vec::new();
