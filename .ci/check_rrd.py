@@ -2,6 +2,7 @@
 """Check an oclab rerun recording (run.rrd) or blueprint (.rbl) with the official rerun CLI.
 
 Usage: check_rrd.py FILE [--expect /world,/run,...] [--expect-children /world/final/0=2]
+                         [--expect-rows "/states/final/0/q[Scalars:scalars]=21,..."]
                          [--app oclab-pendulum] [--blueprint-only]
 
 Runs `rerun rrd verify FILE` (the file loads in this rerun version) and `rerun rrd print FILE`,
@@ -9,10 +10,12 @@ collects the entity paths of its chunks and the store kinds and application ids 
 and checks that:
   * every --expect path is an entity of the recording;
   * every --expect-children PATH=N has at least N entities directly under PATH;
+  * every --expect-rows PATH[COLUMN]=N has exactly N rows in the chunks of PATH that carry
+    COLUMN (e.g. a state over the `step` time line: T + 1 rows);
   * there is a recording store (unless --blueprint-only) and a blueprint store, both with the
     application id --app when given.
 Prints one line and exits 0, or prints what is wrong and exits 1. Needs
-`pip install rerun-sdk==0.36.3` (the `rerun` command).
+`pip install rerun-sdk==0.36.3` (run as `python3 -m rerun`).
 """
 
 import argparse
@@ -27,7 +30,9 @@ def fail(path, msg):
 
 
 def rerun(*args):
-    return subprocess.run(["rerun", *args], capture_output=True, text=True)
+    # The rerun CLI of the rerun-sdk package installed for this python3 (`rerun` on PATH may be
+    # another installation, or missing until a pyenv rehash).
+    return subprocess.run([sys.executable, "-m", "rerun", *args], capture_output=True, text=True)
 
 
 def main():
@@ -35,6 +40,7 @@ def main():
     ap.add_argument("file")
     ap.add_argument("--expect", default="")
     ap.add_argument("--expect-children", default="")
+    ap.add_argument("--expect-rows", default="")
     ap.add_argument("--app", default=None)
     ap.add_argument("--blueprint-only", action="store_true")
     args = ap.parse_args()
@@ -58,7 +64,8 @@ def main():
     if args.app and apps != {args.app}:
         fail(path, f"application ids {sorted(apps)}, expected only {args.app}")
 
-    entities = set(re.findall(r"^Chunk\([^)]*\) with \d+ rows \([^)]*\) - (\S+) - ", text, re.M))
+    chunks = re.findall(r"^Chunk\([^)]*\) with (\d+) rows \([^)]*\) - (\S+) - data columns: \[(.*)\]", text, re.M)
+    entities = {e for _, e, _ in chunks}
     if not entities:
         fail(path, "no chunk at all")
     for e in filter(None, args.expect.split(",")):
@@ -70,6 +77,14 @@ def main():
         children = {x for x in entities if x.startswith(parent + "/") and "/" not in x[len(parent) + 1:]}
         if len(children) < int(n):
             fail(path, f"{len(children)} entities directly under {parent} ({sorted(children)}), expected at least {n}")
+    for spec in filter(None, args.expect_rows.split(",")):
+        m = re.fullmatch(r"(.+)\[(.+)\]=(\d+)", spec)
+        if not m:
+            fail(path, f"bad --expect-rows entry {spec!r} (PATH[COLUMN]=N)")
+        entity, column, n = m.group(1), m.group(2), int(m.group(3))
+        rows = sum(int(r) for r, e, cols in chunks if e == entity and column in cols.split(" "))
+        if rows != n:
+            fail(path, f"{entity} has {rows} rows of {column}, expected {n}")
     print(f"ok: {path}: {len(entities)} entities, stores {sorted(kinds)}, application {sorted(apps)}")
 
 

@@ -77,12 +77,13 @@ pub struct RecordingSummary {
     pub notes: Vec<String>,
 }
 
-/// The rerun application id of an environment's recordings (blueprints match on it).
+/// The rerun application id of an environment's recordings (blueprints match on it): letters,
+/// digits and `_` kept, anything else `-`, so rerun takes it unchanged.
 pub fn application_id(env: &str) -> String {
     let clean: String = env
         .chars()
         .map(|c| {
-            if c.is_ascii_alphanumeric() || c == '_' || c == '.' {
+            if c.is_ascii_alphanumeric() || c == '_' {
                 c
             } else {
                 '-'
@@ -104,11 +105,17 @@ pub fn blueprint(_env: &str) -> Blueprint {
         .with_contents([
             format!("{}/**", paths::METRICS),
             format!("- {}/theta/**", paths::METRICS),
+            format!("- {}/theta_error", paths::METRICS),
             format!("- {}/time/**", paths::METRICS),
         ]);
-    let params = TimeSeriesView::new("parameters (time line: iteration)")
-        .with_origin(format!("{}/theta", paths::METRICS))
-        .with_contents([format!("{}/theta/**", paths::METRICS)]);
+    // The methods log the relative parameter error `theta_error` per iteration; a method that
+    // logs the parameters themselves does so as `theta/<name>`.
+    let params = TimeSeriesView::new("parameter error (time line: iteration)")
+        .with_origin(paths::METRICS)
+        .with_contents([
+            format!("{}/theta_error", paths::METRICS),
+            format!("{}/theta/**", paths::METRICS),
+        ]);
     let states = TimeSeriesView::new("states (time line: step)")
         .with_origin(paths::STATES)
         .with_contents([format!("{}/**", paths::STATES)]);
@@ -544,6 +551,13 @@ mod tests {
     fn application_ids_are_valid() {
         assert_eq!(application_id("pendulum"), "oclab-pendulum");
         assert_eq!(application_id("my env/2"), "oclab-my-env-2");
-        assert!(rerun::ApplicationId::try_new(application_id("a b")).is_ok());
+        // rerun keeps valid ids as they are (it would rename `.` and others, with a hash).
+        for env in ["a b", "example.point_mass", "pendulum"] {
+            let id = application_id(env);
+            assert_eq!(
+                rerun::ApplicationId::try_new(id.clone()).unwrap().as_str(),
+                id
+            );
+        }
     }
 }
