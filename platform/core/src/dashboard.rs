@@ -546,10 +546,10 @@ pub fn table_html(
             }
             _ => "—".into(),
         };
-        let _ = write!(
+        let _ = writeln!(
             h,
             "<tr{}><td class=\"rank num\">{}</td><td><span class=\"swatch\" style=\"background:{color}\"></span>{}</td>\
-             <td class=\"num\">{}</td><td class=\"num\">{best}</td><td>{}</td><td class=\"num\">{}</td><td class=\"num\">{}</td></tr>\n",
+             <td class=\"num\">{}</td><td class=\"num\">{best}</td><td>{}</td><td class=\"num\">{}</td><td class=\"num\">{}</td></tr>",
             if winner { " class=\"winner\"" } else { "" },
             e.rank_text(),
             esc(&label),
@@ -765,9 +765,9 @@ fn experiment_page(store: &Store, board: &Leaderboard) -> Result<(String, usize)
         if !figs.is_empty() {
             body.push_str("<div class=\"plots\">\n");
             for (svg, caption) in &figs {
-                let _ = write!(
+                let _ = writeln!(
                     body,
-                    "<figure>{svg}<figcaption>{caption}</figcaption></figure>\n"
+                    "<figure>{svg}<figcaption>{caption}</figcaption></figure>"
                 );
             }
             body.push_str("</div>\n");
@@ -789,10 +789,10 @@ fn experiment_page(store: &Store, board: &Leaderboard) -> Result<(String, usize)
                 } else {
                     format!("<span class=\"bad\">{}</span>", r.status)
                 };
-                let _ = write!(
+                let _ = writeln!(
                     body,
                     "<tr><td><code>{}</code></td><td>{}</td><td class=\"num\">{}</td><td>{status}</td>\
-                     <td class=\"num\">{}</td><td class=\"num\">{}</td><td class=\"num\">{}</td><td>{}</td></tr>\n",
+                     <td class=\"num\">{}</td><td class=\"num\">{}</td><td class=\"num\">{}</td><td>{}</td></tr>",
                     esc(&r.id),
                     esc(&e.label(GroupBy::Env)),
                     r.seed,
@@ -803,10 +803,10 @@ fn experiment_page(store: &Store, board: &Leaderboard) -> Result<(String, usize)
                 );
             }
             for s in &e.missing_seeds {
-                let _ = write!(
+                let _ = writeln!(
                     body,
                     "<tr><td>—</td><td>{}</td><td class=\"num\">{s}</td><td class=\"bad\">missing</td>\
-                     <td></td><td></td><td></td><td>no run in the store</td></tr>\n",
+                     <td></td><td></td><td></td><td>no run in the store</td></tr>",
                     esc(&e.label(GroupBy::Env))
                 );
             }
@@ -853,10 +853,10 @@ fn index_page(boards: &[Leaderboard]) -> String {
                 let _ = write!(runs, " ({missing} missing)");
             }
             let _ =
-                write!(
+                writeln!(
                 body,
                 "<tr><td><a href=\"{}.html\">{}</a></td><td>{}</td><td class=\"num\">{runs}</td>\
-                 <td><code>{}</code> ({})</td><td>{}</td></tr>\n",
+                 <td><code>{}</code> ({})</td><td>{}</td></tr>",
                 slug(&b.experiment),
                 esc(&b.experiment),
                 esc(&b.description),

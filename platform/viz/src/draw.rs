@@ -469,7 +469,7 @@ mod tests {
             [0.0, 0.0, -1.0],
             [1.0, -2.0, 0.5],
         ] {
-            let n = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]) as f64;
+            let n: f64 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
             let n = n.sqrt();
             let r = rotate(z_to(d), [0.0, 0.0, 1.0]);
             for i in 0..3 {
