@@ -1,7 +1,7 @@
 //! Shapes, trajectories and series into rerun archetypes.
 
+use crate::context::Context;
 use crate::paths::{self, part};
-use crate::Context;
 use oclab_core::scene::{Axis, Body, Role, SceneObject, Shape};
 use oclab_core::store::MetricRow;
 use oclab_core::trajlog::{Channel, TrajMeta, TrajectoryRecord};
