@@ -1,6 +1,7 @@
 //! All cross-crate tests, one binary (builds are slow; one link is cheaper than many).
 
 mod baselines;
+mod compare;
 mod engine_errors;
 mod environments;
 mod harness;
