@@ -1,16 +1,18 @@
-//! Engine benchmarks (issue: optimal-control engine): a cold cart-pole solve, one PDP
-//! imitation iteration on the cart-pole (5 demonstrations, T = 30, 7 learned parameters), and
-//! the auxiliary-system cost against the horizon T.
+//! Engine benchmarks (issue: optimal-control engine): a cold cart-pole solve (DDP and iLQR),
+//! one PDP imitation iteration on the cart-pole (5 demonstrations, T = 30, 7 learned
+//! parameters), and the cost of a solve and of the auxiliary system against the horizon
+//! T = 25..400 (the slope is in the README's performance section). That the Riccati loops
+//! allocate nothing is a test (`platform/oc/src/alloc_tests.rs`), not a benchmark.
 //!
 //! Run: `cargo bench -p oclab-tests --bench engine`.
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
 use nalgebra::DVector;
 use oclab_envs::{ArmClosedForm, CartPole};
-use oclab_oc::DynModel;
 use oclab_oc::{
     optimal_sensitivity, solve, DdpOptions, Discretization, Hessian, Problem, Trajectory,
 };
+use oclab_oc::{DynModel, StageExpansion};
 use std::hint::black_box;
 
 fn cartpole_problem<'a>(model: &'a CartPole, params: &[f64], q0: f64) -> Problem<'a> {
@@ -33,6 +35,8 @@ fn cold_solve(c: &mut Criterion) {
             hessian,
             ..DdpOptions::default()
         };
+        let iterations = solve(&problem, None, &opts).unwrap().iterations;
+        eprintln!("cartpole_cold_solve/{name}: {iterations} iterations");
         group.bench_function(name, |b| {
             b.iter(|| black_box(solve(&problem, None, &opts).unwrap().cost))
         });
@@ -143,6 +147,31 @@ fn aux_vs_horizon(c: &mut Criterion) {
     group.finish();
 }
 
+/// A cold DDP solve of the arm reach against the horizon (same set-up as the auxiliary system).
+fn solve_vs_horizon(c: &mut Criterion) {
+    let model = ArmClosedForm::new();
+    let mut group = c.benchmark_group("arm_cold_solve");
+    for horizon in [25, 50, 100, 200, 400] {
+        let dt = 3.5 / horizon as f64;
+        let problem = Problem::new(
+            &model,
+            Discretization::euler(dt),
+            ArmClosedForm::DEFAULTS.to_vec(),
+            vec![-1.5, 0.0, 0.0, 0.0],
+            horizon,
+        )
+        .unwrap();
+        let iterations = solve(&problem, None, &DdpOptions::default())
+            .unwrap()
+            .iterations;
+        eprintln!("arm_cold_solve/{horizon}: {iterations} DDP iterations");
+        group.bench_with_input(BenchmarkId::from_parameter(horizon), &horizon, |b, _| {
+            b.iter(|| black_box(solve(&problem, None, &DdpOptions::default()).unwrap().cost))
+        });
+    }
+    group.finish();
+}
+
 fn derivatives(c: &mut Criterion) {
     let model = CartPole::new();
     let disc = Discretization::euler(0.1);
@@ -162,12 +191,22 @@ fn derivatives(c: &mut Criterion) {
     group.bench_function("hessian_xu_theta7", |b| {
         b.iter(|| black_box(model.stage_derivs(&disc, &x, &u, &p, &lam, &all)))
     });
+    // The solver's per-iterate expansion, per stage (30 stages in one call).
+    let xs = vec![DVector::from_column_slice(&x); 30];
+    let us = vec![DVector::from_column_slice(&u); 30];
+    let mut exp = vec![StageExpansion::zeros(4, 1); 30];
+    group.bench_function("expansion_x30", |b| {
+        b.iter(|| {
+            model.stage_expansions(&disc, &xs, &us, &p, &mut exp);
+            black_box(exp[0].cost)
+        })
+    });
     group.finish();
 }
 
 criterion_group! {
     name = engine;
     config = Criterion::default().sample_size(20).measurement_time(std::time::Duration::from_secs(3));
-    targets = derivatives, cold_solve, pdp_iteration, aux_vs_horizon
+    targets = derivatives, cold_solve, pdp_iteration, aux_vs_horizon, solve_vs_horizon
 }
 criterion_main!(engine);

@@ -9,11 +9,11 @@
 //! All r parameter columns are carried at once; cost and memory are linear in T.
 
 use crate::ddp::Solution;
-use crate::derivs::{FinalDerivs, StageDerivs};
+use crate::derivs::{FinalDerivs, ParamBlocks, StageDerivs, StageExpansion};
 use crate::error::{OcError, OcResult};
 use crate::policy::DynPolicy;
 use crate::problem::{check_len, Problem, Trajectory};
-use nalgebra::{DMatrix, DVector};
+use nalgebra::{Cholesky, DMatrix, DVector};
 
 /// `X_t = ∂x_t/∂θ` (n×r, t = 0..T) and `U_t = ∂u_t/∂θ` (m×r, t = 0..T−1).
 #[derive(Clone, Debug)]
@@ -51,7 +51,8 @@ pub struct AuxiliarySystem {
 }
 
 impl AuxiliarySystem {
-    /// Builds the system along `sol` for the parameters `wrt` (indices into θ).
+    /// Builds the system along `sol` for the parameters `wrt` (indices into θ): one
+    /// second-order pass over `z = (x, u)` and one hyper-dual pass for the θ-blocks.
     pub fn along(problem: &Problem, sol: &Solution, wrt: &[usize]) -> OcResult<Self> {
         let (model, p, horizon) = (problem.model, &problem.params, problem.horizon);
         if let Some(b) = &problem.bounds {
@@ -62,10 +63,38 @@ impl AuxiliarySystem {
                 }
             }
         }
-        let stages = (0..horizon)
-            .map(|t| {
-                let (x, u) = (sol.traj.x[t].as_slice(), sol.traj.u[t].as_slice());
-                model.stage_derivs(&problem.disc, x, u, p, sol.costate[t].as_slice(), wrt)
+        let info = model.info();
+        let (n, m, r) = (info.n(), info.m(), wrt.len());
+        check_len("solution horizon", sol.traj.u.len(), horizon)?;
+        check_len("solution costates", sol.costate.len(), horizon)?;
+        let (xs, us) = (&sol.traj.x[..horizon], &sol.traj.u[..]);
+        let mut exp = vec![StageExpansion::zeros(n, m); horizon];
+        model.stage_expansions(&problem.disc, xs, us, p, &mut exp);
+        let mut blocks = vec![ParamBlocks::zeros(n, m, r); horizon];
+        if r > 0 {
+            model.param_blocks(&problem.disc, xs, us, p, &sol.costate, wrt, &mut blocks);
+        }
+        let mut h = DMatrix::zeros(n + m, n + m);
+        let stages = exp
+            .into_iter()
+            .zip(blocks)
+            .zip(&sol.costate)
+            .map(|((e, b), lam)| {
+                e.hamiltonian_hessian_into(Some(lam), &mut h);
+                StageDerivs {
+                    f: e.f,
+                    cost: e.cost,
+                    fx: e.fx,
+                    fu: e.fu,
+                    fp: b.fp,
+                    cx: e.cx,
+                    cu: e.cu,
+                    hxx: h.view((0, 0), (n, n)).into_owned(),
+                    hxu: h.view((0, n), (n, m)).into_owned(),
+                    huu: h.view((n, n), (m, m)).into_owned(),
+                    hxp: b.hxp,
+                    hup: b.hup,
+                }
             })
             .collect();
         let terminal = model.final_derivs(sol.traj.x[horizon].as_slice(), p, wrt);
@@ -74,78 +103,98 @@ impl AuxiliarySystem {
 
     /// Solves the LQR by one backward Riccati sweep and one forward sweep (thesis Alg. 3).
     pub fn solve(&self) -> OcResult<Sensitivity> {
+        let mut ws = RiccatiWorkspace::for_system(self);
+        self.solve_into(&mut ws)?;
+        Ok(ws.out)
+    }
+
+    /// [`AuxiliarySystem::solve`] into a workspace made by [`RiccatiWorkspace::for_system`]; the
+    /// result is [`RiccatiWorkspace::sensitivity`]. Allocates nothing while every
+    /// `Q_uu = H_uu + GᵀP G` is positive definite (always near a strict local optimum);
+    /// otherwise that stage falls back to an LU factorization, which allocates.
+    ///
+    /// The sweep is the LQR form of the differentiated PMP conditions (thesis (3.13)):
+    /// `Λ_t = P_t X_t + W_t` backward from `P_T = h_xx`, `W_T = h_xθ`, with
+    /// `Q_xx = H_xx + FᵀP F`, `Q_ux = H_ux + GᵀP F`, `Q_uu = H_uu + GᵀP G`,
+    /// `q_x = H_xθ + Fᵀ(P E + W)`, `q_u = H_uθ + Gᵀ(P E + W)`, `U_t = K_t X_t + k_t` with
+    /// `K_t = −Q_uu⁻¹Q_ux`, `k_t = −Q_uu⁻¹q_u`, `P_t = Q_xx + Q_uxᵀK_t`, `W_t = q_x + Q_uxᵀk_t`;
+    /// then forward from `X_0 = 0`.
+    pub fn solve_into(&self, ws: &mut RiccatiWorkspace) -> OcResult<()> {
         let horizon = self.stages.len();
-        let n = self.terminal.hxx.nrows();
-        let r = self.terminal.hxp.ncols();
-        let eye = DMatrix::<f64>::identity(n, n);
-        // Per stage: K·H_ux, K·H_uθ, K·Gᵀ with K = H_uu⁻¹, and A, R, M.
-        struct Pre {
-            k_hux: DMatrix<f64>,
-            k_hup: DMatrix<f64>,
-            k_gt: DMatrix<f64>,
-            a: DMatrix<f64>,
-            rr: DMatrix<f64>,
-            mm: DMatrix<f64>,
-        }
-        let mut pre = Vec::with_capacity(horizon);
-        for (t, s) in self.stages.iter().enumerate() {
-            let lu = s.huu.clone().lu();
-            let singular = || OcError::Singular {
-                what: "H_uu".into(),
-                step: t,
-            };
-            let k_hux = lu.solve(&s.hxu.transpose()).ok_or_else(singular)?;
-            let k_hup = lu.solve(&s.hup).ok_or_else(singular)?;
-            let k_gt = lu.solve(&s.fu.transpose()).ok_or_else(singular)?;
-            let a = &s.fx - &s.fu * &k_hux;
-            let rr = &s.fu * &k_gt;
-            let mm = &s.fp - &s.fu * &k_hup;
-            pre.push(Pre {
-                k_hux,
-                k_hup,
-                k_gt,
-                a,
-                rr,
-                mm,
+        let (n, r) = (self.terminal.hxx.nrows(), self.terminal.hxp.ncols());
+        let m = self.stages.first().map_or(0, |s| s.huu.nrows());
+        if ws.gain_x.len() != horizon || ws.pp.nrows() != n || ws.ww.ncols() != r {
+            return Err(OcError::Dimension {
+                what: "Riccati workspace".into(),
+                got: ws.gain_x.len(),
+                expected: horizon,
             });
         }
-        // Backward: p_next[t] = P_{t+1}, w_next[t] = W_{t+1}, s_inv[t] = S_t.
-        let mut p_next = vec![DMatrix::zeros(0, 0); horizon];
-        let mut w_next = vec![DMatrix::zeros(0, 0); horizon];
-        let mut s_mat = vec![DMatrix::zeros(0, 0); horizon];
-        let mut pp = self.terminal.hxx.clone();
-        let mut ww = self.terminal.hxp.clone();
+        let w = ws;
+        w.pp.copy_from(&self.terminal.hxx);
+        w.ww.copy_from(&self.terminal.hxp);
         for t in (0..horizon).rev() {
-            let (s, q) = (&self.stages[t], &pre[t]);
-            let st = (&eye + &pp * &q.rr)
-                .try_inverse()
-                .ok_or(OcError::Singular {
-                    what: "I + P R".into(),
+            let s = &self.stages[t];
+            w.pf.gemm(1.0, &w.pp, &s.fx, 0.0);
+            w.pg.gemm(1.0, &w.pp, &s.fu, 0.0);
+            w.pe.copy_from(&w.ww);
+            w.pe.gemm(1.0, &w.pp, &s.fp, 1.0);
+            w.qxx.copy_from(&s.hxx);
+            w.qxx.gemm_tr(1.0, &s.fx, &w.pf, 1.0);
+            w.qux.tr_copy_from(&s.hxu);
+            w.qux.gemm_tr(1.0, &s.fu, &w.pf, 1.0);
+            w.quu.copy_from(&s.huu);
+            w.quu.gemm_tr(1.0, &s.fu, &w.pg, 1.0);
+            w.qx.copy_from(&s.hxp);
+            w.qx.gemm_tr(1.0, &s.fx, &w.pe, 1.0);
+            w.qu.copy_from(&s.hup);
+            w.qu.gemm_tr(1.0, &s.fu, &w.pe, 1.0);
+            let (kx, kf) = (&mut w.gain_x[t], &mut w.gain_f[t]);
+            kx.copy_from(&w.qux);
+            kf.copy_from(&w.qu);
+            let mut storage = w.chol.take().expect("Cholesky storage is in place");
+            storage.copy_from(&w.quu);
+            let chol = Cholesky::new_unchecked(storage);
+            let l = chol.l_dirty();
+            if (0..m).all(|i| l[(i, i)].is_finite() && l[(i, i)] > 0.0) {
+                chol.solve_mut(kx);
+                chol.solve_mut(kf);
+            } else {
+                let lu = w.quu.clone().lu();
+                let singular = || OcError::Singular {
+                    what: "Q_uu = H_uu + GᵀP G".into(),
                     step: t,
-                })?;
-            let at_s = q.a.tr_mul(&st);
-            let p_t = &s.hxx - &s.hxu * &q.k_hux + &at_s * &pp * &q.a;
-            let w_t = &at_s * (&ww + &pp * &q.mm) + (&s.hxp - &s.hxu * &q.k_hup);
-            p_next[t] = std::mem::replace(&mut pp, p_t);
-            w_next[t] = std::mem::replace(&mut ww, w_t);
-            s_mat[t] = st;
+                };
+                if !lu.solve_mut(kx) || !lu.solve_mut(kf) {
+                    w.chol = Some(chol.unpack_dirty());
+                    return Err(singular());
+                }
+            }
+            w.chol = Some(chol.unpack_dirty());
+            kx.neg_mut();
+            kf.neg_mut();
+            w.pp.copy_from(&w.qxx);
+            w.pp.gemm_tr(1.0, &w.qux, kx, 1.0);
+            w.ww.copy_from(&w.qx);
+            w.ww.gemm_tr(1.0, &w.qux, kf, 1.0);
         }
-        // Forward from X_0 = 0.
-        let mut dx = Vec::with_capacity(horizon + 1);
-        let mut du = Vec::with_capacity(horizon);
-        dx.push(DMatrix::zeros(n, r));
+        let out = &mut w.out;
+        out.dx[0].fill(0.0);
         for t in 0..horizon {
-            let (s, q) = (&self.stages[t], &pre[t]);
-            let xt = &dx[t];
-            let lam = &s_mat[t] * (&p_next[t] * (&q.a * xt + &q.mm) + &w_next[t]);
-            let ut = -(&q.k_hux * xt + &q.k_hup + &q.k_gt * lam);
-            let next = &s.fx * xt + &s.fu * &ut + &s.fp;
-            du.push(ut);
-            dx.push(next);
+            let s = &self.stages[t];
+            let (done, next) = out.dx.split_at_mut(t + 1);
+            let (xt, next) = (&done[t], &mut next[0]);
+            let ut = &mut out.du[t];
+            ut.copy_from(&w.gain_f[t]);
+            ut.gemm(1.0, &w.gain_x[t], xt, 1.0);
+            next.copy_from(&s.fp);
+            next.gemm(1.0, &s.fx, xt, 1.0);
+            next.gemm(1.0, &s.fu, ut, 1.0);
         }
-        if dx
+        if out
+            .dx
             .iter()
-            .chain(&du)
+            .chain(&out.du)
             .any(|m| m.iter().any(|v| !v.is_finite()))
         {
             return Err(OcError::NonFinite {
@@ -153,7 +202,65 @@ impl AuxiliarySystem {
                 step: 0,
             });
         }
-        Ok(Sensitivity { dx, du })
+        Ok(())
+    }
+}
+
+/// Storage of one Riccati solve of an [`AuxiliarySystem`]: gains, temporaries and the result.
+/// Made once per solve (or reused across solves of the same size).
+#[derive(Clone, Debug)]
+pub struct RiccatiWorkspace {
+    gain_x: Vec<DMatrix<f64>>,
+    gain_f: Vec<DMatrix<f64>>,
+    pp: DMatrix<f64>,
+    ww: DMatrix<f64>,
+    pf: DMatrix<f64>,
+    pg: DMatrix<f64>,
+    pe: DMatrix<f64>,
+    qxx: DMatrix<f64>,
+    qux: DMatrix<f64>,
+    quu: DMatrix<f64>,
+    qx: DMatrix<f64>,
+    qu: DMatrix<f64>,
+    chol: Option<DMatrix<f64>>,
+    out: Sensitivity,
+}
+
+impl RiccatiWorkspace {
+    /// Workspace for n states, m controls, r parameter columns and horizon T.
+    pub fn new(n: usize, m: usize, r: usize, horizon: usize) -> Self {
+        Self {
+            gain_x: vec![DMatrix::zeros(m, n); horizon],
+            gain_f: vec![DMatrix::zeros(m, r); horizon],
+            pp: DMatrix::zeros(n, n),
+            ww: DMatrix::zeros(n, r),
+            pf: DMatrix::zeros(n, n),
+            pg: DMatrix::zeros(n, m),
+            pe: DMatrix::zeros(n, r),
+            qxx: DMatrix::zeros(n, n),
+            qux: DMatrix::zeros(m, n),
+            quu: DMatrix::zeros(m, m),
+            qx: DMatrix::zeros(n, r),
+            qu: DMatrix::zeros(m, r),
+            chol: Some(DMatrix::zeros(m, m)),
+            out: Sensitivity {
+                dx: vec![DMatrix::zeros(n, r); horizon + 1],
+                du: vec![DMatrix::zeros(m, r); horizon],
+            },
+        }
+    }
+
+    /// Workspace sized for `system`.
+    pub fn for_system(system: &AuxiliarySystem) -> Self {
+        let n = system.terminal.hxx.nrows();
+        let r = system.terminal.hxp.ncols();
+        let m = system.stages.first().map_or(0, |s| s.huu.nrows());
+        Self::new(n, m, r, system.stages.len())
+    }
+
+    /// The sensitivities of the last [`AuxiliarySystem::solve_into`].
+    pub fn sensitivity(&self) -> &Sensitivity {
+        &self.out
     }
 }
 

@@ -1,10 +1,11 @@
 //! Differential dynamic programming (and its Gauss–Newton cousin iLQR) with box-bounded
 //! controls, backtracking line search and adaptive regularization.
 
+use crate::derivs::StageExpansion;
 use crate::error::{OcError, OcResult};
-use crate::pmp::{costates, Costates};
+use crate::pmp::costates_into;
 use crate::problem::{ControlBounds, Problem, Trajectory};
-use nalgebra::{DMatrix, DVector};
+use nalgebra::{Cholesky, DMatrix, DVector, Dyn};
 
 /// How the second-order terms of the dynamics enter the backward pass.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
@@ -61,13 +62,86 @@ pub struct Solution {
     pub pmp_residual: f64,
 }
 
-/// Per-step feedback law `δu = k + K δx` from the backward pass.
-struct Gains {
+/// Everything one solve needs, allocated once: the expansions along the current iterate, the
+/// costates, the feedback gains, the candidate trajectory of the line search and the
+/// temporaries of the backward (Riccati) pass. No iteration allocates beyond this.
+pub(crate) struct Workspace {
+    /// Second-order expansions along the current trajectory (one per stage).
+    pub(crate) exp: Vec<StageExpansion>,
+    /// `lambda[t] = λ_{t+1}`.
+    lambda: Vec<DVector<f64>>,
+    /// `∂H_t/∂u_t`.
+    hu: Vec<DVector<f64>>,
+    /// Feedforward gains `k_t`.
     k: Vec<DVector<f64>>,
+    /// Feedback gains `K_t`.
     big_k: Vec<DMatrix<f64>>,
     /// Expected cost change for step α: `α·d1 + α²·d2`.
     d1: f64,
     d2: f64,
+    /// The line-search candidate.
+    cand: Trajectory,
+    /// Riccati temporaries.
+    riccati: RiccatiTemps,
+}
+
+/// Temporaries of one backward step (n states, m controls).
+struct RiccatiTemps {
+    vx: DVector<f64>,
+    vxx: DMatrix<f64>,
+    hzz: DMatrix<f64>,
+    qx: DVector<f64>,
+    qu: DVector<f64>,
+    qxx: DMatrix<f64>,
+    qux: DMatrix<f64>,
+    quu: DMatrix<f64>,
+    /// Storage of the Cholesky factor of `Q_uu + μI` (moved in and out, never reallocated).
+    chol: Option<DMatrix<f64>>,
+    vxx_fx: DMatrix<f64>,
+    vxx_fu: DMatrix<f64>,
+    kq: DMatrix<f64>,
+    tmp_m: DVector<f64>,
+    zero_m: DVector<f64>,
+    dx: DVector<f64>,
+    scratch: Vec<f64>,
+}
+
+impl Workspace {
+    pub(crate) fn new(problem: &Problem) -> Self {
+        let info = problem.model.info();
+        let (n, m, horizon) = (info.n(), info.m(), problem.horizon);
+        Self {
+            exp: vec![StageExpansion::zeros(n, m); horizon],
+            lambda: vec![DVector::zeros(n); horizon],
+            hu: vec![DVector::zeros(m); horizon],
+            k: vec![DVector::zeros(m); horizon],
+            big_k: vec![DMatrix::zeros(m, n); horizon],
+            d1: 0.0,
+            d2: 0.0,
+            cand: Trajectory {
+                x: vec![DVector::zeros(n); horizon + 1],
+                u: vec![DVector::zeros(m); horizon],
+            },
+            riccati: RiccatiTemps {
+                vx: DVector::zeros(n),
+                vxx: DMatrix::zeros(n, n),
+                hzz: DMatrix::zeros(n + m, n + m),
+                qx: DVector::zeros(n),
+                qu: DVector::zeros(m),
+                qxx: DMatrix::zeros(n, n),
+                qux: DMatrix::zeros(m, n),
+                quu: DMatrix::zeros(m, m),
+                chol: Some(DMatrix::zeros(m, m)),
+                vxx_fx: DMatrix::zeros(n, n),
+                vxx_fu: DMatrix::zeros(n, m),
+                kq: DMatrix::zeros(n, m),
+                tmp_m: DVector::zeros(m),
+                zero_m: DVector::zeros(m),
+                dx: DVector::zeros(n),
+                scratch: vec![0.0; 4 * n],
+            },
+        }
+    }
 }
 
 /// The state of the solver after an iteration, shown to an observer.
@@ -92,6 +166,9 @@ pub fn solve(
 }
 
 /// [`solve`], calling `observe` at every iteration (including the initial guess and the last).
+///
+/// Each iteration expands the stages once (second order, no θ directions); the costates, the
+/// exact and the Gauss–Newton backward passes at every regularization all reuse that expansion.
 pub fn solve_observed(
     problem: &Problem,
     warm: Option<&[DVector<f64>]>,
@@ -109,21 +186,31 @@ pub fn solve_observed(
     let mut traj = problem.rollout(&u0)?;
     let mut cost = finite_cost(problem, &traj)?;
     let mut mu = opts.mu_init;
+    let mut ws = Workspace::new(problem);
+    let (model, p, horizon) = (problem.model, &problem.params, problem.horizon);
     for iteration in 0..=opts.max_iterations {
-        let pmp = costates(problem, &traj)?;
+        model.stage_expansions(&problem.disc, &traj.x, &traj.u, p, &mut ws.exp);
+        let fin = model.final_derivs(traj.x[horizon].as_slice(), p, &[]);
+        let residual = costates_into(problem, &traj, &ws.exp, &fin.hx, &mut ws.lambda, &mut ws.hu)?;
         observe(&Iterate {
             iteration,
             traj: &traj,
             cost,
-            residual: pmp.residual,
+            residual,
         });
-        if pmp.residual <= opts.tolerance {
-            return Ok(finish(traj, pmp, cost, iteration));
+        if residual <= opts.tolerance {
+            return Ok(Solution {
+                traj,
+                costate: ws.lambda,
+                cost,
+                iterations: iteration,
+                pmp_residual: residual,
+            });
         }
         if iteration == opts.max_iterations {
             return Err(OcError::IterationLimit {
                 iterations: iteration,
-                residual: pmp.residual,
+                residual,
                 tolerance: opts.tolerance,
             });
         }
@@ -138,38 +225,25 @@ pub fn solve_observed(
             if mu > opts.mu_max {
                 return Err(OcError::LineSearch {
                     iteration,
-                    residual: pmp.residual,
+                    residual,
                     mu,
                 });
             }
             for &mode in modes {
-                let Some(gains) = backward(problem, &traj, mu, mode) else {
+                if !backward(problem, &traj, &fin.hx, &fin.hxx, mu, mode, &mut ws) {
                     continue;
-                };
-                match line_search(problem, &traj, cost, pmp.residual, &gains, opts.min_step) {
-                    Step::Accepted(next, next_cost) => {
-                        traj = next;
-                        cost = next_cost;
-                        mu = (mu / 10.0).max(opts.mu_init);
-                        break 'regularize;
-                    }
-                    Step::Rejected => {}
+                }
+                if let Some(next_cost) = line_search(problem, &traj, cost, opts.min_step, &mut ws) {
+                    std::mem::swap(&mut traj, &mut ws.cand);
+                    cost = next_cost;
+                    mu = (mu / 10.0).max(opts.mu_init);
+                    break 'regularize;
                 }
             }
             mu = (mu * 10.0).max(1e-8);
         }
     }
     unreachable!("the loop returns at max_iterations")
-}
-
-fn finish(traj: Trajectory, pmp: Costates, cost: f64, iterations: usize) -> Solution {
-    Solution {
-        traj,
-        costate: pmp.lambda,
-        cost,
-        iterations,
-        pmp_residual: pmp.residual,
-    }
 }
 
 fn finite_cost(problem: &Problem, traj: &Trajectory) -> OcResult<f64> {
@@ -184,53 +258,118 @@ fn finite_cost(problem: &Problem, traj: &Trajectory) -> OcResult<f64> {
     }
 }
 
-/// The backward pass; `None` when `Q_uu + μI` is not positive definite somewhere.
-fn backward(problem: &Problem, traj: &Trajectory, mu: f64, hessian: Hessian) -> Option<Gains> {
-    let (model, p, horizon) = (problem.model, &problem.params, problem.horizon);
-    let fin = model.final_derivs(traj.x[horizon].as_slice(), p, &[]);
-    let (mut vx, mut vxx) = (fin.hx, fin.hxx);
-    let m = model.info().m();
-    let mut k = vec![DVector::zeros(m); horizon];
-    let mut big_k = vec![DMatrix::zeros(0, 0); horizon];
-    let (mut d1, mut d2) = (0.0, 0.0);
-    let zeros = DVector::zeros(vx.len());
-    for t in (0..horizon).rev() {
-        let lam = match hessian {
-            Hessian::Exact => &vx,
-            Hessian::GaussNewton => &zeros,
-        };
-        let (x, u) = (traj.x[t].as_slice(), traj.u[t].as_slice());
-        let d = model.stage_derivs(&problem.disc, x, u, p, lam.as_slice(), &[]);
-        let qx = &d.cx + d.fx.tr_mul(&vx);
-        let qu = &d.cu + d.fu.tr_mul(&vx);
-        let vxx_fx = &vxx * &d.fx;
-        let qxx = &d.hxx + d.fx.tr_mul(&vxx_fx);
-        let qux = d.hxu.transpose() + d.fu.tr_mul(&vxx_fx);
-        let quu = &d.huu + d.fu.tr_mul(&(&vxx * &d.fu));
-        let mut quu_reg = quu.clone();
-        for i in 0..m {
-            quu_reg[(i, i)] += mu;
-        }
-        let (kt, kk) = match &problem.bounds {
-            None => {
-                let chol = quu_reg.cholesky()?;
-                (-chol.solve(&qu), -chol.solve(&qux))
-            }
-            Some(b) => box_gains(&quu_reg, &qu, &qux, &traj.u[t], b, &k[t])?,
-        };
-        if kt.iter().chain(kk.iter()).any(|v| !v.is_finite()) {
-            return None;
-        }
-        d1 += kt.dot(&qu);
-        d2 += 0.5 * kt.dot(&(&quu * &kt));
-        let kq = kk.tr_mul(&quu);
-        vx = &qx + &kq * &kt + kk.tr_mul(&qu) + qux.tr_mul(&kt);
-        let sym = &qxx + &kq * &kk + kk.tr_mul(&qux) + qux.tr_mul(&kk);
-        vxx = (&sym + sym.transpose()) * 0.5;
-        k[t] = kt;
-        big_k[t] = kk;
+/// Cholesky factor of `a + μI` in the storage `buf` (moved in; given back by
+/// [`Cholesky::unpack_dirty`]). `None` (with `buf` restored) when it is not positive definite.
+fn factor(a: &DMatrix<f64>, mu: f64, buf: &mut Option<DMatrix<f64>>) -> Option<Cholesky<f64, Dyn>> {
+    let mut storage = buf.take().expect("Cholesky storage is in place");
+    storage.copy_from(a);
+    for i in 0..storage.nrows() {
+        storage[(i, i)] += mu;
     }
-    Some(Gains { k, big_k, d1, d2 })
+    let chol = Cholesky::new_unchecked(storage);
+    let l = chol.l_dirty();
+    let ok = (0..l.nrows()).all(|i| l[(i, i)].is_finite() && l[(i, i)] > 0.0);
+    if ok {
+        Some(chol)
+    } else {
+        *buf = Some(chol.unpack_dirty());
+        None
+    }
+}
+
+/// The backward pass into `ws.k`, `ws.big_k`, `ws.d1`, `ws.d2`; `false` when `Q_uu + μI` is not
+/// positive definite somewhere. Without control bounds it allocates nothing.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn backward(
+    problem: &Problem,
+    traj: &Trajectory,
+    hx: &DVector<f64>,
+    hxx: &DMatrix<f64>,
+    mu: f64,
+    hessian: Hessian,
+    ws: &mut Workspace,
+) -> bool {
+    let n = hx.len();
+    let r = &mut ws.riccati;
+    r.vx.copy_from(hx);
+    r.vxx.copy_from(hxx);
+    let (mut d1, mut d2) = (0.0, 0.0);
+    for t in (0..problem.horizon).rev() {
+        let e = &ws.exp[t];
+        let lam = match hessian {
+            Hessian::Exact => Some(&r.vx),
+            Hessian::GaussNewton => None,
+        };
+        e.hamiltonian_hessian_into(lam, &mut r.hzz);
+        r.qx.copy_from(&e.cx);
+        r.qx.gemv_tr(1.0, &e.fx, &r.vx, 1.0);
+        r.qu.copy_from(&e.cu);
+        r.qu.gemv_tr(1.0, &e.fu, &r.vx, 1.0);
+        r.vxx_fx.gemm(1.0, &r.vxx, &e.fx, 0.0);
+        r.vxx_fu.gemm(1.0, &r.vxx, &e.fu, 0.0);
+        r.qxx.copy_from(&r.hzz.view((0, 0), (n, n)));
+        r.qxx.gemm_tr(1.0, &e.fx, &r.vxx_fx, 1.0);
+        r.qux.copy_from(&r.hzz.view((n, 0), (r.qux.nrows(), n)));
+        r.qux.gemm_tr(1.0, &e.fu, &r.vxx_fx, 1.0);
+        let m = r.quu.nrows();
+        r.quu.copy_from(&r.hzz.view((n, n), (m, m)));
+        r.quu.gemm_tr(1.0, &e.fu, &r.vxx_fu, 1.0);
+        let (kt, kk) = (&mut ws.k[t], &mut ws.big_k[t]);
+        match &problem.bounds {
+            None => {
+                let Some(chol) = factor(&r.quu, mu, &mut r.chol) else {
+                    return false;
+                };
+                kt.copy_from(&r.qu);
+                chol.solve_mut(kt);
+                kk.copy_from(&r.qux);
+                chol.solve_mut(kk);
+                r.chol = Some(chol.unpack_dirty());
+                kt.neg_mut();
+                kk.neg_mut();
+            }
+            Some(b) => {
+                let mut quu_reg = r.quu.clone();
+                for i in 0..m {
+                    quu_reg[(i, i)] += mu;
+                }
+                let Some((k_box, k_fb)) =
+                    box_gains(&quu_reg, &r.qu, &r.qux, &traj.u[t], b, &r.zero_m)
+                else {
+                    return false;
+                };
+                kt.copy_from(&k_box);
+                kk.copy_from(&k_fb);
+            }
+        }
+        if kt.iter().chain(kk.iter()).any(|v| !v.is_finite()) {
+            return false;
+        }
+        d1 += kt.dot(&r.qu);
+        r.tmp_m.gemv(1.0, &r.quu, kt, 0.0);
+        d2 += 0.5 * kt.dot(&r.tmp_m);
+        // kq = Kᵀ Q_uu; V_x = q_x + Kᵀ Q_uu k + Kᵀ q_u + Q_uxᵀ k;
+        // V_xx = sym(Q_xx + Kᵀ Q_uu K + Kᵀ Q_ux + Q_uxᵀ K).
+        r.kq.gemm_tr(1.0, kk, &r.quu, 0.0);
+        r.vx.copy_from(&r.qx);
+        r.vx.gemv(1.0, &r.kq, kt, 1.0);
+        r.vx.gemv_tr(1.0, kk, &r.qu, 1.0);
+        r.vx.gemv_tr(1.0, &r.qux, kt, 1.0);
+        r.vxx.copy_from(&r.qxx);
+        r.vxx.gemm(1.0, &r.kq, kk, 1.0);
+        r.vxx.gemm_tr(1.0, kk, &r.qux, 1.0);
+        r.vxx.gemm_tr(1.0, &r.qux, kk, 1.0);
+        for i in 0..n {
+            for j in 0..i {
+                let s = 0.5 * (r.vxx[(i, j)] + r.vxx[(j, i)]);
+                r.vxx[(i, j)] = s;
+                r.vxx[(j, i)] = s;
+            }
+        }
+    }
+    ws.d1 = d1;
+    ws.d2 = d2;
+    true
 }
 
 /// Gains of the box-constrained backward step: `k` from the box QP, `K` zero on clamped rows.
@@ -314,65 +453,68 @@ pub(crate) fn box_qp(
     Some((k, free))
 }
 
-/// What the line search found.
-enum Step {
-    /// A trajectory that decreases the cost enough (or, at rounding level, the residual).
-    Accepted(Trajectory, f64),
-    /// No step length worked at this regularization.
-    Rejected,
-}
-
-/// Backtracking on the step length α; accepts when the actual decrease is at least a small
-/// fraction of the predicted one. When the prediction is at rounding level the cost says
-/// nothing, so the full step is judged by the PMP residual instead.
-fn line_search(
+/// Backtracking on the step length α into `ws.cand`; accepts when the actual decrease is at
+/// least a small fraction of the predicted one. When the prediction is at rounding level the
+/// cost says nothing: a step that does not raise it is taken and the PMP residual of the next
+/// iterate decides convergence. Returns the candidate's cost, `None` when no step length worked
+/// at this regularization.
+pub(crate) fn line_search(
     problem: &Problem,
     traj: &Trajectory,
     cost: f64,
-    residual: f64,
-    gains: &Gains,
     min_step: f64,
-) -> Step {
+    ws: &mut Workspace,
+) -> Option<f64> {
     let model = problem.model;
     let p = &problem.params;
     let rounding = 1e-13 * (1.0 + cost.abs());
+    let r = &mut ws.riccati;
+    let cand = &mut ws.cand;
     let mut alpha = 1.0;
     while alpha >= min_step {
-        let mut x = Vec::with_capacity(problem.horizon + 1);
-        let mut u = Vec::with_capacity(problem.horizon);
-        x.push(problem.x0.clone());
+        cand.x[0].copy_from(&problem.x0);
         let mut ok = true;
         for t in 0..problem.horizon {
-            let dx = &x[t] - &traj.x[t];
-            let mut ut = &traj.u[t] + &gains.k[t] * alpha + &gains.big_k[t] * dx;
+            r.dx.copy_from(&cand.x[t]);
+            r.dx -= &traj.x[t];
+            let ut = &mut cand.u[t];
+            ut.copy_from(&traj.u[t]);
+            ut.axpy(alpha, &ws.k[t], 1.0);
+            ut.gemv(1.0, &ws.big_k[t], &r.dx, 1.0);
             if let Some(b) = &problem.bounds {
-                ut = b.clamp(&ut);
+                for i in 0..ut.len() {
+                    ut[i] = ut[i].clamp(b.lower[i], b.upper[i]);
+                }
             }
-            let next = model.step(&problem.disc, x[t].as_slice(), ut.as_slice(), p);
-            u.push(ut);
+            let (done, next) = cand.x.split_at_mut(t + 1);
+            let next = &mut next[0];
+            model.step_into(
+                &problem.disc,
+                done[t].as_slice(),
+                cand.u[t].as_slice(),
+                p,
+                next.as_mut_slice(),
+                &mut r.scratch,
+            );
             if next.iter().any(|v| !v.is_finite()) {
                 ok = false;
                 break;
             }
-            x.push(next);
         }
         if ok {
-            let cand = Trajectory { x, u };
-            let new_cost = problem.cost(&cand);
-            let expected = -(alpha * gains.d1 + alpha * alpha * gains.d2);
+            let new_cost = problem.cost(cand);
+            let expected = -(alpha * ws.d1 + alpha * alpha * ws.d2);
             if new_cost.is_finite() {
                 if expected > rounding {
                     if cost - new_cost >= 1e-4 * expected {
-                        return Step::Accepted(cand, new_cost);
+                        return Some(new_cost);
                     }
                 } else if new_cost <= cost + rounding {
-                    // At rounding level the cost says nothing; the residual decides convergence.
-                    let _ = residual;
-                    return Step::Accepted(cand, new_cost);
+                    return Some(new_cost);
                 }
             }
         }
         alpha *= 0.5;
     }
-    Step::Rejected
+    None
 }

@@ -1,21 +1,29 @@
 //! Exact derivatives of a generic [`Model`] through num-dual, behind the object-safe
 //! [`DynModel`] interface that solvers and plugins use.
 //!
-//! One evaluation of the step map and stage cost with second-order dual numbers over
-//! `z = (x, u, θ_w)` (θ_w: the parameters asked for) yields the step Jacobians `F, G, E`, the
-//! cost gradient and the Hessian of the Hamiltonian `H = c + λ⁺ᵀ f`. Dual numbers of static size
-//! are `Copy` and allocation-free; the size is picked at run time from a few buckets (unused
-//! directions stay zero), and parameter columns beyond the largest bucket are done in chunks.
+//! * [`StageExpansion`]: one evaluation of the step map and stage cost with second-order dual
+//!   numbers over `z = (x, u)` gives `F, G`, the cost gradient, the cost Hessian and the Hessian
+//!   of every component of `f`. The Hamiltonian Hessian `H_zz = c_zz + Σ λ_i ∂²f_i` is then a
+//!   contraction for any costate — DDP, iLQR and the costates all use one expansion per iterate.
+//! * [`ParamBlocks`]: the θ-blocks `E = ∂f/∂θ`, `H_xθ`, `H_uθ` by num-dual's hyper-dual numbers
+//!   (first direction set z, second θ), so only the mixed block `∂²H/∂z∂θ` is formed, never
+//!   `∂²H/∂θ²`.
+//!
+//! Dual numbers of static size are `Copy` and allocation-free; their size is picked at run time
+//! from buckets (exact up to 6 directions, unused directions stay zero), and parameter columns
+//! are done in chunks of [`PARAM_CHUNK`].
 
-use crate::discretize::{step, Discretization};
+use crate::discretize::{step, step_into, Discretization};
 use crate::model::{Model, ModelInfo};
-use nalgebra::{DMatrix, DVector};
-use num_dual::{Derivative, Dual2SVec64, DualSVec64};
+use nalgebra::{Const, DMatrix, DVector, DVectorViewMut};
+use num_dual::{Derivative, Dual2SVec64, DualSVec64, HyperDualSVec64};
 
-/// Largest number of second-order dual directions per evaluation.
+/// Largest `n + m` (and `n`) of a second-order evaluation.
 const MAX_SECOND: usize = 32;
 /// Largest number of first-order dual directions per evaluation.
 const MAX_FIRST: usize = 64;
+/// Parameter columns per hyper-dual evaluation of the θ-blocks.
+pub const PARAM_CHUNK: usize = 8;
 
 /// Derivatives of one stage `t` at `(x_t, u_t)` with costate `λ_{t+1}`.
 #[derive(Clone, Debug)]
@@ -78,6 +86,81 @@ pub struct StageJacobian {
     pub fp: DMatrix<f64>,
 }
 
+/// Second-order expansion of one stage in `z = (x, u)`, independent of the costate.
+///
+/// Holds everything a DDP/iLQR backward pass and the costate recursion need; the Hamiltonian
+/// Hessian for a costate `λ⁺` is [`StageExpansion::hamiltonian_hessian_into`].
+#[derive(Clone, Debug)]
+pub struct StageExpansion {
+    /// Next state `f(x, u, θ)`.
+    pub f: DVector<f64>,
+    /// Stage cost value.
+    pub cost: f64,
+    /// `∂f/∂x` (n×n).
+    pub fx: DMatrix<f64>,
+    /// `∂f/∂u` (n×m).
+    pub fu: DMatrix<f64>,
+    /// `∂c/∂x` (n).
+    pub cx: DVector<f64>,
+    /// `∂c/∂u` (m).
+    pub cu: DVector<f64>,
+    /// `∂²c/∂z²`, the (n+m)×(n+m) matrix stored column-major (length (n+m)²).
+    pub czz: DVector<f64>,
+    /// Column i: `∂²f_i/∂z²`, stored like `czz` ((n+m)² × n).
+    pub fzz: DMatrix<f64>,
+}
+
+impl StageExpansion {
+    /// A zero expansion for n states and m controls (the per-solve workspace entry).
+    pub fn zeros(n: usize, m: usize) -> Self {
+        let nm = n + m;
+        Self {
+            f: DVector::zeros(n),
+            cost: 0.0,
+            fx: DMatrix::zeros(n, n),
+            fu: DMatrix::zeros(n, m),
+            cx: DVector::zeros(n),
+            cu: DVector::zeros(m),
+            czz: DVector::zeros(nm * nm),
+            fzz: DMatrix::zeros(nm * nm, n),
+        }
+    }
+
+    /// Writes `H_zz = c_zz + Σ_i λ_i ∂²f_i/∂z²` into `out` ((n+m)×(n+m)); with `lam = None`
+    /// only the cost Hessian (the Gauss–Newton approximation). Does not allocate.
+    pub fn hamiltonian_hessian_into(&self, lam: Option<&DVector<f64>>, out: &mut DMatrix<f64>) {
+        let len = self.czz.len();
+        assert_eq!(out.len(), len, "H_zz has the wrong size");
+        let mut flat = DVectorViewMut::from_slice(out.as_mut_slice(), len);
+        flat.copy_from(&self.czz);
+        if let Some(lam) = lam {
+            flat.gemv(1.0, &self.fzz, lam, 1.0);
+        }
+    }
+}
+
+/// The θ-blocks of one stage for the parameters asked for (θ_w).
+#[derive(Clone, Debug)]
+pub struct ParamBlocks {
+    /// `∂f/∂θ_w` (n×r_w).
+    pub fp: DMatrix<f64>,
+    /// `∂²H/∂x∂θ_w` (n×r_w).
+    pub hxp: DMatrix<f64>,
+    /// `∂²H/∂u∂θ_w` (m×r_w).
+    pub hup: DMatrix<f64>,
+}
+
+impl ParamBlocks {
+    /// Zero blocks for n states, m controls and r parameter columns.
+    pub fn zeros(n: usize, m: usize, r: usize) -> Self {
+        Self {
+            fp: DMatrix::zeros(n, r),
+            hxp: DMatrix::zeros(n, r),
+            hup: DMatrix::zeros(m, r),
+        }
+    }
+}
+
 /// Object-safe face of a [`Model`]; implemented for every model, so solvers take
 /// `&dyn DynModel` and never know which system they drive.
 ///
@@ -90,6 +173,17 @@ pub trait DynModel: Send + Sync {
     fn dynamics(&self, x: &[f64], u: &[f64], p: &[f64]) -> DVector<f64>;
     /// Discrete step `x⁺ = f(x, u, θ)`.
     fn step(&self, disc: &Discretization, x: &[f64], u: &[f64], p: &[f64]) -> DVector<f64>;
+    /// [`DynModel::step`] into `out` (length n) without allocating; `scratch` holds at least
+    /// `4n` values (used by RK4).
+    fn step_into(
+        &self,
+        disc: &Discretization,
+        x: &[f64],
+        u: &[f64],
+        p: &[f64],
+        out: &mut [f64],
+        scratch: &mut [f64],
+    );
     /// Stage cost `c(x, u, θ)`.
     fn stage_cost(&self, x: &[f64], u: &[f64], p: &[f64]) -> f64;
     /// Final cost `h(x, θ)`.
@@ -116,15 +210,51 @@ pub trait DynModel: Send + Sync {
         p: &[f64],
         wrt: &[usize],
     ) -> StageJacobian;
+    /// Second-order expansions of stages `t = 0..out.len()` at `(x[t], u[t])`, written into
+    /// `out` (entries made by [`StageExpansion::zeros`]). One pass, no θ directions.
+    fn stage_expansions(
+        &self,
+        disc: &Discretization,
+        x: &[DVector<f64>],
+        u: &[DVector<f64>],
+        p: &[f64],
+        out: &mut [StageExpansion],
+    );
+    /// θ-blocks of stages `t = 0..out.len()` at `(x[t], u[t])` with costates `lam_next[t]`
+    /// (= λ_{t+1}), written into `out` (entries made by [`ParamBlocks::zeros`] with
+    /// `wrt.len()` columns).
+    #[allow(clippy::too_many_arguments)]
+    fn param_blocks(
+        &self,
+        disc: &Discretization,
+        x: &[DVector<f64>],
+        u: &[DVector<f64>],
+        p: &[f64],
+        lam_next: &[DVector<f64>],
+        wrt: &[usize],
+        out: &mut [ParamBlocks],
+    );
 }
 
-/// Calls `$f::<$k>(args)` for the smallest bucket `$k` that holds `$size` directions.
+/// Calls `$f::<_, $k>(args)` for the smallest bucket `$k` that holds `$size` directions.
 macro_rules! by_bucket {
     ($size:expr, $f:ident, [$($k:literal),*], $args:tt) => {{
         let size = $size;
         $( if size <= $k { return $f::<_, $k> $args; } )*
         unreachable!("size {size} exceeds the largest bucket")
     }};
+}
+
+/// Buckets of second-order (and mixed first-direction) sizes: exact up to 6.
+macro_rules! second_buckets {
+    ($size:expr, $f:ident, $args:tt) => {
+        by_bucket!(
+            $size,
+            $f,
+            [1, 2, 3, 4, 5, 6, 8, 10, 12, 16, 20, 24, 32],
+            $args
+        )
+    };
 }
 
 impl<M: Model> DynModel for M {
@@ -138,6 +268,17 @@ impl<M: Model> DynModel for M {
     }
     fn step(&self, disc: &Discretization, x: &[f64], u: &[f64], p: &[f64]) -> DVector<f64> {
         DVector::from_vec(step(self, disc, x, u, p))
+    }
+    fn step_into(
+        &self,
+        disc: &Discretization,
+        x: &[f64],
+        u: &[f64],
+        p: &[f64],
+        out: &mut [f64],
+        scratch: &mut [f64],
+    ) {
+        step_into(self, disc, x, u, p, out, scratch)
     }
     fn stage_cost(&self, x: &[f64], u: &[f64], p: &[f64]) -> f64 {
         Model::stage_cost(self, x, u, p)
@@ -154,42 +295,45 @@ impl<M: Model> DynModel for M {
         lam_next: &[f64],
         wrt: &[usize],
     ) -> StageDerivs {
-        let nm = x.len() + u.len();
-        assert!(
-            nm < MAX_SECOND,
-            "n + m = {nm} is beyond the engine's {MAX_SECOND} directions"
-        );
-        let chunk = MAX_SECOND - nm;
-        let mut out =
-            stage_second_bucket(self, disc, x, u, p, lam_next, &wrt[..wrt.len().min(chunk)]);
-        if wrt.len() > chunk {
-            out.fp.resize_mut(x.len(), wrt.len(), 0.0);
-            out.hxp.resize_mut(x.len(), wrt.len(), 0.0);
-            out.hup.resize_mut(u.len(), wrt.len(), 0.0);
-            for (i, cols) in chunks(wrt, chunk).enumerate().skip(1) {
-                let d = stage_second_bucket(self, disc, x, u, p, lam_next, cols);
-                let c0 = i * chunk;
-                out.fp.columns_mut(c0, cols.len()).copy_from(&d.fp);
-                out.hxp.columns_mut(c0, cols.len()).copy_from(&d.hxp);
-                out.hup.columns_mut(c0, cols.len()).copy_from(&d.hup);
-            }
+        let (n, m, r) = (x.len(), u.len(), wrt.len());
+        let xs = [DVector::from_column_slice(x)];
+        let us = [DVector::from_column_slice(u)];
+        let lam = [DVector::from_column_slice(lam_next)];
+        let mut e = [StageExpansion::zeros(n, m)];
+        self.stage_expansions(disc, &xs, &us, p, &mut e);
+        let [e] = e;
+        let mut pb = [ParamBlocks::zeros(n, m, r)];
+        if r > 0 {
+            self.param_blocks(disc, &xs, &us, p, &lam, wrt, &mut pb);
         }
-        out
+        let [pb] = pb;
+        let mut h = DMatrix::zeros(n + m, n + m);
+        e.hamiltonian_hessian_into(Some(&lam[0]), &mut h);
+        StageDerivs {
+            f: e.f,
+            cost: e.cost,
+            fx: e.fx,
+            fu: e.fu,
+            fp: pb.fp,
+            cx: e.cx,
+            cu: e.cu,
+            hxx: h.view((0, 0), (n, n)).into_owned(),
+            hxu: h.view((0, n), (n, m)).into_owned(),
+            huu: h.view((n, n), (m, m)).into_owned(),
+            hxp: pb.hxp,
+            hup: pb.hup,
+        }
     }
     fn final_derivs(&self, x: &[f64], p: &[f64], wrt: &[usize]) -> FinalDerivs {
         let n = x.len();
         assert!(
-            n < MAX_SECOND,
+            n <= MAX_SECOND,
             "n = {n} is beyond the engine's {MAX_SECOND} directions"
         );
-        let chunk = MAX_SECOND - n;
-        let mut out = final_second_bucket(self, x, p, &wrt[..wrt.len().min(chunk)]);
-        if wrt.len() > chunk {
-            out.hxp.resize_mut(n, wrt.len(), 0.0);
-            for (i, cols) in chunks(wrt, chunk).enumerate().skip(1) {
-                let d = final_second_bucket(self, x, p, cols);
-                out.hxp.columns_mut(i * chunk, cols.len()).copy_from(&d.hxp);
-            }
+        let mut out = final_second_bucket(self, x, p);
+        out.hxp = DMatrix::zeros(n, wrt.len());
+        for (i, cols) in wrt.chunks(PARAM_CHUNK).enumerate() {
+            final_mixed_bucket(self, x, p, cols, i * PARAM_CHUNK, &mut out.hxp);
         }
         out
     }
@@ -210,46 +354,80 @@ impl<M: Model> DynModel for M {
         let mut out = stage_first_bucket(self, disc, x, u, p, &wrt[..wrt.len().min(chunk)]);
         if wrt.len() > chunk {
             out.fp.resize_mut(x.len(), wrt.len(), 0.0);
-            for (i, cols) in chunks(wrt, chunk).enumerate().skip(1) {
+            for (i, cols) in wrt.chunks(chunk).enumerate().skip(1) {
                 let d = stage_first_bucket(self, disc, x, u, p, cols);
                 out.fp.columns_mut(i * chunk, cols.len()).copy_from(&d.fp);
             }
         }
         out
     }
+    fn stage_expansions(
+        &self,
+        disc: &Discretization,
+        x: &[DVector<f64>],
+        u: &[DVector<f64>],
+        p: &[f64],
+        out: &mut [StageExpansion],
+    ) {
+        let Some(first) = out.first() else { return };
+        let nm = first.fx.nrows() + first.fu.ncols();
+        assert!(
+            nm <= MAX_SECOND,
+            "n + m = {nm} is beyond the engine's {MAX_SECOND} directions"
+        );
+        second_buckets!(nm, expand_stages, (self, disc, x, u, p, out))
+    }
+    fn param_blocks(
+        &self,
+        disc: &Discretization,
+        x: &[DVector<f64>],
+        u: &[DVector<f64>],
+        p: &[f64],
+        lam_next: &[DVector<f64>],
+        wrt: &[usize],
+        out: &mut [ParamBlocks],
+    ) {
+        let Some(first) = out.first() else { return };
+        let nm = first.fp.nrows() + first.hup.nrows();
+        assert!(
+            nm <= MAX_SECOND,
+            "n + m = {nm} is beyond the engine's {MAX_SECOND} directions"
+        );
+        for (i, cols) in wrt.chunks(PARAM_CHUNK).enumerate() {
+            param_bucket(self, disc, x, u, p, lam_next, cols, i * PARAM_CHUNK, out);
+        }
+    }
 }
 
-/// Splits `wrt` into chunks of at most `size` parameter columns.
-fn chunks(wrt: &[usize], size: usize) -> std::slice::Chunks<'_, usize> {
-    wrt.chunks(size.max(1))
-}
-
-fn stage_second_bucket<M: Model>(
+#[allow(clippy::too_many_arguments)]
+fn param_bucket<M: Model>(
     model: &M,
     disc: &Discretization,
-    x: &[f64],
-    u: &[f64],
+    x: &[DVector<f64>],
+    u: &[DVector<f64>],
     p: &[f64],
-    lam: &[f64],
-    wrt: &[usize],
-) -> StageDerivs {
-    let size = x.len() + u.len() + wrt.len();
-    by_bucket!(
-        size,
-        stage_second,
-        [4, 8, 12, 16, 20, 24, 32],
-        (model, disc, x, u, p, lam, wrt)
-    )
+    lam: &[DVector<f64>],
+    cols: &[usize],
+    c0: usize,
+    out: &mut [ParamBlocks],
+) {
+    let nm = out[0].fp.nrows() + out[0].hup.nrows();
+    second_buckets!(nm, param_stages, (model, disc, x, u, p, lam, cols, c0, out))
 }
 
-fn final_second_bucket<M: Model>(model: &M, x: &[f64], p: &[f64], wrt: &[usize]) -> FinalDerivs {
-    let size = x.len() + wrt.len();
-    by_bucket!(
-        size,
-        final_second,
-        [4, 8, 12, 16, 20, 24, 32],
-        (model, x, p, wrt)
-    )
+fn final_second_bucket<M: Model>(model: &M, x: &[f64], p: &[f64]) -> FinalDerivs {
+    second_buckets!(x.len(), final_second, (model, x, p))
+}
+
+fn final_mixed_bucket<M: Model>(
+    model: &M,
+    x: &[f64],
+    p: &[f64],
+    cols: &[usize],
+    c0: usize,
+    hxp: &mut DMatrix<f64>,
+) {
+    second_buckets!(x.len(), final_mixed, (model, x, p, cols, c0, hxp))
 }
 
 fn stage_first_bucket<M: Model>(
@@ -264,102 +442,207 @@ fn stage_first_bucket<M: Model>(
     by_bucket!(
         size,
         stage_first,
-        [4, 8, 16, 32, 64],
+        [1, 2, 3, 4, 5, 6, 8, 10, 12, 16, 20, 24, 32, 48, 64],
         (model, disc, x, u, p, wrt)
     )
 }
 
-/// Seeds `values[i]` as direction `offset + i` of a second-order dual of size K.
-fn seed2<const K: usize>(values: &[f64], offset: usize) -> Vec<Dual2SVec64<K>> {
-    values
-        .iter()
-        .enumerate()
-        .map(|(i, &v)| Dual2SVec64::<K>::from_re(v).derivative(offset + i))
-        .collect()
-}
-
-/// Parameters as constants, except the `wrt` ones seeded from direction `offset` on.
-fn seed_params2<const K: usize>(p: &[f64], wrt: &[usize], offset: usize) -> Vec<Dual2SVec64<K>> {
-    let mut out: Vec<_> = p.iter().map(|&v| Dual2SVec64::<K>::from_re(v)).collect();
-    for (j, &i) in wrt.iter().enumerate() {
-        out[i] = out[i].derivative(offset + j);
-    }
-    out
-}
-
-fn grad<const K: usize>(d: &Dual2SVec64<K>) -> [f64; K] {
-    let mut g = [0.0; K];
-    if let Derivative(Some(v)) = &d.v1 {
-        g.copy_from_slice(v.as_slice());
-    }
-    g
-}
-
-fn hess<const K: usize>(d: &Dual2SVec64<K>) -> DMatrix<f64> {
-    match &d.v2 {
-        Derivative(Some(h)) => DMatrix::from_column_slice(K, K, h.as_slice()),
-        Derivative(None) => DMatrix::zeros(K, K),
+/// Copies the leading `nm`×`nm` block of a K×K dual Hessian (or zeros) into `dst`, column-major.
+fn copy_hessian<const K: usize>(
+    h: &Derivative<f64, Const<K>, Const<K>>,
+    nm: usize,
+    dst: &mut [f64],
+) {
+    match &h.0 {
+        Some(h) => {
+            for b in 0..nm {
+                for a in 0..nm {
+                    dst[a + b * nm] = h[(a, b)];
+                }
+            }
+        }
+        None => dst[..nm * nm].fill(0.0),
     }
 }
 
-fn stage_second<M: Model, const K: usize>(
+fn expand_stages<M: Model, const K: usize>(
     model: &M,
     disc: &Discretization,
-    x: &[f64],
-    u: &[f64],
+    xs: &[DVector<f64>],
+    us: &[DVector<f64>],
     p: &[f64],
-    lam: &[f64],
-    wrt: &[usize],
-) -> StageDerivs {
-    let (n, m, r) = (x.len(), u.len(), wrt.len());
-    let xd = seed2::<K>(x, 0);
-    let ud = seed2::<K>(u, n);
-    let pd = seed_params2::<K>(p, wrt, n + m);
-    let f = step(model, disc, &xd, &ud, &pd);
-    let c = model.stage_cost(&xd, &ud, &pd);
-    let mut ham = c;
-    for (fi, &li) in f.iter().zip(lam) {
-        ham += *fi * li;
-    }
-    let mut jac = DMatrix::zeros(n, K);
-    for (i, fi) in f.iter().enumerate() {
-        jac.row_mut(i).copy_from_slice(&grad(fi));
-    }
-    let cg = grad(&c);
-    let h = hess(&ham);
-    StageDerivs {
-        f: DVector::from_iterator(n, f.iter().map(|v| v.re)),
-        cost: c.re,
-        fx: jac.columns(0, n).into_owned(),
-        fu: jac.columns(n, m).into_owned(),
-        fp: jac.columns(n + m, r).into_owned(),
-        cx: DVector::from_column_slice(&cg[..n]),
-        cu: DVector::from_column_slice(&cg[n..n + m]),
-        hxx: h.view((0, 0), (n, n)).into_owned(),
-        hxu: h.view((0, n), (n, m)).into_owned(),
-        huu: h.view((n, n), (m, m)).into_owned(),
-        hxp: h.view((0, n + m), (n, r)).into_owned(),
-        hup: h.view((n, n + m), (m, r)).into_owned(),
+    out: &mut [StageExpansion],
+) {
+    type D<const K: usize> = Dual2SVec64<K>;
+    let (n, m) = (out[0].fx.nrows(), out[0].fu.ncols());
+    let nm = n + m;
+    let pd: Vec<D<K>> = p.iter().map(|&v| D::<K>::from_re(v)).collect();
+    let zero = D::<K>::from_re(0.0);
+    let mut z = [zero; K];
+    let mut f = [zero; K];
+    let mut scratch = [[zero; K]; 4];
+    for (t, e) in out.iter_mut().enumerate() {
+        for i in 0..n {
+            z[i] = D::<K>::from_re(xs[t][i]).derivative(i);
+        }
+        for j in 0..m {
+            z[n + j] = D::<K>::from_re(us[t][j]).derivative(n + j);
+        }
+        let (x, u) = z[..nm].split_at(n);
+        step_into(
+            model,
+            disc,
+            x,
+            u,
+            &pd,
+            &mut f[..n],
+            scratch.as_flattened_mut(),
+        );
+        let c = model.stage_cost(x, u, &pd);
+        e.cost = c.re;
+        match &c.v1.0 {
+            Some(g) => {
+                for i in 0..n {
+                    e.cx[i] = g[i];
+                }
+                for j in 0..m {
+                    e.cu[j] = g[n + j];
+                }
+            }
+            None => {
+                e.cx.fill(0.0);
+                e.cu.fill(0.0);
+            }
+        }
+        copy_hessian(&c.v2, nm, e.czz.as_mut_slice());
+        let fzz = e.fzz.as_mut_slice();
+        for (i, fi) in f[..n].iter().enumerate() {
+            e.f[i] = fi.re;
+            match &fi.v1.0 {
+                Some(g) => {
+                    for j in 0..n {
+                        e.fx[(i, j)] = g[j];
+                    }
+                    for j in 0..m {
+                        e.fu[(i, j)] = g[n + j];
+                    }
+                }
+                None => {
+                    e.fx.row_mut(i).fill(0.0);
+                    e.fu.row_mut(i).fill(0.0);
+                }
+            }
+            copy_hessian(&fi.v2, nm, &mut fzz[i * nm * nm..(i + 1) * nm * nm]);
+        }
     }
 }
 
-fn final_second<M: Model, const K: usize>(
+#[allow(clippy::too_many_arguments)]
+fn param_stages<M: Model, const K: usize>(
+    model: &M,
+    disc: &Discretization,
+    xs: &[DVector<f64>],
+    us: &[DVector<f64>],
+    p: &[f64],
+    lam: &[DVector<f64>],
+    cols: &[usize],
+    c0: usize,
+    out: &mut [ParamBlocks],
+) {
+    type D<const K: usize> = HyperDualSVec64<K, PARAM_CHUNK>;
+    let (n, m) = (out[0].fp.nrows(), out[0].hup.nrows());
+    let nm = n + m;
+    let mut pd: Vec<D<K>> = p.iter().map(|&v| D::<K>::from_re(v)).collect();
+    for (j, &i) in cols.iter().enumerate() {
+        pd[i] = pd[i].derivative2(j);
+    }
+    let zero = D::<K>::from_re(0.0);
+    let mut z = [zero; K];
+    let mut f = [zero; K];
+    let mut scratch = [[zero; K]; 4];
+    for (t, blk) in out.iter_mut().enumerate() {
+        for i in 0..n {
+            z[i] = D::<K>::from_re(xs[t][i]).derivative1(i);
+        }
+        for j in 0..m {
+            z[n + j] = D::<K>::from_re(us[t][j]).derivative1(n + j);
+        }
+        let (x, u) = z[..nm].split_at(n);
+        step_into(
+            model,
+            disc,
+            x,
+            u,
+            &pd,
+            &mut f[..n],
+            scratch.as_flattened_mut(),
+        );
+        let mut ham = model.stage_cost(x, u, &pd);
+        for (fi, &li) in f[..n].iter().zip(lam[t].iter()) {
+            ham += *fi * li;
+        }
+        for (i, fi) in f[..n].iter().enumerate() {
+            for j in 0..cols.len() {
+                blk.fp[(i, c0 + j)] = fi.eps2.0.as_ref().map_or(0.0, |g| g[j]);
+            }
+        }
+        for j in 0..cols.len() {
+            for a in 0..nm {
+                let v = ham.eps1eps2.0.as_ref().map_or(0.0, |h| h[(a, j)]);
+                if a < n {
+                    blk.hxp[(a, c0 + j)] = v;
+                } else {
+                    blk.hup[(a - n, c0 + j)] = v;
+                }
+            }
+        }
+    }
+}
+
+fn final_second<M: Model, const K: usize>(model: &M, x: &[f64], p: &[f64]) -> FinalDerivs {
+    type D<const K: usize> = Dual2SVec64<K>;
+    let n = x.len();
+    let zero = D::<K>::from_re(0.0);
+    let mut xd = [zero; K];
+    for i in 0..n {
+        xd[i] = D::<K>::from_re(x[i]).derivative(i);
+    }
+    let pd: Vec<D<K>> = p.iter().map(|&v| D::<K>::from_re(v)).collect();
+    let h = model.final_cost(&xd[..n], &pd);
+    let mut hxx = DMatrix::zeros(n, n);
+    copy_hessian(&h.v2, n, hxx.as_mut_slice());
+    FinalDerivs {
+        cost: h.re,
+        hx: DVector::from_fn(n, |i, _| h.v1.0.as_ref().map_or(0.0, |g| g[i])),
+        hxx,
+        hxp: DMatrix::zeros(n, 0),
+    }
+}
+
+fn final_mixed<M: Model, const K: usize>(
     model: &M,
     x: &[f64],
     p: &[f64],
-    wrt: &[usize],
-) -> FinalDerivs {
-    let (n, r) = (x.len(), wrt.len());
-    let xd = seed2::<K>(x, 0);
-    let pd = seed_params2::<K>(p, wrt, n);
-    let h = model.final_cost(&xd, &pd);
-    let g = grad(&h);
-    let hh = hess(&h);
-    FinalDerivs {
-        cost: h.re,
-        hx: DVector::from_column_slice(&g[..n]),
-        hxx: hh.view((0, 0), (n, n)).into_owned(),
-        hxp: hh.view((0, n), (n, r)).into_owned(),
+    cols: &[usize],
+    c0: usize,
+    hxp: &mut DMatrix<f64>,
+) {
+    type D<const K: usize> = HyperDualSVec64<K, PARAM_CHUNK>;
+    let n = x.len();
+    let zero = D::<K>::from_re(0.0);
+    let mut xd = [zero; K];
+    for i in 0..n {
+        xd[i] = D::<K>::from_re(x[i]).derivative1(i);
+    }
+    let mut pd: Vec<D<K>> = p.iter().map(|&v| D::<K>::from_re(v)).collect();
+    for (j, &i) in cols.iter().enumerate() {
+        pd[i] = pd[i].derivative2(j);
+    }
+    let h = model.final_cost(&xd[..n], &pd);
+    for j in 0..cols.len() {
+        for a in 0..n {
+            hxp[(a, c0 + j)] = h.eps1eps2.0.as_ref().map_or(0.0, |m| m[(a, j)]);
+        }
     }
 }
 
@@ -371,38 +654,42 @@ fn stage_first<M: Model, const K: usize>(
     p: &[f64],
     wrt: &[usize],
 ) -> StageJacobian {
+    type D<const K: usize> = DualSVec64<K>;
     let (n, m, r) = (x.len(), u.len(), wrt.len());
-    let seed = |v: &[f64], off: usize| -> Vec<DualSVec64<K>> {
-        v.iter()
-            .enumerate()
-            .map(|(i, &a)| DualSVec64::<K>::from_re(a).derivative(off + i))
-            .collect()
-    };
-    let xd = seed(x, 0);
-    let ud = seed(u, n);
-    let mut pd: Vec<_> = p.iter().map(|&v| DualSVec64::<K>::from_re(v)).collect();
+    let nm = n + m;
+    let zero = D::<K>::from_re(0.0);
+    let mut z = [zero; K];
+    for i in 0..n {
+        z[i] = D::<K>::from_re(x[i]).derivative(i);
+    }
+    for j in 0..m {
+        z[n + j] = D::<K>::from_re(u[j]).derivative(n + j);
+    }
+    let mut pd: Vec<D<K>> = p.iter().map(|&v| D::<K>::from_re(v)).collect();
     for (j, &i) in wrt.iter().enumerate() {
-        pd[i] = pd[i].derivative(n + m + j);
+        pd[i] = pd[i].derivative(nm + j);
     }
-    let f = step(model, disc, &xd, &ud, &pd);
-    let c = model.stage_cost(&xd, &ud, &pd);
-    let mut jac = DMatrix::zeros(n, K);
-    for (i, fi) in f.iter().enumerate() {
-        if let Derivative(Some(g)) = &fi.eps {
-            jac.row_mut(i).copy_from_slice(g.as_slice());
-        }
-    }
-    let mut cg = [0.0; K];
-    if let Derivative(Some(g)) = &c.eps {
-        cg.copy_from_slice(g.as_slice());
-    }
+    let (xd, ud) = z[..nm].split_at(n);
+    let mut f = [zero; K];
+    let mut scratch = [[zero; K]; 4];
+    step_into(
+        model,
+        disc,
+        xd,
+        ud,
+        &pd,
+        &mut f[..n],
+        scratch.as_flattened_mut(),
+    );
+    let c = model.stage_cost(xd, ud, &pd);
+    let g = |d: &D<K>, j: usize| d.eps.0.as_ref().map_or(0.0, |v| v[j]);
     StageJacobian {
-        f: DVector::from_iterator(n, f.iter().map(|v| v.re)),
+        f: DVector::from_fn(n, |i, _| f[i].re),
         cost: c.re,
-        cx: DVector::from_column_slice(&cg[..n]),
-        cu: DVector::from_column_slice(&cg[n..n + m]),
-        fx: jac.columns(0, n).into_owned(),
-        fu: jac.columns(n, m).into_owned(),
-        fp: jac.columns(n + m, r).into_owned(),
+        cx: DVector::from_fn(n, |i, _| g(&c, i)),
+        cu: DVector::from_fn(m, |i, _| g(&c, n + i)),
+        fx: DMatrix::from_fn(n, n, |i, j| g(&f[i], j)),
+        fu: DMatrix::from_fn(n, m, |i, j| g(&f[i], n + j)),
+        fp: DMatrix::from_fn(n, r, |i, j| g(&f[i], nm + j)),
     }
 }

@@ -65,26 +65,62 @@ pub fn step<M: Model + ?Sized, D: Scalar>(
     p: &[D],
 ) -> Vec<D> {
     let n = x.len();
+    let zero = D::from(0.0);
+    let mut out = vec![zero; n];
+    let mut scratch = match disc.integrator {
+        Integrator::Euler => Vec::new(),
+        Integrator::Rk4 => vec![zero; 4 * n],
+    };
+    step_into(model, disc, x, u, p, &mut out, &mut scratch);
+    out
+}
+
+/// [`step`] without allocating: writes `x⁺` into `out` (length n). `scratch` must hold at least
+/// `4n` values for RK4 (Euler does not use it).
+pub fn step_into<M: Model + ?Sized, D: Scalar>(
+    model: &M,
+    disc: &Discretization,
+    x: &[D],
+    u: &[D],
+    p: &[D],
+    out: &mut [D],
+    scratch: &mut [D],
+) {
+    let n = x.len();
     let dt = D::from(disc.dt);
     let zero = D::from(0.0);
-    let mut k1 = vec![zero; n];
-    model.dynamics(x, u, p, &mut k1);
+    out.fill(zero);
     match disc.integrator {
-        Integrator::Euler => x.iter().zip(&k1).map(|(&xi, &ki)| xi + dt * ki).collect(),
+        Integrator::Euler => {
+            model.dynamics(x, u, p, out);
+            for (o, &xi) in out.iter_mut().zip(x) {
+                *o = xi + dt * *o;
+            }
+        }
         Integrator::Rk4 => {
             let half = dt * 0.5;
-            let shifted = |k: &[D], h: D| -> Vec<D> {
-                x.iter().zip(k).map(|(&xi, &ki)| xi + h * ki).collect()
-            };
-            let mut k2 = vec![zero; n];
-            model.dynamics(&shifted(&k1, half), u, p, &mut k2);
-            let mut k3 = vec![zero; n];
-            model.dynamics(&shifted(&k2, half), u, p, &mut k3);
-            let mut k4 = vec![zero; n];
-            model.dynamics(&shifted(&k3, dt), u, p, &mut k4);
-            (0..n)
-                .map(|i| x[i] + dt / 6.0 * (k1[i] + k2[i] * 2.0 + k3[i] * 2.0 + k4[i]))
-                .collect()
+            let (k1, rest) = scratch[..4 * n].split_at_mut(n);
+            let (k2, rest) = rest.split_at_mut(n);
+            let (k3, tmp) = rest.split_at_mut(n);
+            for k in [&mut *k1, &mut *k2, &mut *k3] {
+                k.fill(zero);
+            }
+            model.dynamics(x, u, p, k1);
+            for i in 0..n {
+                tmp[i] = x[i] + half * k1[i];
+            }
+            model.dynamics(tmp, u, p, k2);
+            for i in 0..n {
+                tmp[i] = x[i] + half * k2[i];
+            }
+            model.dynamics(tmp, u, p, k3);
+            for i in 0..n {
+                tmp[i] = x[i] + dt * k3[i];
+            }
+            model.dynamics(tmp, u, p, out);
+            for i in 0..n {
+                out[i] = x[i] + dt / 6.0 * (k1[i] + k2[i] * 2.0 + k3[i] * 2.0 + out[i]);
+            }
         }
     }
 }

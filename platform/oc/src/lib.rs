@@ -5,6 +5,8 @@
 //! The engine knows nothing of manifests, stores or plugins: it takes a [`Problem`] built on
 //! any [`DynModel`] and returns trajectories, costates and sensitivities.
 
+#[cfg(test)]
+mod alloc_tests;
 pub mod aux;
 pub mod ddp;
 pub mod derivs;
@@ -18,10 +20,10 @@ pub mod problem;
 
 pub use aux::{
     closed_loop_sensitivity, optimal_sensitivity, rollout_sensitivity, AuxiliarySystem,
-    PolicyRollout, Sensitivity,
+    PolicyRollout, RiccatiWorkspace, Sensitivity,
 };
 pub use ddp::{solve, solve_observed, DdpOptions, Hessian, Iterate, Solution};
-pub use derivs::{DynModel, FinalDerivs, StageDerivs, StageJacobian};
+pub use derivs::{DynModel, FinalDerivs, ParamBlocks, StageDerivs, StageExpansion, StageJacobian};
 pub use discretize::{Discretization, Integrator};
 pub use error::{OcError, OcResult};
 pub use model::{Model, ModelInfo, Scalar};

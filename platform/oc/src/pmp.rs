@@ -1,5 +1,6 @@
 //! Pontryagin's conditions along a trajectory: costates and the optimality residual.
 
+use crate::derivs::StageExpansion;
 use crate::error::{OcError, OcResult};
 use crate::problem::{Problem, Trajectory};
 use nalgebra::DVector;
@@ -63,6 +64,51 @@ pub fn costates(problem: &Problem, traj: &Trajectory) -> OcResult<Costates> {
         hu,
         residual: worst / (1.0 + scale),
     })
+}
+
+/// [`costates`] from expansions already computed along `traj` (the solver's per-iterate
+/// expansion), written into `lambda` and `hu` (length T each, entries sized n and m); returns the
+/// scaled residual. Does not allocate.
+pub(crate) fn costates_into(
+    problem: &Problem,
+    traj: &Trajectory,
+    exp: &[StageExpansion],
+    hx: &DVector<f64>,
+    lambda: &mut [DVector<f64>],
+    hu: &mut [DVector<f64>],
+) -> OcResult<f64> {
+    let horizon = problem.horizon;
+    if hx.iter().any(|v| !v.is_finite()) {
+        return Err(OcError::NonFinite {
+            what: "final-cost gradient".into(),
+            step: horizon,
+        });
+    }
+    lambda[horizon - 1].copy_from(hx);
+    let (mut worst, mut scale) = (0.0_f64, 0.0_f64);
+    for t in (0..horizon).rev() {
+        let d = &exp[t];
+        let (before, after) = lambda.split_at_mut(t);
+        let lam_next = &after[0];
+        let g = &mut hu[t];
+        g.gemv_tr(1.0, &d.fu, lam_next, 0.0);
+        let gl_max = g.amax();
+        *g += &d.cu;
+        if g.iter().any(|v| !v.is_finite()) {
+            return Err(OcError::NonFinite {
+                what: "costate".into(),
+                step: t,
+            });
+        }
+        scale = scale.max(d.cu.amax()).max(gl_max);
+        worst = worst.max(projected_amax(problem, &traj.u[t], g));
+        if t > 0 {
+            let lam_t = &mut before[t - 1];
+            lam_t.copy_from(&d.cx);
+            lam_t.gemv_tr(1.0, &d.fx, lam_next, 1.0);
+        }
+    }
+    Ok(worst / (1.0 + scale))
 }
 
 /// `‖g‖∞` without the components that push a control against its active bound.
