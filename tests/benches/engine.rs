@@ -195,9 +195,15 @@ fn derivatives(c: &mut Criterion) {
     let xs = vec![DVector::from_column_slice(&x); 30];
     let us = vec![DVector::from_column_slice(&u); 30];
     let mut exp = vec![StageExpansion::zeros(4, 1); 30];
+    group.bench_function("expansion_gauss_newton_x30", |b| {
+        b.iter(|| {
+            model.stage_expansions(&disc, &xs, &us, &p, false, &mut exp);
+            black_box(exp[0].cost)
+        })
+    });
     group.bench_function("expansion_x30", |b| {
         b.iter(|| {
-            model.stage_expansions(&disc, &xs, &us, &p, &mut exp);
+            model.stage_expansions(&disc, &xs, &us, &p, true, &mut exp);
             black_box(exp[0].cost)
         })
     });

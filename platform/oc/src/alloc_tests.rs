@@ -100,7 +100,7 @@ fn ddp_backward_pass_and_line_search_allocate_nothing() {
         let (expand, ()) = allocations(|| {
             problem
                 .model
-                .stage_expansions(&problem.disc, x, u, p, &mut ws.exp)
+                .stage_expansions(&problem.disc, x, u, p, true, &mut ws.exp)
         });
         assert!(
             expand <= 1,

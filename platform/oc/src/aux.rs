@@ -69,7 +69,7 @@ impl AuxiliarySystem {
         check_len("solution costates", sol.costate.len(), horizon)?;
         let (xs, us) = (&sol.traj.x[..horizon], &sol.traj.u[..]);
         let mut exp = vec![StageExpansion::zeros(n, m); horizon];
-        model.stage_expansions(&problem.disc, xs, us, p, &mut exp);
+        model.stage_expansions(&problem.disc, xs, us, p, true, &mut exp);
         let mut blocks = vec![ParamBlocks::zeros(n, m, r); horizon];
         if r > 0 {
             model.param_blocks(&problem.disc, xs, us, p, &sol.costate, wrt, &mut blocks);

@@ -189,7 +189,8 @@ pub fn solve_observed(
     let mut ws = Workspace::new(problem);
     let (model, p, horizon) = (problem.model, &problem.params, problem.horizon);
     for iteration in 0..=opts.max_iterations {
-        model.stage_expansions(&problem.disc, &traj.x, &traj.u, p, &mut ws.exp);
+        let exact = opts.hessian == Hessian::Exact;
+        model.stage_expansions(&problem.disc, &traj.x, &traj.u, p, exact, &mut ws.exp);
         let fin = model.final_derivs(traj.x[horizon].as_slice(), p, &[]);
         let residual = costates_into(problem, &traj, &ws.exp, &fin.hx, &mut ws.lambda, &mut ws.hu)?;
         observe(&Iterate {

@@ -211,13 +211,16 @@ pub trait DynModel: Send + Sync {
         wrt: &[usize],
     ) -> StageJacobian;
     /// Second-order expansions of stages `t = 0..out.len()` at `(x[t], u[t])`, written into
-    /// `out` (entries made by [`StageExpansion::zeros`]). One pass, no θ directions.
+    /// `out` (entries made by [`StageExpansion::zeros`]). One pass, no θ directions. With
+    /// `dynamics_hessians = false` (Gauss–Newton) the dynamics are differentiated to first order
+    /// only — much cheaper — and `fzz` is left as it was.
     fn stage_expansions(
         &self,
         disc: &Discretization,
         x: &[DVector<f64>],
         u: &[DVector<f64>],
         p: &[f64],
+        dynamics_hessians: bool,
         out: &mut [StageExpansion],
     );
     /// θ-blocks of stages `t = 0..out.len()` at `(x[t], u[t])` with costates `lam_next[t]`
@@ -300,7 +303,7 @@ impl<M: Model> DynModel for M {
         let us = [DVector::from_column_slice(u)];
         let lam = [DVector::from_column_slice(lam_next)];
         let mut e = [StageExpansion::zeros(n, m)];
-        self.stage_expansions(disc, &xs, &us, p, &mut e);
+        self.stage_expansions(disc, &xs, &us, p, true, &mut e);
         let [e] = e;
         let mut pb = [ParamBlocks::zeros(n, m, r)];
         if r > 0 {
@@ -367,6 +370,7 @@ impl<M: Model> DynModel for M {
         x: &[DVector<f64>],
         u: &[DVector<f64>],
         p: &[f64],
+        dynamics_hessians: bool,
         out: &mut [StageExpansion],
     ) {
         let Some(first) = out.first() else { return };
@@ -375,7 +379,11 @@ impl<M: Model> DynModel for M {
             nm <= MAX_SECOND,
             "n + m = {nm} is beyond the engine's {MAX_SECOND} directions"
         );
-        second_buckets!(nm, expand_stages, (self, disc, x, u, p, out))
+        if dynamics_hessians {
+            second_buckets!(nm, expand_stages, (self, disc, x, u, p, out))
+        } else {
+            second_buckets!(nm, expand_stages_gn, (self, disc, x, u, p, out))
+        }
     }
     fn param_blocks(
         &self,
@@ -533,6 +541,66 @@ fn expand_stages<M: Model, const K: usize>(
                 }
             }
             copy_hessian(&fi.v2, nm, &mut fzz[i * nm * nm..(i + 1) * nm * nm]);
+        }
+    }
+}
+
+/// [`expand_stages`] without the dynamics Hessians: first-order duals through the dynamics,
+/// second-order ones through the stage cost only.
+fn expand_stages_gn<M: Model, const K: usize>(
+    model: &M,
+    disc: &Discretization,
+    xs: &[DVector<f64>],
+    us: &[DVector<f64>],
+    p: &[f64],
+    out: &mut [StageExpansion],
+) {
+    type D1<const K: usize> = DualSVec64<K>;
+    type D2<const K: usize> = Dual2SVec64<K>;
+    let (n, m) = (out[0].fx.nrows(), out[0].fu.ncols());
+    let nm = n + m;
+    let pd1: Vec<D1<K>> = p.iter().map(|&v| D1::<K>::from_re(v)).collect();
+    let pd2: Vec<D2<K>> = p.iter().map(|&v| D2::<K>::from_re(v)).collect();
+    let zero1 = D1::<K>::from_re(0.0);
+    let zero2 = D2::<K>::from_re(0.0);
+    let (mut z1, mut z2) = ([zero1; K], [zero2; K]);
+    let mut f = [zero1; K];
+    let mut scratch = [[zero1; K]; 4];
+    for (t, e) in out.iter_mut().enumerate() {
+        for i in 0..nm {
+            let v = if i < n { xs[t][i] } else { us[t][i - n] };
+            z1[i] = D1::<K>::from_re(v).derivative(i);
+            z2[i] = D2::<K>::from_re(v).derivative(i);
+        }
+        let (x, u) = z1[..nm].split_at(n);
+        step_into(
+            model,
+            disc,
+            x,
+            u,
+            &pd1,
+            &mut f[..n],
+            scratch.as_flattened_mut(),
+        );
+        let (x2, u2) = z2[..nm].split_at(n);
+        let c = model.stage_cost(x2, u2, &pd2);
+        e.cost = c.re;
+        for i in 0..n {
+            e.cx[i] = c.v1.0.as_ref().map_or(0.0, |g| g[i]);
+        }
+        for j in 0..m {
+            e.cu[j] = c.v1.0.as_ref().map_or(0.0, |g| g[n + j]);
+        }
+        copy_hessian(&c.v2, nm, e.czz.as_mut_slice());
+        for (i, fi) in f[..n].iter().enumerate() {
+            e.f[i] = fi.re;
+            let g = |j: usize| fi.eps.0.as_ref().map_or(0.0, |g| g[j]);
+            for j in 0..n {
+                e.fx[(i, j)] = g(j);
+            }
+            for j in 0..m {
+                e.fu[(i, j)] = g(n + j);
+            }
         }
     }
 }
