@@ -50,7 +50,7 @@ fn allocations<R>(f: impl FnOnce() -> R) -> (usize, R) {
 }
 
 /// A damped pendulum swing-up with a two-dimensional control (so `Q_uu` is a matrix).
-struct Pendulum {
+pub(crate) struct Pendulum {
     info: ModelInfo,
 }
 
@@ -71,7 +71,7 @@ impl Model for Pendulum {
     }
 }
 
-fn problem(model: &Pendulum, horizon: usize) -> Problem<'_> {
+pub(crate) fn problem(model: &Pendulum, horizon: usize) -> Problem<'_> {
     Problem::new(
         model,
         Discretization::euler(0.1),
@@ -82,7 +82,7 @@ fn problem(model: &Pendulum, horizon: usize) -> Problem<'_> {
     .unwrap()
 }
 
-fn model() -> Pendulum {
+pub(crate) fn model() -> Pendulum {
     Pendulum {
         info: ModelInfo::new(&["q", "dq"], &["u1", "u2"], &["m", "damping", "wq"]),
     }

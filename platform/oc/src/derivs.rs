@@ -165,7 +165,9 @@ impl ParamBlocks {
 /// `&dyn DynModel` and never know which system they drive.
 ///
 /// `wrt` lists the parameter indices to differentiate with respect to (θ_w); the returned
-/// θ-blocks have one column per entry, in that order.
+/// θ-blocks have one column per entry, in that order. The batched methods
+/// ([`DynModel::stage_expansions`], [`DynModel::param_blocks`], [`DynModel::step_into`]) have
+/// correct but slower defaults, so a hand-written `DynModel` needs only the per-stage ones.
 pub trait DynModel: Send + Sync {
     /// Variable names and dimensions.
     fn info(&self) -> &ModelInfo;
@@ -173,8 +175,9 @@ pub trait DynModel: Send + Sync {
     fn dynamics(&self, x: &[f64], u: &[f64], p: &[f64]) -> DVector<f64>;
     /// Discrete step `x⁺ = f(x, u, θ)`.
     fn step(&self, disc: &Discretization, x: &[f64], u: &[f64], p: &[f64]) -> DVector<f64>;
-    /// [`DynModel::step`] into `out` (length n) without allocating; `scratch` holds at least
-    /// `4n` values (used by RK4).
+    /// [`DynModel::step`] into `out` (length n); `scratch` holds at least `4n` values (used by
+    /// RK4). Allocation-free for every [`Model`]; the default (for hand-written `DynModel`s)
+    /// calls [`DynModel::step`].
     fn step_into(
         &self,
         disc: &Discretization,
@@ -183,7 +186,10 @@ pub trait DynModel: Send + Sync {
         p: &[f64],
         out: &mut [f64],
         scratch: &mut [f64],
-    );
+    ) {
+        let _ = scratch;
+        out.copy_from_slice(self.step(disc, x, u, p).as_slice());
+    }
     /// Stage cost `c(x, u, θ)`.
     fn stage_cost(&self, x: &[f64], u: &[f64], p: &[f64]) -> f64;
     /// Final cost `h(x, θ)`.
@@ -222,7 +228,42 @@ pub trait DynModel: Send + Sync {
         p: &[f64],
         dynamics_hessians: bool,
         out: &mut [StageExpansion],
-    );
+    ) {
+        // Default for hand-written `DynModel`s: from `stage_derivs`, using that the Hamiltonian
+        // Hessian is affine in λ (∂²f_i = H_zz(e_i) − H_zz(0)). Costs n + 1 calls per stage;
+        // every `Model` gets the one-pass version.
+        for (t, e) in out.iter_mut().enumerate() {
+            let (n, m) = (e.fx.nrows(), e.fu.ncols());
+            let (xt, ut) = (x[t].as_slice(), u[t].as_slice());
+            let hessian = |d: &StageDerivs| {
+                let mut h = DMatrix::zeros(n + m, n + m);
+                h.view_mut((0, 0), (n, n)).copy_from(&d.hxx);
+                h.view_mut((0, n), (n, m)).copy_from(&d.hxu);
+                h.view_mut((n, 0), (m, n)).tr_copy_from(&d.hxu);
+                h.view_mut((n, n), (m, m)).copy_from(&d.huu);
+                h
+            };
+            let mut lam = vec![0.0; n];
+            let d0 = self.stage_derivs(disc, xt, ut, p, &lam, &[]);
+            let h0 = hessian(&d0);
+            e.czz.copy_from_slice(h0.as_slice());
+            if dynamics_hessians {
+                let len = (n + m) * (n + m);
+                for i in 0..n {
+                    lam[i] = 1.0;
+                    let hi = hessian(&self.stage_derivs(disc, xt, ut, p, &lam, &[])) - &h0;
+                    lam[i] = 0.0;
+                    e.fzz.as_mut_slice()[i * len..(i + 1) * len].copy_from_slice(hi.as_slice());
+                }
+            }
+            e.f.copy_from(&d0.f);
+            e.cost = d0.cost;
+            e.fx.copy_from(&d0.fx);
+            e.fu.copy_from(&d0.fu);
+            e.cx.copy_from(&d0.cx);
+            e.cu.copy_from(&d0.cu);
+        }
+    }
     /// θ-blocks of stages `t = 0..out.len()` at `(x[t], u[t])` with costates `lam_next[t]`
     /// (= λ_{t+1}), written into `out` (entries made by [`ParamBlocks::zeros`] with
     /// `wrt.len()` columns).
@@ -236,7 +277,16 @@ pub trait DynModel: Send + Sync {
         lam_next: &[DVector<f64>],
         wrt: &[usize],
         out: &mut [ParamBlocks],
-    );
+    ) {
+        // Default for hand-written `DynModel`s: one `stage_derivs` call per stage.
+        for (t, b) in out.iter_mut().enumerate() {
+            let (xt, ut, lt) = (x[t].as_slice(), u[t].as_slice(), lam_next[t].as_slice());
+            let d = self.stage_derivs(disc, xt, ut, p, lt, wrt);
+            b.fp.copy_from(&d.fp);
+            b.hxp.copy_from(&d.hxp);
+            b.hup.copy_from(&d.hup);
+        }
+    }
 }
 
 /// Calls `$f::<_, $k>(args)` for the smallest bucket `$k` that holds `$size` directions.

@@ -11,6 +11,8 @@ pub mod aux;
 pub mod ddp;
 pub mod derivs;
 pub mod discretize;
+#[cfg(test)]
+mod dyn_model_tests;
 pub mod error;
 pub mod model;
 pub mod observation;
