@@ -5,10 +5,14 @@
 //! The engine knows nothing of manifests, stores or plugins: it takes a [`Problem`] built on
 //! any [`DynModel`] and returns trajectories, costates and sensitivities.
 
+#[cfg(test)]
+mod alloc_tests;
 pub mod aux;
 pub mod ddp;
 pub mod derivs;
 pub mod discretize;
+#[cfg(test)]
+mod dyn_model_tests;
 pub mod error;
 pub mod model;
 pub mod observation;
@@ -18,10 +22,10 @@ pub mod problem;
 
 pub use aux::{
     closed_loop_sensitivity, optimal_sensitivity, rollout_sensitivity, AuxiliarySystem,
-    PolicyRollout, Sensitivity,
+    PolicyRollout, RiccatiWorkspace, Sensitivity,
 };
 pub use ddp::{solve, solve_observed, DdpOptions, Hessian, Iterate, Solution};
-pub use derivs::{DynModel, FinalDerivs, StageDerivs, StageJacobian};
+pub use derivs::{DynModel, FinalDerivs, ParamBlocks, StageDerivs, StageExpansion, StageJacobian};
 pub use discretize::{Discretization, Integrator};
 pub use error::{OcError, OcResult};
 pub use model::{Model, ModelInfo, Scalar};
