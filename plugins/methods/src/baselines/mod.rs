@@ -325,6 +325,35 @@ pub fn transitions<'a>(trajs: impl IntoIterator<Item = &'a Trajectory>) -> Vec<T
         .collect()
 }
 
+/// Logs a SysID baseline's rollouts: rollout 0 as the iterate of iteration `k` (when the run
+/// logs iterates there), labelled with its state distance to the recorded trajectory.
+pub fn log_sysid_iterate(
+    ctx: &mut RunContext,
+    k: usize,
+    last: bool,
+    rolls: &[Trajectory],
+    recorded: &[Trajectory],
+) -> Result<(), MethodError> {
+    if ctx.log_iterate(k, last) {
+        let l = state_distance(&rolls[0].x, &recorded[0].x);
+        ctx.trajectory(Channel::Iterate, k as u64, &rolls[0], None, None, Some(l))?;
+    }
+    Ok(())
+}
+
+/// Logs a SysID baseline's final rollouts, one per recorded trajectory.
+pub fn log_sysid_finals(
+    ctx: &mut RunContext,
+    rolls: &[Trajectory],
+    recorded: &[Trajectory],
+) -> Result<(), MethodError> {
+    for (i, (roll, tr)) in rolls.iter().zip(recorded).enumerate() {
+        let l = state_distance(&roll.x, &tr.x);
+        ctx.trajectory(Channel::Final, i as u64, roll, None, None, Some(l))?;
+    }
+    Ok(())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -373,33 +402,4 @@ mod tests {
             }
         }
     }
-}
-
-/// Logs a SysID baseline's rollouts: rollout 0 as the iterate of iteration `k` (when the run
-/// logs iterates there), labelled with its state distance to the recorded trajectory.
-pub fn log_sysid_iterate(
-    ctx: &mut RunContext,
-    k: usize,
-    last: bool,
-    rolls: &[Trajectory],
-    recorded: &[Trajectory],
-) -> Result<(), MethodError> {
-    if ctx.log_iterate(k, last) {
-        let l = state_distance(&rolls[0].x, &recorded[0].x);
-        ctx.trajectory(Channel::Iterate, k as u64, &rolls[0], None, None, Some(l))?;
-    }
-    Ok(())
-}
-
-/// Logs a SysID baseline's final rollouts, one per recorded trajectory.
-pub fn log_sysid_finals(
-    ctx: &mut RunContext,
-    rolls: &[Trajectory],
-    recorded: &[Trajectory],
-) -> Result<(), MethodError> {
-    for (i, (roll, tr)) in rolls.iter().zip(recorded).enumerate() {
-        let l = state_distance(&roll.x, &tr.x);
-        ctx.trajectory(Channel::Final, i as u64, roll, None, None, Some(l))?;
-    }
-    Ok(())
 }
