@@ -19,6 +19,11 @@ fn registry() -> Registry {
 /// The pendulum imitation task with `learn = [wq, wdq, l]` (cost and dynamics), two
 /// demonstrations, and pdp.ioc from the explicit `theta` for `iterations` steps of size `lr`.
 fn pendulum_ioc(theta: &[f64], iterations: usize, lr: f64) -> String {
+    pendulum_imitation("pdp.ioc", theta, iterations, lr)
+}
+
+/// [`pendulum_ioc`] with any imitation method of pdp.ioc's settings.
+fn pendulum_imitation(method: &str, theta: &[f64], iterations: usize, lr: f64) -> String {
     format!(
         r#"name = "pdp-ioc-test"
 seeds = [0]
@@ -31,10 +36,47 @@ x0 = [[0.0, 0.0], [0.5, 0.0]]
 [env.data]
 source = "optimal"
 [[method]]
-name = "pdp.ioc"
+name = "{method}"
 settings = {{ init = "explicit", init_values = {theta:?}, iterations = {iterations}, lr = {lr:e}, gradient = "sum", tolerance = 1e-11 }}
 "#
     )
+}
+
+#[test]
+fn the_dense_kkt_baseline_takes_pdp_ioc_s_steps() {
+    // Same loop, backward pass by one dense KKT solve instead of the Riccati sweep: the θ path
+    // must agree to rounding, step after step.
+    let theta = [8.0, 1.5, 1.2];
+    let registry = registry();
+    let pdp = run_with(
+        &registry,
+        &pendulum_imitation("pdp.ioc", &theta, 5, 1e-3),
+        false,
+    );
+    let kkt = run_with(
+        &registry,
+        &pendulum_imitation("baseline.diff_mpc", &theta, 5, 1e-3),
+        false,
+    );
+    for name in ["theta/wq", "theta/wdq", "theta/l", "loss"] {
+        let (a, b) = (
+            pdp.series("pdp.ioc", name),
+            kkt.series("baseline.diff_mpc", name),
+        );
+        assert_eq!(a.len(), 6, "{name}");
+        assert_eq!(a.len(), b.len(), "{name}");
+        for ((k, x), (_, y)) in a.iter().zip(&b) {
+            let rel = (x - y).abs() / x.abs().max(1e-12);
+            assert!(rel <= 1e-10, "{name} at {k}: {x} vs {y}");
+        }
+        if name == "theta/wq" {
+            assert_ne!(a[0].1, a[5].1, "θ moved");
+        }
+    }
+    assert!(kkt
+        .series("baseline.diff_mpc", "time/backward_ms")
+        .iter()
+        .all(|r| r.1 > 0.0));
 }
 
 #[test]

@@ -1618,3 +1618,86 @@ fn cli_run_then_inspect_and_export() {
         2
     );
 }
+
+/// A pendulum learner with a neural objective whose demonstrations come from `expert`.
+fn neural_pendulum(data: &str) -> String {
+    format!(
+        r#"name = "expert"
+[[env]]
+name = "pendulum"
+params = {{ l = 1.2 }}
+options = {{ cost = "neural" }}
+learn = ["nn_w2_0"]
+x0 = [[0.0, 0.0], [0.5, 0.0]]
+[env.data]
+{data}
+[[method]]
+name = "pdp.ioc"
+"#
+    )
+}
+
+#[test]
+fn data_an_expert_with_other_options_makes_the_demonstrations() {
+    let m = parse_ok(&neural_pendulum(
+        "source = \"optimal\"\nexpert = { cost = \"weights\" }",
+    ));
+    let env = &m.runs[0].env;
+    let names: Vec<&str> = env
+        .built
+        .as_ref()
+        .unwrap()
+        .params
+        .iter()
+        .map(|p| p.name.as_str())
+        .collect();
+    assert!(
+        names.contains(&"nn_w1_0_0") && !names.contains(&"wdq"),
+        "{names:?}"
+    );
+    let demos = oclab_core::data::generate(env, 0).unwrap();
+    // The expert: the weighted-cost pendulum at its defaults, with the env's l = 1.2 (a name
+    // both models share).
+    let pendulum = oclab_envs::Pendulum::new();
+    let mut theta = oclab_envs::Pendulum::DEFAULTS.to_vec();
+    theta[0] = 1.2;
+    for (x0, demo) in [[0.0, 0.0], [0.5, 0.0]].iter().zip(&demos) {
+        let problem = oclab_oc::Problem::new(
+            &pendulum,
+            oclab_oc::Discretization::euler(0.1),
+            theta.clone(),
+            x0.to_vec(),
+            20,
+        )
+        .unwrap();
+        let sol = oclab_oc::solve(&problem, None, &oclab_oc::DdpOptions::default()).unwrap();
+        let gap = sol
+            .traj
+            .u
+            .iter()
+            .zip(&demo.traj.u)
+            .map(|(a, b)| (a - b).amax())
+            .fold(0.0, f64::max);
+        assert!(
+            gap < 1e-9,
+            "demonstration from {x0:?} is the weighted-cost optimum: {gap:e}"
+        );
+        assert!((sol.cost - demo.cost.unwrap()).abs() < 1e-9 * sol.cost);
+    }
+    // `expert` is for optimal demonstrations only, and its options are checked like the env's.
+    let text = neural_pendulum(
+        "source = \"random_inputs\"\ninputs = [-1.0, 1.0]\nexpert = { cost = \"weights\" }",
+    );
+    let e = only_error(&text);
+    assert_error(
+        &e,
+        &text,
+        "expert =",
+        "env[0].data.expert",
+        &["`source = \"optimal\"` only"],
+    );
+    let text = neural_pendulum("source = \"optimal\"\nexpert = { cost = \"wieghts\" }");
+    let e = only_error(&text);
+    assert!(e.field.starts_with("env[0].data.expert"), "{e:?}");
+    assert!(e.reason.contains("weights"), "{e:?}");
+}

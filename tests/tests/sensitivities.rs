@@ -1,7 +1,7 @@
 //! PDP's three sensitivity kinds against central finite differences taken through the solver
 //! or the rollout, and the Riccati solution against a dense solve of the differential PMP.
 
-use nalgebra::{DMatrix, DVector};
+use nalgebra::DVector;
 use oclab_envs::quadrotor::quaternion_from_axis_angle;
 use oclab_envs::{ArmClosedForm, CartPole, Pendulum, Quadrotor, Rocket, UrdfArm};
 use oclab_oc::{
@@ -272,65 +272,6 @@ fn closed_loop_gradient_matches_finite_differences() {
     }
 }
 
-/// Assembles (3.13a–d) as one dense linear system in (X_1..T, U_0..T−1, Λ_1..T) and solves it.
-fn dense_pmp_solve(aux: &AuxiliarySystem) -> Sensitivity {
-    let horizon = aux.stages.len();
-    let n = aux.terminal.hxx.nrows();
-    let m = aux.stages[0].huu.nrows();
-    let r = aux.terminal.hxp.ncols();
-    let size = horizon * (2 * n + m);
-    let xi = |t: usize| (t - 1) * n; // X_t, t ≥ 1
-    let ui = |t: usize| horizon * n + t * m;
-    let li = |t: usize| horizon * (n + m) + (t - 1) * n; // Λ_t, t ≥ 1
-    let mut a = DMatrix::<f64>::zeros(size, size);
-    let mut b = DMatrix::<f64>::zeros(size, r);
-    let mut row = 0;
-    let put = |a: &mut DMatrix<f64>, r0: usize, c0: usize, blk: &DMatrix<f64>, sign: f64| {
-        let mut v = a.view_mut((r0, c0), blk.shape());
-        v += blk * sign;
-    };
-    for (t, s) in aux.stages.iter().enumerate() {
-        // (a) X_{t+1} − F X_t − G U_t = E
-        put(&mut a, row, xi(t + 1), &DMatrix::identity(n, n), 1.0);
-        if t > 0 {
-            put(&mut a, row, xi(t), &s.fx, -1.0);
-        }
-        put(&mut a, row, ui(t), &s.fu, -1.0);
-        b.view_mut((row, 0), (n, r)).copy_from(&s.fp);
-        row += n;
-        // (c) H_ux X_t + H_uu U_t + Gᵀ Λ_{t+1} = −H_uθ
-        if t > 0 {
-            put(&mut a, row, xi(t), &s.hxu.transpose(), 1.0);
-        }
-        put(&mut a, row, ui(t), &s.huu, 1.0);
-        put(&mut a, row, li(t + 1), &s.fu.transpose(), 1.0);
-        b.view_mut((row, 0), (m, r)).copy_from(&(-&s.hup));
-        row += m;
-        // (b) Λ_t − H_xx X_t − H_xu U_t − Fᵀ Λ_{t+1} = H_xθ, t ≥ 1
-        if t > 0 {
-            put(&mut a, row, li(t), &DMatrix::identity(n, n), 1.0);
-            put(&mut a, row, xi(t), &s.hxx, -1.0);
-            put(&mut a, row, ui(t), &s.hxu, -1.0);
-            put(&mut a, row, li(t + 1), &s.fx.transpose(), -1.0);
-            b.view_mut((row, 0), (n, r)).copy_from(&s.hxp);
-            row += n;
-        }
-    }
-    // (d) Λ_T − h_xx X_T = h_xθ
-    put(&mut a, row, li(horizon), &DMatrix::identity(n, n), 1.0);
-    put(&mut a, row, xi(horizon), &aux.terminal.hxx, -1.0);
-    b.view_mut((row, 0), (n, r)).copy_from(&aux.terminal.hxp);
-    row += n;
-    assert_eq!(row, size);
-    let z = a.lu().solve(&b).expect("dense PMP system is regular");
-    let mut dx = vec![DMatrix::zeros(n, r)];
-    dx.extend((1..=horizon).map(|t| z.rows(xi(t), n).into_owned()));
-    let du = (0..horizon)
-        .map(|t| z.rows(ui(t), m).into_owned())
-        .collect();
-    Sensitivity { dx, du }
-}
-
 #[test]
 fn riccati_equals_dense_differential_pmp_solve() {
     for (name, c) in cases() {
@@ -347,7 +288,7 @@ fn riccati_equals_dense_differential_pmp_solve() {
         let wrt: Vec<usize> = (0..c.params.len()).collect();
         let aux = AuxiliarySystem::along(&problem, &sol, &wrt).unwrap();
         let riccati = aux.solve().unwrap();
-        let dense = dense_pmp_solve(&aux);
+        let dense = aux.solve_dense().unwrap();
         let mut worst: f64 = 0.0;
         for j in 0..wrt.len() {
             let (a, b) = (flatten_column(&riccati, j), flatten_column(&dense, j));

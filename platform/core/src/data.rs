@@ -31,17 +31,33 @@ pub fn generate(env: &EnvSpec, seed: u64) -> Result<Vec<Demo>, String> {
         Problem::new(model, disc, params.clone(), x0.to_vec(), horizon).map_err(|e| e.to_string())
     };
     let mut demos = match spec {
-        DataSpec::Optimal { x0, horizon, .. } => x0
+        DataSpec::Optimal {
+            x0,
+            horizon,
+            expert,
+            ..
+        } => x0
             .iter()
             .enumerate()
             .map(|(i, x)| {
-                let guess = built.cold_start(&params, *horizon);
-                let sol = solve(
-                    &problem(x, *horizon)?,
-                    guess.as_deref(),
-                    &DdpOptions::default(),
+                let (demonstrator, theta) = match expert {
+                    Some(e) => (
+                        e.built.as_ref().expect("validated expert is built"),
+                        e.param_vector(&env.params),
+                    ),
+                    None => (built, params.clone()),
+                };
+                let guess = demonstrator.cold_start(&theta, *horizon);
+                let problem = Problem::new(
+                    demonstrator.model.as_ref(),
+                    disc,
+                    theta,
+                    x.to_vec(),
+                    *horizon,
                 )
-                .map_err(|e| format!("demonstration {i} (x0 = {x:?}): {e}"))?;
+                .map_err(|e| e.to_string())?;
+                let sol = solve(&problem, guess.as_deref(), &DdpOptions::default())
+                    .map_err(|e| format!("demonstration {i} (x0 = {x:?}): {e}"))?;
                 Ok(Demo {
                     traj: sol.traj,
                     cost: Some(sol.cost),

@@ -4,7 +4,7 @@
 //! can find at once, each with file, line, column, field and reason, plus the allowed values or
 //! the closest valid name. See `experiments/README.md` for the format.
 
-use crate::plugin::{BuiltEnv, Method};
+use crate::plugin::{BuiltEnv, Environment, Method};
 use crate::registry::Registry;
 use crate::scene::{Role, SceneObject, Shape};
 use crate::settings::{describe, SettingSpec, SettingValue, Settings};
@@ -94,6 +94,8 @@ struct RawData {
     noise: Option<Spanned<f64>>,
     inputs: Option<Spanned<Vec<f64>>>,
     path: Option<Spanned<String>>,
+    #[serde(default)]
+    expert: BTreeMap<String, Spanned<toml::Value>>,
 }
 
 /// One `scene` entry of an `[[env]]`.
@@ -133,6 +135,9 @@ pub enum DataSpec {
         horizon: usize,
         /// State noise standard deviation.
         noise: f64,
+        /// The environment that demonstrates, when not the learner's own (`expert = { … }`).
+        #[serde(skip_serializing_if = "Option::is_none")]
+        expert: Option<Expert>,
     },
     /// Rollouts under controls drawn uniformly from `[lo, hi]` (seeded by the run's seed).
     RandomInputs {
@@ -150,6 +155,46 @@ pub enum DataSpec {
         /// Path to the file (absolute, resolved against the manifest's folder).
         path: PathBuf,
     },
+}
+
+/// The environment that produces optimal demonstrations when it is not the learner's: the same
+/// plugin built with other options — e.g. the environment's true weighted cost while the
+/// learner's model has a neural one. Its θ* is its plugin's defaults with the env's `params`
+/// for the names it shares.
+#[derive(Clone, Serialize)]
+pub struct Expert {
+    /// The expert's options: the env's, overridden by the `expert` table.
+    pub options: Settings,
+    /// The built expert (not part of the run key).
+    #[serde(skip)]
+    pub built: Option<BuiltEnv>,
+}
+
+impl PartialEq for Expert {
+    fn eq(&self, other: &Self) -> bool {
+        self.options == other.options
+    }
+}
+
+impl fmt::Debug for Expert {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Expert")
+            .field("options", &self.options)
+            .finish_non_exhaustive()
+    }
+}
+
+impl Expert {
+    /// The expert's θ in its model's order, taking the values of `params` (the env's θ*) for
+    /// the names it shares.
+    pub fn param_vector(&self, params: &BTreeMap<String, f64>) -> Vec<f64> {
+        let built = self.built.as_ref().expect("validated expert is built");
+        built
+            .params
+            .iter()
+            .map(|p| params.get(&p.name).copied().unwrap_or(p.default))
+            .collect()
+    }
 }
 
 /// One environment entry with every value resolved.
@@ -871,6 +916,73 @@ fn resolve_method<'r>(
     ))
 }
 
+/// File options (`urdf`, `…path`) given in `written` are relative to the manifest's folder.
+fn relative_to_manifest(
+    options: &mut Settings,
+    written: &BTreeMap<String, Spanned<toml::Value>>,
+    base: &Path,
+) {
+    for (key, value) in options.0.iter_mut() {
+        if let (SettingValue::Text(p), true) = (value, key == "urdf" || key.ends_with("path")) {
+            if !p.is_empty() && Path::new(p.as_str()).is_relative() && written.contains_key(key) {
+                *p = base.join(p.as_str()).to_string_lossy().into_owned();
+            }
+        }
+    }
+}
+
+/// The `expert` of `[env.data]`: the env's plugin built with the env's options overridden by
+/// the expert table; it must have the learner's states and controls.
+#[allow(clippy::too_many_arguments)]
+fn resolve_expert(
+    plugin: &dyn Environment,
+    raw: &RawEnv,
+    data: &RawData,
+    learner: &BuiltEnv,
+    field: &str,
+    base: &Path,
+    report: &mut Report,
+) -> Option<Expert> {
+    let mut written = raw.options.clone();
+    written.extend(data.expert.clone());
+    let errors_before = report.errors.len();
+    let mut options = resolve_settings(
+        &plugin.options(),
+        &written,
+        field,
+        raw.name.get_ref(),
+        report,
+    );
+    relative_to_manifest(&mut options, &written, base);
+    if report.errors.len() > errors_before {
+        return None;
+    }
+    let span = data.expert.values().next().map(|v| v.span());
+    let built = match plugin.build(&options) {
+        Ok(b) => b,
+        Err(reason) => {
+            report.at(span, field.to_string(), reason);
+            return None;
+        }
+    };
+    let (expert, learner) = (built.model.info(), learner.model.info());
+    if expert.states != learner.states || expert.controls != learner.controls {
+        report.at(
+            span,
+            field.to_string(),
+            format!(
+                "the expert's states {:?} / controls {:?} differ from the learner's {:?} / {:?}",
+                expert.states, expert.controls, learner.states, learner.controls
+            ),
+        );
+        return None;
+    }
+    Some(Expert {
+        options,
+        built: Some(built),
+    })
+}
+
 fn resolve_env(
     raw: &RawEnv,
     index: usize,
@@ -896,15 +1008,7 @@ fn resolve_env(
         name,
         report,
     );
-    // File options (`urdf`, `…path`) are relative to the manifest's folder.
-    for (key, value) in options.0.iter_mut() {
-        if let (SettingValue::Text(p), true) = (value, key == "urdf" || key.ends_with("path")) {
-            if !p.is_empty() && Path::new(p.as_str()).is_relative() && raw.options.contains_key(key)
-            {
-                *p = base.join(p.as_str()).to_string_lossy().into_owned();
-            }
-        }
-    }
+    relative_to_manifest(&mut options, &raw.options, base);
     if report.errors.len() > errors_before {
         return None;
     }
@@ -1046,10 +1150,21 @@ fn resolve_env(
             Some((lo.clone(), hi.clone()))
         }
     });
-    let data = raw
+    let mut data = raw
         .data
         .as_ref()
         .and_then(|d| resolve_data(d, &field, n, &info.states, horizon, &x0, base, report));
+    if let Some(d) = raw.data.as_ref().filter(|d| !d.expert.is_empty()) {
+        let span = d.expert.values().next().map(|v| v.span());
+        let f = format!("{field}.data.expert");
+        match &mut data {
+            Some(DataSpec::Optimal { expert, .. }) => {
+                *expert = resolve_expert(plugin.as_ref(), raw, d, &built, &f, base, report);
+            }
+            Some(_) => report.at(span, f, "`expert` applies to `source = \"optimal\"` only"),
+            None => {}
+        }
+    }
     let (scene, checks) = resolve_scene(raw, &field, &built, report);
     Some(EnvSpec {
         label: label_of(&raw.name, &raw.label).0,
@@ -1283,7 +1398,12 @@ fn resolve_data(
     }
     let source = d.source.get_ref().as_str();
     match source {
-        "optimal" => Some(DataSpec::Optimal { x0, horizon, noise }),
+        "optimal" => Some(DataSpec::Optimal {
+            x0,
+            horizon,
+            noise,
+            expert: None,
+        }),
         "random_inputs" => {
             let Some(inputs) = &d.inputs else {
                 report.at(

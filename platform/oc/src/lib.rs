@@ -14,6 +14,7 @@ pub mod discretize;
 #[cfg(test)]
 mod dyn_model_tests;
 pub mod error;
+pub mod kkt;
 pub mod model;
 pub mod observation;
 pub mod pmp;

@@ -4,6 +4,7 @@ pub mod arm_closed_form;
 pub mod cartpole;
 pub mod features;
 pub mod geometry;
+pub mod neural_cost;
 pub mod observations;
 pub mod pendulum;
 pub mod physics;

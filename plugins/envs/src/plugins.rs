@@ -1,14 +1,16 @@
 //! The environment plugins: each wraps a model with its reference set-up and parameter docs,
 //! its geometry, its rapier physics checks and its observation maps, and offers the
-//! weighted-feature cost family (`cost = "features"`) next to its own weighted-distance cost.
+//! weighted-feature (`cost = "features"`) and neural (`cost = "neural"`) cost families next to
+//! its own weighted-distance cost.
 
 use crate::features::{
-    ArmFeatures, CartPoleFeatures, Family, FeatureModel, FeatureSet, PendulumFeatures,
+    ArmFeatures, CartPoleFeatures, Family, FeatureModel, FeatureSet, ParamMap, PendulumFeatures,
     QuadrotorFeatures, Remapped, RocketFeatures,
 };
 use crate::geometry::{
     ArmGeometry, CartPoleGeometry, PendulumGeometry, QuadrotorGeometry, RocketGeometry,
 };
+use crate::neural_cost::NeuralCostModel;
 use crate::observations::{EndEffector, EnvObservation, StateComponents};
 use crate::physics::{RapierChecks, System};
 use crate::quadrotor::quaternion_from_axis_angle;
@@ -34,8 +36,8 @@ fn cost_options() -> Vec<SettingSpec> {
     vec![
         SettingSpec::choice(
             "cost",
-            &["weights", "features"],
-            "cost family: the environment's weighted distances (`weights`, parameters w*) or a weighted feature sum c = ωᵀφ(x,u), h = ω_fᵀφ_f(x) (`features`, parameters w_<feature>, wf_<feature>)",
+            &["weights", "features", "neural"],
+            "cost family: the environment's weighted distances (`weights`, parameters w*), a weighted feature sum c = ωᵀφ(x,u), h = ω_fᵀφ_f(x) (`features`, parameters w_<feature>, wf_<feature>), or a neural objective c = V(x) + w_u‖u‖², h = V(x) with V an n–n–1 tanh network (`neural`, thesis eq. 3.33; parameters nn_w1_<i>_<j>, nn_b1_<i>, nn_w2_<i>, nn_b2, nn_wu; the network starts at zero: learn it from init = \"independent\")",
         ),
         SettingSpec::choice(
             "features",
@@ -71,8 +73,9 @@ struct Parts {
     initial_guess: Option<Guess>,
 }
 
-/// Builds the environment: `model` with its own cost, or wrapped in a [`FeatureModel`] with
-/// the family the options ask for; geometry, physics and observations read θ accordingly.
+/// Builds the environment: `model` with its own cost, or wrapped in a [`FeatureModel`] or a
+/// [`NeuralCostModel`] as the options ask; geometry, physics and observations read θ
+/// accordingly.
 fn assemble<M, F>(
     model: M,
     parts: Parts,
@@ -83,8 +86,11 @@ where
     M: Model + 'static,
     F: FeatureSet + 'static,
 {
-    let physics: Arc<dyn PhysicsChecks> =
-        Arc::new(RapierChecks::new(parts.system, parts.geometry.clone()));
+    let physics: Arc<dyn PhysicsChecks> = Arc::new(RapierChecks::new(
+        parts.system.clone(),
+        parts.geometry.clone(),
+    ));
+    let defaults: Vec<f64> = parts.params.iter().map(|p| p.default).collect();
     let env = match option(options, "cost", "weights") {
         "features" => {
             let name = option(options, "features", Family::NAMES[0]);
@@ -94,51 +100,38 @@ where
                     Family::NAMES.join(", ")
                 )
             })?;
-            let defaults: Vec<f64> = parts.params.iter().map(|p| p.default).collect();
             let fm = FeatureModel::new(model, &defaults, &parts.physical, features(family));
-            let map = fm.param_map().clone();
-            let mut params: Vec<ParamSpec> = parts
-                .physical
-                .iter()
-                .map(|&i| parts.params[i].clone())
-                .collect();
             let set = fm.features();
-            params.extend(set.stage_specs().iter().map(|f| {
-                ParamSpec::new(
-                    &format!("w_{}", f.name),
-                    f.default,
-                    &format!("weight of the stage feature {}", f.formula),
-                )
-            }));
-            params.extend(set.terminal_specs().iter().map(|f| {
+            let mut weights: Vec<ParamSpec> = set
+                .stage_specs()
+                .iter()
+                .map(|f| {
+                    ParamSpec::new(
+                        &format!("w_{}", f.name),
+                        f.default,
+                        &format!("weight of the stage feature {}", f.formula),
+                    )
+                })
+                .collect();
+            weights.extend(set.terminal_specs().iter().map(|f| {
                 ParamSpec::new(
                     &format!("wf_{}", f.name),
                     f.default,
                     &format!("weight of the final feature {}", f.formula),
                 )
             }));
-            let mut env = BuiltEnv::new(Arc::new(fm), params, parts.x0, parts.horizon, parts.dt)
-                .with_geometry(Arc::new(Remapped {
-                    inner: parts.geometry,
-                    map: map.clone(),
-                }))
-                .with_physics(Arc::new(Remapped {
-                    inner: physics,
-                    map: map.clone(),
-                }));
-            for (name, obs) in parts.observations {
-                env = env.with_observation(
-                    name,
-                    Arc::new(Remapped {
-                        inner: obs,
-                        map: map.clone(),
-                    }),
-                );
-            }
-            if let Some(guess) = parts.initial_guess {
-                env = env.with_initial_guess(move |theta: &[f64]| guess(&map.base(theta)));
-            }
-            env
+            let map = fm.param_map().clone();
+            remapped(Arc::new(fm), weights, map, parts, physics)
+        }
+        "neural" => {
+            let nm = NeuralCostModel::new(model, &defaults, &parts.physical);
+            let network = nm
+                .network_specs()
+                .iter()
+                .map(|(name, default, help)| ParamSpec::new(name, *default, help))
+                .collect();
+            let map = nm.param_map().clone();
+            remapped(Arc::new(nm), network, map, parts, physics)
         }
         _ => {
             let mut env = BuiltEnv::new(
@@ -160,6 +153,46 @@ where
         }
     };
     Ok(env)
+}
+
+/// An environment whose model wraps the plugin's with another cost family: θ = (the physical
+/// parameters, `cost_params`); geometry, physics checks, observations and the initial guess
+/// read the physical ones through `map`.
+fn remapped(
+    model: Arc<dyn oclab_oc::DynModel>,
+    cost_params: Vec<ParamSpec>,
+    map: ParamMap,
+    parts: Parts,
+    physics: Arc<dyn PhysicsChecks>,
+) -> BuiltEnv {
+    let mut params: Vec<ParamSpec> = parts
+        .physical
+        .iter()
+        .map(|&i| parts.params[i].clone())
+        .collect();
+    params.extend(cost_params);
+    let mut env = BuiltEnv::new(model, params, parts.x0, parts.horizon, parts.dt)
+        .with_geometry(Arc::new(Remapped {
+            inner: parts.geometry,
+            map: map.clone(),
+        }))
+        .with_physics(Arc::new(Remapped {
+            inner: physics,
+            map: map.clone(),
+        }));
+    for (name, obs) in parts.observations {
+        env = env.with_observation(
+            name,
+            Arc::new(Remapped {
+                inner: obs,
+                map: map.clone(),
+            }),
+        );
+    }
+    if let Some(guess) = parts.initial_guess {
+        env = env.with_initial_guess(move |theta: &[f64]| guess(&map.base(theta)));
+    }
+    env
 }
 
 /// Named state components of `model` as an observation (names fixed by this file).
@@ -472,7 +505,7 @@ mod tests {
     }
 
     #[test]
-    fn every_environment_has_geometry_physics_and_observations_in_both_cost_families() {
+    fn every_environment_has_geometry_physics_and_observations_in_every_cost_family() {
         let observed = |name: &str| -> Vec<&'static str> {
             match name {
                 "pendulum" => vec!["angle"],
@@ -486,6 +519,7 @@ mod tests {
                 ("weights", "distance"),
                 ("features", "distance"),
                 ("features", "poly"),
+                ("neural", "distance"),
             ] {
                 let built = env.build(&settings(env.as_ref(), cost, features)).unwrap();
                 let info = built.model.info();
@@ -510,6 +544,13 @@ mod tests {
                 if cost == "features" {
                     assert!(info.params.iter().any(|p| p.starts_with("w_")));
                     assert!(info.params.iter().any(|p| p.starts_with("wf_")));
+                }
+                if cost == "neural" {
+                    let n = info.n();
+                    let nn = info.params.iter().filter(|p| p.starts_with("nn_")).count();
+                    assert_eq!(nn, n * n + 2 * n + 2, "{}", env.name());
+                }
+                if cost != "weights" {
                     assert!(!info.params.iter().any(|p| p == "wu" || p == "wthrust"));
                 }
             }

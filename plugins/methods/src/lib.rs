@@ -13,7 +13,8 @@ use oclab_core::Registry;
 pub fn register(registry: &mut Registry) {
     registry.add_method(planning::OcSolve::DDP);
     registry.add_method(planning::OcSolve::ILQR);
-    registry.add_method(pdp::PdpIoc);
+    registry.add_method(pdp::PdpIoc::PDP);
+    registry.add_method(pdp::PdpIoc::DIFF_MPC);
     registry.add_method(pdp::PdpSysId);
     registry.add_method(pdp::PdpControl);
     registry.add_method(baselines::InverseKkt);

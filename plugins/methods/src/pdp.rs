@@ -12,8 +12,8 @@ use nalgebra::DVector;
 use oclab_core::trajlog::Channel;
 use oclab_core::{Method, MethodError, RunContext, SettingSpec, Settings, Task};
 use oclab_oc::{
-    closed_loop_sensitivity, optimal_sensitivity, rollout_sensitivity, solve, DdpOptions,
-    DynPolicy, Solution,
+    closed_loop_sensitivity, optimal_sensitivity, rollout_sensitivity, solve, AuxiliarySystem,
+    DdpOptions, DynPolicy, Solution,
 };
 use rand_distr::{Distribution, Normal};
 
@@ -45,24 +45,60 @@ fn combine(gradients: Vec<DVector<f64>>, convention: &str) -> Vec<f64> {
     (sum * scale).iter().copied().collect()
 }
 
-/// `pdp.ioc`.
-pub struct PdpIoc;
+/// How the imitation loop differentiates each optimal trajectory.
+#[derive(Clone, Copy, PartialEq, Eq)]
+enum Backward {
+    /// The auxiliary control system: one Riccati sweep, linear in T (PDP).
+    Riccati,
+    /// The same differentiated PMP conditions as one dense KKT solve, cubic in T.
+    DenseKkt,
+}
+
+/// `pdp.ioc`, and its runtime baseline `baseline.diff_mpc` (same loop, dense KKT backward).
+pub struct PdpIoc {
+    backward: Backward,
+}
+
+impl PdpIoc {
+    /// PDP's imitation mode.
+    pub const PDP: Self = Self {
+        backward: Backward::Riccati,
+    };
+    /// The differentiable-MPC stand-in (thesis Fig. 3.5, spec §8.10).
+    pub const DIFF_MPC: Self = Self {
+        backward: Backward::DenseKkt,
+    };
+}
 
 impl Method for PdpIoc {
     fn name(&self) -> &'static str {
-        "pdp.ioc"
+        match self.backward {
+            Backward::Riccati => "pdp.ioc",
+            Backward::DenseKkt => "baseline.diff_mpc",
+        }
     }
     fn summary(&self) -> &'static str {
-        "PDP imitation (IOC/IRL mode): learn cost and dynamics parameters so the optimal trajectories match the demonstrations"
+        match self.backward {
+            Backward::Riccati => "PDP imitation (IOC/IRL mode): learn cost and dynamics parameters so the optimal trajectories match the demonstrations",
+            Backward::DenseKkt => "runtime baseline (stand-in for differentiable MPC): pdp.ioc's loop with each solution differentiated by one dense KKT solve",
+        }
     }
     fn help(&self) -> &'static str {
-        "Loss: mean over demonstrations of ‖ξ_θ − ξ_d‖² (states and controls). Forward pass: the engine's DDP \
+        match self.backward {
+            Backward::Riccati => "Loss: mean over demonstrations of ‖ξ_θ − ξ_d‖² (states and controls). Forward pass: the engine's DDP \
          from each demonstration's x_0 over its horizon, warm-started from the previous iteration's solution, \
          converged to the PMP residual tolerance. Backward pass: the auxiliary control system (one Riccati \
          sweep for all learned parameters) and the chain rule. Logs loss, grad_norm, theta/<name>, \
          theta_error (relative distance of the learned parameters to θ*; see the spec on identifiability), \
          time/forward_ms, time/backward_ms; iterates of demonstration 0 and the final trajectories go to MCAP. \
-         A forward solve that fails ends the run as failed at that iteration, with its history kept."
+         A forward solve that fails ends the run as failed at that iteration, with its history kept.",
+            Backward::DenseKkt => "A stand-in, not Amos et al.'s mpc.pytorch (the thesis's Fig. 3.5 baseline; no code of it is \
+         available here): exactly pdp.ioc's loop, settings and logs, but each optimal trajectory is differentiated \
+         the way a KKT-based method does — the differentiated PMP (KKT) conditions of the whole horizon assembled \
+         as one dense linear system of size T(2n+m) and LU-factored (faer), O(T³), instead of PDP's Riccati \
+         sweep, O(T). The gradients are the same (to rounding), so the loss curves coincide and \
+         time/backward_ms is the comparison; experiments/pdp/pendulum_runtime.toml sweeps the horizon.",
+        }
     }
     fn settings(&self) -> Vec<SettingSpec> {
         let mut s = settings(10000, 1e-4);
@@ -118,7 +154,11 @@ impl Method for PdpIoc {
                         format!("forward solve of demonstration {i} at θ = {theta:?}: {e}"),
                     )
                 })?;
-                let (sens, ms) = timed(|| optimal_sensitivity(&problem, &sol, &task.learn));
+                let (sens, ms) = timed(|| match self.backward {
+                    Backward::Riccati => optimal_sensitivity(&problem, &sol, &task.learn),
+                    Backward::DenseKkt => AuxiliarySystem::along(&problem, &sol, &task.learn)
+                        .and_then(|aux| aux.solve_dense()),
+                });
                 let sens = sens.map_err(|e| {
                     MethodError::at(k, format!("auxiliary system of demonstration {i}: {e}"))
                 })?;

@@ -1,0 +1,222 @@
+//! A neural control objective (thesis eq. 3.33, Fig. 3.2d), written once as a wrapper around
+//! any environment's dynamics: `c = V_θ(x) + w_u‖u‖²`, `h = V_θ(x)`, with `V_θ` an n–n–1
+//! multilayer perceptron, tanh on the hidden layer, linear output.
+//!
+//! The control term stays outside the network, as in the thesis ("to avoid instability of the
+//! OC solve"). θ = (kept physical parameters, `nn_w1_<i>_<j>` (hidden unit i from state j),
+//! `nn_b1_<i>`, `nn_w2_<i>`, `nn_b2`, `nn_wu`). The network weights default to zero, where
+//! every gradient with respect to them vanishes (a saddle): learners start from random weights
+//! (`init = "independent"`).
+
+use crate::features::ParamMap;
+use oclab_oc::{Model, ModelInfo, Scalar};
+
+/// The default control weight `w_u` (the thesis's 0.0001).
+pub const CONTROL_WEIGHT: f64 = 1e-4;
+
+/// A model whose cost is a tanh network of the state plus `w_u‖u‖²`, with `base`'s dynamics.
+pub struct NeuralCostModel<M> {
+    base: M,
+    info: ModelInfo,
+    map: ParamMap,
+    /// What each parameter after the kept ones means (for `oclab plugins`).
+    meanings: Vec<String>,
+}
+
+impl<M: Model> NeuralCostModel<M> {
+    /// Wraps `base` (default θ `base_defaults`), keeping the parameters at indices `kept` (every
+    /// index the dynamics read must be kept).
+    ///
+    /// # Panics
+    /// If an index of `kept` is out of range or `base_defaults` has the wrong length (both fixed
+    /// by the environment's code, not by user input).
+    pub fn new(base: M, base_defaults: &[f64], kept: &[usize]) -> Self {
+        let binfo = base.info().clone();
+        assert_eq!(binfo.r(), base_defaults.len(), "defaults of the wrapped θ");
+        assert!(
+            kept.iter().all(|&i| i < binfo.r()),
+            "kept index out of range"
+        );
+        let n = binfo.n();
+        let state = |j: usize| binfo.states[j].clone();
+        let mut network: Vec<(String, String)> = Vec::new();
+        for i in 0..n {
+            for j in 0..n {
+                network.push((
+                    format!("nn_w1_{i}_{j}"),
+                    format!("V: weight from {} to hidden unit {i}", state(j)),
+                ));
+            }
+        }
+        network
+            .extend((0..n).map(|i| (format!("nn_b1_{i}"), format!("V: bias of hidden unit {i}"))));
+        network.extend((0..n).map(|i| {
+            (
+                format!("nn_w2_{i}"),
+                format!("V: output weight of hidden unit {i}"),
+            )
+        }));
+        network.push((
+            "nn_b2".into(),
+            "V: output bias (does not move the optimum)".into(),
+        ));
+        network.push((
+            "nn_wu".into(),
+            "control weight w_u of the stage cost V(x) + w_u‖u‖²".into(),
+        ));
+        let mut params: Vec<String> = kept.iter().map(|&i| binfo.params[i].clone()).collect();
+        params.extend(network.iter().map(|(name, _)| name.clone()));
+        Self {
+            info: ModelInfo {
+                states: binfo.states.clone(),
+                controls: binfo.controls.clone(),
+                params,
+            },
+            map: ParamMap {
+                kept: kept.to_vec(),
+                base_defaults: base_defaults.to_vec(),
+            },
+            meanings: network.into_iter().map(|(_, m)| m).collect(),
+            base,
+        }
+    }
+
+    /// The map back to the wrapped model's θ.
+    pub fn param_map(&self) -> &ParamMap {
+        &self.map
+    }
+
+    /// Default θ: the kept physical values, a zero network and [`CONTROL_WEIGHT`].
+    pub fn defaults(&self) -> Vec<f64> {
+        let mut out: Vec<f64> = self
+            .map
+            .kept
+            .iter()
+            .map(|&i| self.map.base_defaults[i])
+            .collect();
+        out.resize(self.info.r() - 1, 0.0);
+        out.push(CONTROL_WEIGHT);
+        out
+    }
+
+    /// `(name, default, meaning)` of every parameter after the kept physical ones.
+    pub fn network_specs(&self) -> Vec<(String, f64, String)> {
+        let k = self.map.kept.len();
+        let defaults = self.defaults();
+        self.info.params[k..]
+            .iter()
+            .zip(&defaults[k..])
+            .zip(&self.meanings)
+            .map(|((name, &d), meaning)| (name.clone(), d, meaning.clone()))
+            .collect()
+    }
+
+    /// `V_θ(x)`.
+    fn value<D: Scalar>(&self, x: &[D], p: &[D]) -> D {
+        let n = x.len();
+        let net = &p[self.map.kept.len()..];
+        let (w1, rest) = net.split_at(n * n);
+        let (b1, rest) = rest.split_at(n);
+        let (w2, rest) = rest.split_at(n);
+        let mut v = rest[0];
+        for i in 0..n {
+            let mut a = b1[i];
+            for j in 0..n {
+                a += w1[i * n + j] * x[j];
+            }
+            v += w2[i] * a.tanh();
+        }
+        v
+    }
+}
+
+impl<M: Model> Model for NeuralCostModel<M> {
+    fn info(&self) -> &ModelInfo {
+        &self.info
+    }
+    fn dynamics<D: Scalar>(&self, x: &[D], u: &[D], p: &[D], dxdt: &mut [D]) {
+        self.base.dynamics(x, u, &self.map.base(p), dxdt)
+    }
+    fn stage_cost<D: Scalar>(&self, x: &[D], u: &[D], p: &[D]) -> D {
+        let wu = p[p.len() - 1];
+        let uu = u.iter().fold(D::from(0.0), |s, &v| s + v * v);
+        self.value(x, p) + wu * uu
+    }
+    fn final_cost<D: Scalar>(&self, x: &[D], p: &[D]) -> D {
+        self.value(x, p)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::quadrotor::check;
+    use crate::{Pendulum, UrdfArm};
+    use oclab_oc::{DdpOptions, Discretization, DynModel, Problem};
+
+    /// Deterministic, not-too-small network weights.
+    fn weights(model: &NeuralCostModel<impl Model>) -> Vec<f64> {
+        let k = model.param_map().kept.len();
+        let mut theta = model.defaults();
+        let r = theta.len();
+        for (i, t) in theta[k..r - 1].iter_mut().enumerate() {
+            *t = 0.8 * ((i as f64) * 1.7 + 0.3).sin();
+        }
+        theta
+    }
+
+    #[test]
+    fn the_network_and_its_derivatives_are_exact() {
+        let arm = UrdfArm::two_link_default();
+        let mut kept: Vec<usize> = (0..4).collect();
+        kept.push(9);
+        let model = NeuralCostModel::new(arm.clone(), arm.defaults(), &kept);
+        let theta = weights(&model);
+        assert_eq!(Model::info(&model).r(), 5 + 16 + 4 + 4 + 2);
+        assert_eq!(Model::info(&model).params[5], "nn_w1_0_0");
+        assert_eq!(Model::info(&model).params[6], "nn_w1_0_1");
+        // V by hand at one state.
+        let x = [0.3, -0.7, 1.1, 0.4];
+        let net = &theta[5..];
+        let mut v = net[24];
+        for i in 0..4 {
+            let a: f64 = net[16 + i] + (0..4).map(|j| net[i * 4 + j] * x[j]).sum::<f64>();
+            v += net[20 + i] * a.tanh();
+        }
+        let u = [0.5, -0.3];
+        let c = Model::stage_cost(&model, &x, &u, &theta);
+        assert!((c - v - CONTROL_WEIGHT * 0.34).abs() < 1e-14, "{c} vs {v}");
+        assert!((Model::final_cost(&model, &x, &theta) - v).abs() < 1e-14);
+        // Every derivative block (cost, dynamics, θ-blocks) against finite differences.
+        let lam = [0.4, -0.2, 0.3, 0.1];
+        for disc in [Discretization::euler(0.1), Discretization::rk4(0.1)] {
+            for (block, err) in check::derivatives(&model, &disc, &x, &u, &theta, &lam) {
+                assert!(err <= 1e-6, "{:?} {block}: {err:e}", disc.integrator);
+            }
+        }
+        let help = model.network_specs();
+        assert_eq!(help.len(), 26);
+        assert!(
+            help[0].2.contains("from q1 to hidden unit 0"),
+            "{:?}",
+            help[0]
+        );
+    }
+
+    #[test]
+    fn a_random_network_objective_is_solved_to_a_pmp_certificate() {
+        let pend = Pendulum::new();
+        let model = NeuralCostModel::new(pend, &Pendulum::DEFAULTS, &[0, 1, 2, 6]);
+        let theta = weights(&model);
+        let problem = Problem::new(
+            &model as &dyn DynModel,
+            Discretization::euler(0.1),
+            theta,
+            vec![0.0, 0.0],
+            20,
+        )
+        .unwrap();
+        let sol = oclab_oc::solve(&problem, None, &DdpOptions::default()).unwrap();
+        assert!(sol.pmp_residual <= 1e-9);
+    }
+}
