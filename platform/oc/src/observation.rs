@@ -42,30 +42,65 @@ impl<O: Observation> DynObservation for O {
         DVector::from_vec(Observation::observe(self, x, p))
     }
     fn jacobian(&self, x: &[f64], p: &[f64]) -> ObservationJacobian {
-        let size = x.len() + p.len();
-        macro_rules! go {
-            ($($k:literal),*) => {{
-                $( if size <= $k { return jacobian_static::<O, $k>(self, x, p); } )*
-                panic!("observation over {size} variables exceeds 64 directions")
-            }};
+        // Dual directions: the n states, then the parameters in chunks that fit the largest
+        // bucket (a neural objective has hundreds of parameters).
+        let n = x.len();
+        assert!(n < 64, "observation of {n} states exceeds 64 directions");
+        let chunk = 64 - n;
+        let mut out: Option<ObservationJacobian> = None;
+        let mut start = 0;
+        loop {
+            let cols = start..(start + chunk).min(p.len());
+            let size = n + cols.len();
+            macro_rules! go {
+                ($($k:literal),*) => {{
+                    $( if size <= $k { jacobian_static::<O, $k>(self, x, p, cols.clone()) } else )*
+                    { unreachable!("at most 64 directions") }
+                }};
+            }
+            let part = go!(8, 16, 32, 64);
+            match &mut out {
+                None => {
+                    let mut first = part;
+                    first.gp = first.gp.resize_horizontally(p.len(), 0.0);
+                    out = Some(first);
+                }
+                Some(o) => o.gp.columns_mut(cols.start, cols.len()).copy_from(&part.gp),
+            }
+            start = cols.end;
+            if start >= p.len() {
+                return out.expect("one pass at least");
+            }
         }
-        go!(8, 16, 32, 64)
     }
 }
 
+/// `y`, `∂g/∂x` and the columns `cols` of `∂g/∂θ` (in `gp`, `cols.len()` wide) in one pass.
 fn jacobian_static<O: Observation, const K: usize>(
     obs: &O,
     x: &[f64],
     p: &[f64],
+    cols: std::ops::Range<usize>,
 ) -> ObservationJacobian {
     let n = x.len();
-    let seed = |v: &[f64], off: usize| -> Vec<DualSVec64<K>> {
-        v.iter()
-            .enumerate()
-            .map(|(i, &a)| DualSVec64::<K>::from_re(a).derivative(off + i))
-            .collect()
-    };
-    let y = obs.observe(&seed(x, 0), &seed(p, n));
+    let xd: Vec<DualSVec64<K>> = x
+        .iter()
+        .enumerate()
+        .map(|(i, &a)| DualSVec64::<K>::from_re(a).derivative(i))
+        .collect();
+    let pd: Vec<DualSVec64<K>> = p
+        .iter()
+        .enumerate()
+        .map(|(i, &a)| {
+            let d = DualSVec64::<K>::from_re(a);
+            if cols.contains(&i) {
+                d.derivative(n + i - cols.start)
+            } else {
+                d
+            }
+        })
+        .collect();
+    let y = obs.observe(&xd, &pd);
     let mut jac = DMatrix::zeros(y.len(), K);
     for (i, yi) in y.iter().enumerate() {
         if let Derivative(Some(g)) = &yi.eps {
@@ -75,6 +110,49 @@ fn jacobian_static<O: Observation, const K: usize>(
     ObservationJacobian {
         y: DVector::from_iterator(y.len(), y.iter().map(|v| v.re)),
         gx: jac.columns(0, n).into_owned(),
-        gp: jac.columns(n, p.len()).into_owned(),
+        gp: jac.columns(n, cols.len()).into_owned(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// `y = (Σ_i p_i·i·x_0, x_1²)`: every parameter column is known.
+    struct Weighted;
+
+    impl Observation for Weighted {
+        fn names(&self) -> Vec<String> {
+            vec!["weighted".into(), "square".into()]
+        }
+        fn observe<D: Scalar>(&self, x: &[D], p: &[D]) -> Vec<D> {
+            let s = p
+                .iter()
+                .enumerate()
+                .fold(D::from(0.0), |s, (i, &v)| s + v * (i as f64));
+            vec![s * x[0], x[1] * x[1]]
+        }
+    }
+
+    #[test]
+    fn jacobians_over_more_parameters_than_one_pass_holds_are_exact() {
+        for r in [0, 3, 62, 63, 200] {
+            let x = [0.7, -1.3];
+            let p: Vec<f64> = (0..r).map(|i| 0.01 * i as f64).collect();
+            let j = DynObservation::jacobian(&Weighted, &x, &p);
+            assert_eq!(j.gp.shape(), (2, r));
+            let s: f64 = p.iter().enumerate().map(|(i, v)| v * i as f64).sum();
+            let close = |a: f64, b: f64| (a - b).abs() <= 1e-12 * (1.0 + b.abs());
+            assert!(close(j.y[0], s * 0.7) && close(j.y[1], 1.69), "{}", j.y);
+            assert!(
+                close(j.gx[(0, 0)], s) && close(j.gx[(1, 1)], -2.6),
+                "{}",
+                j.gx
+            );
+            for i in 0..r {
+                assert!(close(j.gp[(0, i)], i as f64 * 0.7), "column {i} of {r}");
+                assert_eq!(j.gp[(1, i)], 0.0);
+            }
+        }
     }
 }
