@@ -32,6 +32,13 @@ pub struct DdpOptions {
     pub mu_max: f64,
     /// Smallest line-search step before the regularization is raised.
     pub min_step: f64,
+    /// With [`Hessian::Exact`]: iterates are expanded to first order in the dynamics and take
+    /// Gauss–Newton steps until an iterate's scaled PMP residual is at most this, then every
+    /// later one takes exact DDP steps (so the quadratic convergence and the exact expansion
+    /// of the returned trajectory come at the end, the cheap steps far from the optimum). A
+    /// warm start (`warm` given) is exact from its first iteration. `f64::INFINITY`: exact
+    /// throughout. Ignored with [`Hessian::GaussNewton`].
+    pub exact_below: f64,
 }
 
 impl Default for DdpOptions {
@@ -43,6 +50,7 @@ impl Default for DdpOptions {
             mu_init: 1e-9,
             mu_max: 1e10,
             min_step: 1e-6,
+            exact_below: 0.1,
         }
     }
 }
@@ -188,8 +196,9 @@ pub fn solve_observed(
     let mut mu = opts.mu_init;
     let mut ws = Workspace::new(problem);
     let (model, p, horizon) = (problem.model, &problem.params, problem.horizon);
+    let exact_mode = opts.hessian == Hessian::Exact;
+    let mut exact = exact_mode && (warm.is_some() || opts.exact_below >= f64::INFINITY);
     for iteration in 0..=opts.max_iterations {
-        let exact = opts.hessian == Hessian::Exact;
         model.stage_expansions(&problem.disc, &traj.x, &traj.u, p, exact, &mut ws.exp);
         let fin = model.final_derivs(traj.x[horizon].as_slice(), p, &[]);
         let residual = costates_into(problem, &traj, &ws.exp, &fin.hx, &mut ws.lambda, &mut ws.hu)?;
@@ -218,9 +227,10 @@ pub fn solve_observed(
         // Raise the regularization until a backward pass and a line search both succeed. Far
         // from the optimum the exact Hamiltonian Hessian can be indefinite; there the
         // Gauss–Newton pass at the same regularization is tried before raising it.
-        let modes: &[Hessian] = match opts.hessian {
-            Hessian::Exact => &[Hessian::Exact, Hessian::GaussNewton],
-            Hessian::GaussNewton => &[Hessian::GaussNewton],
+        let modes: &[Hessian] = if exact {
+            &[Hessian::Exact, Hessian::GaussNewton]
+        } else {
+            &[Hessian::GaussNewton]
         };
         'regularize: loop {
             if mu > opts.mu_max {
@@ -243,6 +253,7 @@ pub fn solve_observed(
             }
             mu = (mu * 10.0).max(1e-8);
         }
+        exact = exact || (exact_mode && residual <= opts.exact_below);
     }
     unreachable!("the loop returns at max_iterations")
 }
