@@ -72,6 +72,31 @@ pub struct ParamMap {
 }
 
 impl ParamMap {
+    /// The map of a wrapper around a model with `base` info and default θ `base_defaults` that
+    /// keeps the parameters at indices `kept`.
+    ///
+    /// # Panics
+    /// If an index of `kept` is out of range, or `base_defaults` has the wrong length (both
+    /// fixed by the environment's code, not by user input).
+    pub fn new(base: &ModelInfo, base_defaults: &[f64], kept: &[usize]) -> Self {
+        assert_eq!(base.r(), base_defaults.len(), "defaults of the wrapped θ");
+        assert!(
+            kept.iter().all(|&i| i < base.r()),
+            "kept index out of range"
+        );
+        Self {
+            kept: kept.to_vec(),
+            base_defaults: base_defaults.to_vec(),
+        }
+    }
+    /// Names of the kept parameters (the first entries of the wrapper's θ).
+    pub fn kept_names(&self, base: &ModelInfo) -> Vec<String> {
+        self.kept.iter().map(|&i| base.params[i].clone()).collect()
+    }
+    /// Default values of the kept parameters.
+    pub fn kept_defaults(&self) -> Vec<f64> {
+        self.kept.iter().map(|&i| self.base_defaults[i]).collect()
+    }
     /// The wrapped model's θ for a feature model's θ `p` (missing entries: defaults).
     pub fn base<D: Scalar>(&self, p: &[D]) -> Vec<D> {
         let mut out: Vec<D> = self.base_defaults.iter().map(|&v| D::from(v)).collect();
@@ -101,14 +126,10 @@ impl<M: Model, F: FeatureSet> FeatureModel<M, F> {
     /// fixed by the environment's code, not by user input).
     pub fn new(base: M, base_defaults: &[f64], kept: &[usize], features: F) -> Self {
         let binfo = base.info().clone();
-        assert_eq!(binfo.r(), base_defaults.len(), "defaults of the wrapped θ");
-        assert!(
-            kept.iter().all(|&i| i < binfo.r()),
-            "kept index out of range"
-        );
+        let map = ParamMap::new(&binfo, base_defaults, kept);
         let stage = features.stage_specs();
         let terminal = features.terminal_specs();
-        let mut params: Vec<String> = kept.iter().map(|&i| binfo.params[i].clone()).collect();
+        let mut params = map.kept_names(&binfo);
         params.extend(stage.iter().map(|f| format!("w_{}", f.name)));
         params.extend(terminal.iter().map(|f| format!("wf_{}", f.name)));
         Self {
@@ -117,10 +138,7 @@ impl<M: Model, F: FeatureSet> FeatureModel<M, F> {
                 controls: binfo.controls,
                 params,
             },
-            map: ParamMap {
-                kept: kept.to_vec(),
-                base_defaults: base_defaults.to_vec(),
-            },
+            map,
             n_stage: stage.len(),
             base,
             features,
@@ -136,12 +154,7 @@ impl<M: Model, F: FeatureSet> FeatureModel<M, F> {
     }
     /// Default θ: the kept entries of `base_defaults`, then the features' default weights.
     pub fn defaults(&self) -> Vec<f64> {
-        let mut out: Vec<f64> = self
-            .map
-            .kept
-            .iter()
-            .map(|&i| self.map.base_defaults[i])
-            .collect();
+        let mut out = self.map.kept_defaults();
         out.extend(self.features.stage_specs().iter().map(|f| f.default));
         out.extend(self.features.terminal_specs().iter().map(|f| f.default));
         out

@@ -32,11 +32,7 @@ impl<M: Model> NeuralCostModel<M> {
     /// by the environment's code, not by user input).
     pub fn new(base: M, base_defaults: &[f64], kept: &[usize]) -> Self {
         let binfo = base.info().clone();
-        assert_eq!(binfo.r(), base_defaults.len(), "defaults of the wrapped θ");
-        assert!(
-            kept.iter().all(|&i| i < binfo.r()),
-            "kept index out of range"
-        );
+        let map = ParamMap::new(&binfo, base_defaults, kept);
         let n = binfo.n();
         let state = |j: usize| binfo.states[j].clone();
         let mut network: Vec<(String, String)> = Vec::new();
@@ -64,7 +60,7 @@ impl<M: Model> NeuralCostModel<M> {
             "nn_wu".into(),
             "control weight w_u of the stage cost V(x) + w_u‖u‖²".into(),
         ));
-        let mut params: Vec<String> = kept.iter().map(|&i| binfo.params[i].clone()).collect();
+        let mut params = map.kept_names(&binfo);
         params.extend(network.iter().map(|(name, _)| name.clone()));
         Self {
             info: ModelInfo {
@@ -72,10 +68,7 @@ impl<M: Model> NeuralCostModel<M> {
                 controls: binfo.controls.clone(),
                 params,
             },
-            map: ParamMap {
-                kept: kept.to_vec(),
-                base_defaults: base_defaults.to_vec(),
-            },
+            map,
             meanings: network.into_iter().map(|(_, m)| m).collect(),
             base,
         }
@@ -88,12 +81,7 @@ impl<M: Model> NeuralCostModel<M> {
 
     /// Default θ: the kept physical values, a zero network and [`CONTROL_WEIGHT`].
     pub fn defaults(&self) -> Vec<f64> {
-        let mut out: Vec<f64> = self
-            .map
-            .kept
-            .iter()
-            .map(|&i| self.map.base_defaults[i])
-            .collect();
+        let mut out = self.map.kept_defaults();
         out.resize(self.info.r() - 1, 0.0);
         out.push(CONTROL_WEIGHT);
         out
