@@ -10,7 +10,8 @@ use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
 use nalgebra::DVector;
 use oclab_envs::{ArmClosedForm, CartPole};
 use oclab_oc::{
-    optimal_sensitivity, solve, DdpOptions, Discretization, Hessian, Problem, Trajectory,
+    optimal_sensitivity, solve, solve_for_sensitivity, DdpOptions, Discretization, Hessian,
+    Problem, Sensitivity, Trajectory,
 };
 use oclab_oc::{DynModel, StageExpansion};
 use std::hint::black_box;
@@ -44,15 +45,20 @@ fn cold_solve(c: &mut Criterion) {
     group.finish();
 }
 
-/// Imitation loss gradient of one demonstration: ‖ξ_θ − ξ_d‖² through the auxiliary system.
+/// Imitation loss gradient of one demonstration: ‖ξ_θ − ξ_d‖² through the auxiliary system,
+/// from the warm start `pdp.ioc` uses (the last optimum moved along the parameter step by its
+/// sensitivity). Returns the new optimum's controls and sensitivity for the next warm start.
 fn demo_gradient(
     problem: &Problem,
-    warm: &[DVector<f64>],
+    warm: &(Vec<DVector<f64>>, Sensitivity),
+    step: &DVector<f64>,
     demo: &Trajectory,
     wrt: &[usize],
-) -> (Vec<DVector<f64>>, DVector<f64>) {
-    let sol = solve(problem, Some(warm), &DdpOptions::default()).unwrap();
-    let sens = optimal_sensitivity(problem, &sol, wrt).unwrap();
+) -> ((Vec<DVector<f64>>, Sensitivity), DVector<f64>) {
+    let start = warm.1.predict_controls(&warm.0, step);
+    let solved = solve_for_sensitivity(problem, Some(&start), &DdpOptions::default()).unwrap();
+    let sens = solved.sensitivity(wrt).unwrap();
+    let sol = solved.solution;
     let dx: Vec<_> = sol
         .traj
         .x
@@ -67,7 +73,8 @@ fn demo_gradient(
         .zip(&demo.u)
         .map(|(a, b)| (a - b) * 2.0)
         .collect();
-    (sol.traj.u, sens.chain(&dx, &du))
+    let grad = sens.chain(&dx, &du);
+    ((sol.traj.u, sens), grad)
 }
 
 fn pdp_iteration(c: &mut Criterion) {
@@ -91,32 +98,29 @@ fn pdp_iteration(c: &mut Criterion) {
     for (i, v) in theta.iter_mut().take(7).enumerate() {
         *v += 0.05 * if i % 2 == 0 { 1.0 } else { -1.0 };
     }
-    let mut warm: Vec<Vec<DVector<f64>>> = starts
+    let mut warm: Vec<(Vec<DVector<f64>>, Sensitivity)> = starts
         .iter()
         .map(|&q0| {
-            solve(
-                &cartpole_problem(&model, &theta, q0),
-                None,
-                &DdpOptions::default(),
-            )
-            .unwrap()
-            .traj
-            .u
+            let problem = cartpole_problem(&model, &theta, q0);
+            let solved = solve_for_sensitivity(&problem, None, &DdpOptions::default()).unwrap();
+            let sens = solved.sensitivity(&wrt).unwrap();
+            (solved.solution.traj.u, sens)
         })
         .collect();
+    let mut step = DVector::zeros(wrt.len());
     c.bench_function("cartpole_pdp_imitation_iteration", |b| {
         b.iter(|| {
             let mut grad = DVector::zeros(wrt.len());
             for (k, &q0) in starts.iter().enumerate() {
                 let problem = cartpole_problem(&model, &theta, q0);
-                let (u, g) = demo_gradient(&problem, &warm[k], &demos[k], &wrt);
-                warm[k] = u;
+                let (next, g) = demo_gradient(&problem, &warm[k], &step, &demos[k], &wrt);
+                warm[k] = next;
                 grad += g;
             }
             // A small gradient step, as learning does: the next solve is warm, not identical.
-            let scale = 1e-4 / (1.0 + grad.norm());
+            step = grad.clone() * (-1e-4 / (1.0 + grad.norm()));
             for (j, &i) in wrt.iter().enumerate() {
-                theta[i] -= scale * grad[j];
+                theta[i] += step[j];
             }
             black_box(grad)
         })

@@ -5,8 +5,9 @@ use nalgebra::DVector;
 use oclab_envs::quadrotor::quaternion_from_axis_angle;
 use oclab_envs::{ArmClosedForm, CartPole, Pendulum, Quadrotor, Rocket, UrdfArm};
 use oclab_oc::{
-    closed_loop_sensitivity, optimal_sensitivity, rollout_sensitivity, solve, AuxiliarySystem,
-    DdpOptions, Discretization, DynModel, Policy, Problem, Scalar, Sensitivity, Trajectory,
+    closed_loop_sensitivity, optimal_sensitivity, rollout_sensitivity, solve,
+    solve_for_sensitivity, AuxiliarySystem, DdpOptions, Discretization, DynModel, Hessian, Policy,
+    Problem, Scalar, Sensitivity, Trajectory,
 };
 use std::f64::consts::FRAC_PI_2;
 
@@ -296,5 +297,80 @@ fn riccati_equals_dense_differential_pmp_solve() {
         }
         eprintln!("{name}: Riccati vs dense {worst:.1e}");
         assert!(worst <= 1e-10, "{name}: {worst}");
+    }
+}
+
+/// `Solved::sensitivity` (from the solver's own last expansion; for iLQR the dynamics
+/// Hessians are added after convergence) equals `optimal_sensitivity` (a fresh expansion), and
+/// the sensitivity's prediction of the optimal controls after a parameter step,
+/// `u + (∂u/∂θ)Δθ`, is second-order accurate: its error falls about 4× when the step halves,
+/// while that of the unmoved controls falls 2×.
+#[test]
+fn solved_sensitivity_reuses_the_expansion_and_predicts_the_next_optimum() {
+    for (name, c) in cases() {
+        let disc = Discretization::euler(0.1);
+        let at = |p: &[f64]| {
+            Problem::new(c.model.as_ref(), disc, p.to_vec(), c.x0.clone(), c.horizon).unwrap()
+        };
+        let problem = at(&c.params);
+        let wrt: Vec<usize> = (0..c.params.len() - 1).collect();
+        let hessians = [Hessian::Exact, Hessian::GaussNewton];
+        for hessian in if name == "cartpole" {
+            &hessians[..]
+        } else {
+            &hessians[..1]
+        } {
+            let opts = DdpOptions {
+                hessian: *hessian,
+                ..tight()
+            };
+            let solved =
+                solve_for_sensitivity(&problem, guess(&c, c.horizon).as_deref(), &opts).unwrap();
+            let reused = solved.sensitivity(&wrt).unwrap();
+            let fresh = optimal_sensitivity(&problem, &solved.solution, &wrt).unwrap();
+            for j in 0..wrt.len() {
+                let (a, b) = (flatten_column(&reused, j), flatten_column(&fresh, j));
+                let gap = (&a - &b).amax() / (1.0 + b.amax());
+                assert!(gap <= 1e-12, "{name} ({hessian:?}), column {j}: {gap:e}");
+            }
+        }
+        let sol = solve(&problem, guess(&c, c.horizon).as_deref(), &tight()).unwrap();
+        let sens = optimal_sensitivity(&problem, &sol, &wrt).unwrap();
+        let direction = DVector::from_iterator(
+            wrt.len(),
+            wrt.iter()
+                .map(|&i| if i % 2 == 0 { 1e-3 } else { -1e-3 } * c.params[i].abs().max(1.0)),
+        );
+        let errors = |h: f64| {
+            let step = &direction * h;
+            let mut p = c.params.clone();
+            for (j, &i) in wrt.iter().enumerate() {
+                p[i] += step[j];
+            }
+            let next = solve(&at(&p), Some(&sol.traj.u), &tight()).unwrap().traj.u;
+            let gap = |u: &[DVector<f64>]| {
+                u.iter()
+                    .zip(&next)
+                    .map(|(a, b)| (a - b).amax())
+                    .fold(0.0, f64::max)
+            };
+            (
+                gap(&sens.predict_controls(&sol.traj.u, &step)),
+                gap(&sol.traj.u),
+            )
+        };
+        let ((pred1, last1), (pred2, last2)) = (errors(1.0), errors(0.5));
+        eprintln!(
+            "{name}: prediction error {pred1:.2e} → {pred2:.2e}, unmoved {last1:.2e} → {last2:.2e}"
+        );
+        assert!(
+            (3.0..=5.0).contains(&(pred1 / pred2)),
+            "{name}: {pred1:e} → {pred2:e}"
+        );
+        assert!(
+            (1.7..=2.3).contains(&(last1 / last2)),
+            "{name}: {last1:e} → {last2:e}"
+        );
+        assert!(pred1 < 0.1 * last1, "{name}: {pred1:e} vs {last1:e}");
     }
 }

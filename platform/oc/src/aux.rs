@@ -8,7 +8,7 @@
 //!
 //! All r parameter columns are carried at once; cost and memory are linear in T.
 
-use crate::ddp::Solution;
+use crate::ddp::{Solution, Solved};
 use crate::derivs::{FinalDerivs, ParamBlocks, StageDerivs, StageExpansion};
 use crate::error::{OcError, OcResult};
 use crate::policy::DynPolicy;
@@ -38,6 +38,16 @@ impl Sensitivity {
         }
         g
     }
+
+    /// The controls `u_t + U_t Δθ`: to first order, the optimal controls after the parameter
+    /// step `step` (= Δθ over the `wrt` columns) from the optimum `u` these sensitivities are
+    /// of — a warm start for the next solve that is O(‖Δθ‖²) from its optimum.
+    pub fn predict_controls(&self, u: &[DVector<f64>], step: &DVector<f64>) -> Vec<DVector<f64>> {
+        u.iter()
+            .zip(&self.du)
+            .map(|(u, du)| u + du * step)
+            .collect()
+    }
 }
 
 /// The coefficient matrices of the auxiliary control system along an optimal trajectory:
@@ -54,7 +64,30 @@ impl AuxiliarySystem {
     /// Builds the system along `sol` for the parameters `wrt` (indices into θ): one
     /// second-order pass over `z = (x, u)` and one hyper-dual pass for the θ-blocks.
     pub fn along(problem: &Problem, sol: &Solution, wrt: &[usize]) -> OcResult<Self> {
+        Self::check(problem, sol)?;
         let (model, p, horizon) = (problem.model, &problem.params, problem.horizon);
+        let info = model.info();
+        let (xs, us) = (&sol.traj.x[..horizon], &sol.traj.u[..]);
+        let mut exp = vec![StageExpansion::zeros(info.n(), info.m()); horizon];
+        model.stage_expansions(&problem.disc, xs, us, p, true, &mut exp);
+        Ok(Self::from_expansion(problem, sol, exp, wrt))
+    }
+
+    /// [`AuxiliarySystem::along`] for a solution whose exact expansion is at hand.
+    pub fn of(solved: &Solved, wrt: &[usize]) -> OcResult<Self> {
+        let (problem, sol) = (solved.problem, &solved.solution);
+        Self::check(problem, sol)?;
+        Ok(Self::from_expansion(
+            problem,
+            sol,
+            solved.expansion.clone(),
+            wrt,
+        ))
+    }
+
+    /// Errors when `sol` does not fit `problem` or touches a control bound (where the
+    /// differentiated PMP conditions of the unconstrained problem do not hold).
+    fn check(problem: &Problem, sol: &Solution) -> OcResult<()> {
         if let Some(b) = &problem.bounds {
             for (t, u) in sol.traj.u.iter().enumerate() {
                 let tight = |a: f64, b: f64| (a - b).abs() <= 1e-10 * (1.0 + b.abs());
@@ -63,13 +96,22 @@ impl AuxiliarySystem {
                 }
             }
         }
+        check_len("solution horizon", sol.traj.u.len(), problem.horizon)?;
+        check_len("solution costates", sol.costate.len(), problem.horizon)
+    }
+
+    /// The system from the exact expansions `exp` at `sol` and the θ-blocks (one hyper-dual
+    /// pass).
+    fn from_expansion(
+        problem: &Problem,
+        sol: &Solution,
+        exp: Vec<StageExpansion>,
+        wrt: &[usize],
+    ) -> Self {
+        let (model, p, horizon) = (problem.model, &problem.params, problem.horizon);
         let info = model.info();
         let (n, m, r) = (info.n(), info.m(), wrt.len());
-        check_len("solution horizon", sol.traj.u.len(), horizon)?;
-        check_len("solution costates", sol.costate.len(), horizon)?;
         let (xs, us) = (&sol.traj.x[..horizon], &sol.traj.u[..]);
-        let mut exp = vec![StageExpansion::zeros(n, m); horizon];
-        model.stage_expansions(&problem.disc, xs, us, p, true, &mut exp);
         let mut blocks = vec![ParamBlocks::zeros(n, m, r); horizon];
         if r > 0 {
             model.param_blocks(&problem.disc, xs, us, p, &sol.costate, wrt, &mut blocks);
@@ -98,7 +140,7 @@ impl AuxiliarySystem {
             })
             .collect();
         let terminal = model.final_derivs(sol.traj.x[horizon].as_slice(), p, wrt);
-        Ok(Self { stages, terminal })
+        Self { stages, terminal }
     }
 
     /// Solves the LQR by one backward Riccati sweep and one forward sweep (thesis Alg. 3).
@@ -271,6 +313,14 @@ pub fn optimal_sensitivity(
     wrt: &[usize],
 ) -> OcResult<Sensitivity> {
     AuxiliarySystem::along(problem, sol, wrt)?.solve()
+}
+
+impl Solved<'_> {
+    /// `∂ξ*/∂θ_wrt` of the solution (IOC mode), like [`optimal_sensitivity`] but from the
+    /// solver's own last expansion.
+    pub fn sensitivity(&self, wrt: &[usize]) -> OcResult<Sensitivity> {
+        AuxiliarySystem::of(self, wrt)?.solve()
+    }
 }
 
 /// Rolls out `controls` and returns the trajectory with `∂x/∂θ_wrt` (SysID mode; `U_t = 0`).

@@ -183,6 +183,52 @@ pub fn solve_observed(
     opts: &DdpOptions,
     observe: &mut dyn FnMut(&Iterate),
 ) -> OcResult<Solution> {
+    Ok(solve_expanded(problem, warm, opts, observe)?.0)
+}
+
+/// A [`Solution`] of a problem together with the exact second-order expansion of the stages
+/// at it — the expansion the solver's last iteration made — so that differentiating the
+/// solution ([`Solved::sensitivity`], the auxiliary system) does not expand the stages again.
+/// It borrows the problem it solves, so it cannot be differentiated against another one.
+pub struct Solved<'p> {
+    /// The problem solved.
+    pub problem: &'p Problem<'p>,
+    /// The solution.
+    pub solution: Solution,
+    /// Exact expansions at `solution.traj` (one per stage, `fzz` included).
+    pub(crate) expansion: Vec<StageExpansion>,
+}
+
+/// [`solve`], keeping the exact expansion at the solution for its differentiation: the
+/// forward half of a PDP step. When the last iteration expanded the dynamics to first order
+/// only (a cold solve that converged in its Gauss–Newton phase), the dynamics Hessians are
+/// added here.
+pub fn solve_for_sensitivity<'p>(
+    problem: &'p Problem<'p>,
+    warm: Option<&[DVector<f64>]>,
+    opts: &DdpOptions,
+) -> OcResult<Solved<'p>> {
+    let (solution, mut expansion, exact) = solve_expanded(problem, warm, opts, &mut |_| {})?;
+    if !exact {
+        let traj = &solution.traj;
+        let (model, p) = (problem.model, &problem.params);
+        model.stage_expansions(&problem.disc, &traj.x, &traj.u, p, true, &mut expansion);
+    }
+    Ok(Solved {
+        problem,
+        solution,
+        expansion,
+    })
+}
+
+/// The solver; also returns the expansion at the solution and whether it includes the
+/// dynamics Hessians.
+fn solve_expanded(
+    problem: &Problem,
+    warm: Option<&[DVector<f64>]>,
+    opts: &DdpOptions,
+    observe: &mut dyn FnMut(&Iterate),
+) -> OcResult<(Solution, Vec<StageExpansion>, bool)> {
     let u0 = match warm {
         Some(u) => u.to_vec(),
         None => problem.zero_controls(),
@@ -209,13 +255,14 @@ pub fn solve_observed(
             residual,
         });
         if residual <= opts.tolerance {
-            return Ok(Solution {
+            let solution = Solution {
                 traj,
                 costate: ws.lambda,
                 cost,
                 iterations: iteration,
                 pmp_residual: residual,
-            });
+            };
+            return Ok((solution, ws.exp, exact));
         }
         if iteration == opts.max_iterations {
             return Err(OcError::IterationLimit {

@@ -25,7 +25,9 @@ pub use aux::{
     closed_loop_sensitivity, optimal_sensitivity, rollout_sensitivity, AuxiliarySystem,
     PolicyRollout, RiccatiWorkspace, Sensitivity,
 };
-pub use ddp::{solve, solve_observed, DdpOptions, Hessian, Iterate, Solution};
+pub use ddp::{
+    solve, solve_for_sensitivity, solve_observed, DdpOptions, Hessian, Iterate, Solution, Solved,
+};
 pub use derivs::{DynModel, FinalDerivs, ParamBlocks, StageDerivs, StageExpansion, StageJacobian};
 pub use discretize::{Discretization, Integrator};
 pub use error::{OcError, OcResult};

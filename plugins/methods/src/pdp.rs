@@ -12,8 +12,8 @@ use nalgebra::DVector;
 use oclab_core::trajlog::Channel;
 use oclab_core::{Method, MethodError, RunContext, SettingSpec, Settings, Task};
 use oclab_oc::{
-    closed_loop_sensitivity, optimal_sensitivity, rollout_sensitivity, solve, AuxiliarySystem,
-    DdpOptions, DynPolicy, Solution,
+    closed_loop_sensitivity, rollout_sensitivity, solve, solve_for_sensitivity, AuxiliarySystem,
+    DdpOptions, DynPolicy, OcResult, Problem, Sensitivity, Solution, Solved,
 };
 use rand_distr::{Distribution, Normal};
 
@@ -43,6 +43,35 @@ fn combine(gradients: Vec<DVector<f64>>, convention: &str) -> Vec<f64> {
         .unwrap_or_else(|| DVector::zeros(0));
     let scale = if convention == "sum" { 1.0 } else { 0.5 / n };
     (sum * scale).iter().copied().collect()
+}
+
+/// Where the next forward solve of one demonstration starts: the last solution's controls
+/// moved to first order along the parameter step ([`Sensitivity::predict_controls`]), so the
+/// solve starts O(Δθ²) from its optimum instead of O(Δθ) and needs one Newton step fewer.
+/// Should it fail from there, it is retried from the last controls themselves.
+struct WarmStart {
+    /// The learned values the controls solve for.
+    theta: Vec<f64>,
+    u: Vec<DVector<f64>>,
+    sens: Sensitivity,
+}
+
+impl WarmStart {
+    /// Solves `problem` (at learned values `theta`) from the predicted controls.
+    fn solve<'p>(
+        &self,
+        problem: &'p Problem<'p>,
+        theta: &[f64],
+        opts: &DdpOptions,
+    ) -> OcResult<Solved<'p>> {
+        let step = DVector::from_iterator(
+            theta.len(),
+            theta.iter().zip(&self.theta).map(|(a, b)| a - b),
+        );
+        let predicted = self.sens.predict_controls(&self.u, &step);
+        solve_for_sensitivity(problem, Some(&predicted), opts)
+            .or_else(|_| solve_for_sensitivity(problem, Some(&self.u), opts))
+    }
 }
 
 /// How the imitation loop differentiates each optimal trajectory.
@@ -131,11 +160,12 @@ impl Method for PdpIoc {
         let start = initial_params(&task.params, &task.learn, settings, ctx)?;
         let start: Vec<f64> = task.learn.iter().map(|&i| start[i]).collect();
         // The first solves start from the environment's cold-start guess; later ones are warm.
-        let mut warm: Vec<Option<Vec<DVector<f64>>>> = task
+        let cold: Vec<Option<Vec<DVector<f64>>>> = task
             .data
             .iter()
             .map(|d| task.env.cold_start(&task.params, d.traj.horizon()))
             .collect();
+        let mut warm: Vec<Option<WarmStart>> = cold.iter().map(|_| None).collect();
         let mut last: Vec<Solution> = Vec::new();
         let names = task.learned_names();
         let learned = run_loop(ctx, settings, &names, start, |theta, k, ctx| {
@@ -146,19 +176,24 @@ impl Method for PdpIoc {
             for (i, demo) in task.data.iter().enumerate() {
                 let problem =
                     task.problem_over(demo.traj.x[0].as_slice(), &params, demo.traj.horizon())?;
-                let (sol, ms) = timed(|| solve(&problem, warm[i].as_deref(), &opts));
+                let (solved, ms) = timed(|| match &warm[i] {
+                    Some(w) => w.solve(&problem, theta, &opts),
+                    None => solve_for_sensitivity(&problem, cold[i].as_deref(), &opts),
+                });
                 forward_ms += ms;
-                let sol = sol.map_err(|e| {
+                let solved = solved.map_err(|e| {
                     MethodError::at(
                         k,
                         format!("forward solve of demonstration {i} at θ = {theta:?}: {e}"),
                     )
                 })?;
                 let (sens, ms) = timed(|| match self.backward {
-                    Backward::Riccati => optimal_sensitivity(&problem, &sol, &task.learn),
-                    Backward::DenseKkt => AuxiliarySystem::along(&problem, &sol, &task.learn)
-                        .and_then(|aux| aux.solve_dense()),
+                    Backward::Riccati => solved.sensitivity(&task.learn),
+                    Backward::DenseKkt => {
+                        AuxiliarySystem::of(&solved, &task.learn).and_then(|aux| aux.solve_dense())
+                    }
                 });
+                let sol = solved.solution;
                 let sens = sens.map_err(|e| {
                     MethodError::at(k, format!("auxiliary system of demonstration {i}: {e}"))
                 })?;
@@ -177,7 +212,11 @@ impl Method for PdpIoc {
                         Some(l),
                     )?;
                 }
-                warm[i] = Some(sol.traj.u.clone());
+                warm[i] = Some(WarmStart {
+                    theta: theta.to_vec(),
+                    u: sol.traj.u.clone(),
+                    sens,
+                });
                 last.push(sol);
             }
             ctx.metric("theta_error", k as u64, relative_error(task, theta))?;
