@@ -125,6 +125,37 @@ fn ddp_backward_pass_and_line_search_allocate_nothing() {
 }
 
 #[test]
+fn bounded_backward_pass_and_line_search_allocate_nothing() {
+    let model = model();
+    let problem = problem(&model, 20)
+        .with_bounds(vec![-0.5, -0.5], vec![0.5, 0.5])
+        .unwrap();
+    let traj = problem.rollout(&problem.zero_controls()).unwrap();
+    let mut ws = ddp::Workspace::new(&problem);
+    let (x, u, p) = (&traj.x, &traj.u, &problem.params);
+    problem
+        .model
+        .stage_expansions(&problem.disc, x, u, p, true, &mut ws.exp);
+    let fin = problem.model.final_derivs(x[20].as_slice(), p, &[]);
+    for hessian in [Hessian::Exact, Hessian::GaussNewton] {
+        let (count, ok) = allocations(|| {
+            ddp::backward(&problem, &traj, &fin.hx, &fin.hxx, 1e-6, hessian, &mut ws)
+        });
+        assert!(ok, "{hessian:?} backward pass failed");
+        assert_eq!(count, 0, "{hessian:?} bounded backward pass allocated");
+        let clamped =
+            ws.k.iter()
+                .flat_map(|k| k.iter())
+                .filter(|v| v.abs() >= 0.5 - 1e-12);
+        assert!(clamped.count() > 0, "the bounds must be active somewhere");
+        let cost = problem.cost(&traj);
+        let (count, step) = allocations(|| ddp::line_search(&problem, &traj, cost, 1e-6, &mut ws));
+        assert!(step.is_some(), "line search found no step");
+        assert_eq!(count, 0, "bounded line search allocated");
+    }
+}
+
+#[test]
 fn auxiliary_riccati_sweep_allocates_nothing() {
     let model = model();
     for horizon in [10, 40] {

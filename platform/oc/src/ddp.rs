@@ -81,7 +81,7 @@ pub(crate) struct Workspace {
     /// `∂H_t/∂u_t`.
     hu: Vec<DVector<f64>>,
     /// Feedforward gains `k_t`.
-    k: Vec<DVector<f64>>,
+    pub(crate) k: Vec<DVector<f64>>,
     /// Feedback gains `K_t`.
     big_k: Vec<DMatrix<f64>>,
     /// Expected cost change for step α: `α·d1 + α²·d2`.
@@ -109,7 +109,7 @@ struct RiccatiTemps {
     vxx_fu: DMatrix<f64>,
     kq: DMatrix<f64>,
     tmp_m: DVector<f64>,
-    zero_m: DVector<f64>,
+    box_qp: BoxQp,
     dx: DVector<f64>,
     scratch: Vec<f64>,
 }
@@ -144,7 +144,7 @@ impl Workspace {
                 vxx_fu: DMatrix::zeros(n, m),
                 kq: DMatrix::zeros(n, m),
                 tmp_m: DVector::zeros(m),
-                zero_m: DVector::zeros(m),
+                box_qp: BoxQp::new(m),
                 dx: DVector::zeros(n),
                 scratch: vec![0.0; 4 * n],
             },
@@ -337,7 +337,7 @@ fn factor(a: &DMatrix<f64>, mu: f64, buf: &mut Option<DMatrix<f64>>) -> Option<C
 }
 
 /// The backward pass into `ws.k`, `ws.big_k`, `ws.d1`, `ws.d2`; `false` when `Q_uu + μI` is not
-/// positive definite somewhere. Without control bounds it allocates nothing.
+/// positive definite somewhere. Allocates nothing.
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn backward(
     problem: &Problem,
@@ -388,17 +388,12 @@ pub(crate) fn backward(
                 kk.neg_mut();
             }
             Some(b) => {
-                let mut quu_reg = r.quu.clone();
-                for i in 0..m {
-                    quu_reg[(i, i)] += mu;
-                }
-                let Some((k_box, k_fb)) =
-                    box_gains(&quu_reg, &r.qu, &r.qux, &traj.u[t], b, &r.zero_m)
-                else {
+                let gains = r
+                    .box_qp
+                    .gains(&r.quu, mu, &r.qu, &r.qux, &traj.u[t], b, kt, kk);
+                if gains.is_none() {
                     return false;
-                };
-                kt.copy_from(&k_box);
-                kk.copy_from(&k_fb);
+                }
             }
         }
         if kt.iter().chain(kk.iter()).any(|v| !v.is_finite()) {
@@ -431,85 +426,168 @@ pub(crate) fn backward(
     true
 }
 
-/// Gains of the box-constrained backward step: `k` from the box QP, `K` zero on clamped rows.
-fn box_gains(
-    quu: &DMatrix<f64>,
-    qu: &DVector<f64>,
-    qux: &DMatrix<f64>,
-    u: &DVector<f64>,
-    bounds: &ControlBounds,
-    warm: &DVector<f64>,
-) -> Option<(DVector<f64>, DMatrix<f64>)> {
-    let lo = &bounds.lower - u;
-    let hi = &bounds.upper - u;
-    let (kt, free) = box_qp(quu, qu, &lo, &hi, warm)?;
-    let mut kk = DMatrix::zeros(u.len(), qux.ncols());
-    if !free.is_empty() {
-        let hff = quu.select_rows(&free).select_columns(&free);
-        let gains = -hff.cholesky()?.solve(&qux.select_rows(&free));
-        for (row, &i) in free.iter().enumerate() {
-            kk.row_mut(i).copy_from(&gains.row(row));
-        }
-    }
-    Some((kt, kk))
+/// The box-constrained QP of a bounded backward step (m controls) and its workspace,
+/// allocated once per solve: no iteration of the projected Newton method allocates.
+pub(crate) struct BoxQp {
+    /// `Q_uu + μI`.
+    h: DMatrix<f64>,
+    lo: DVector<f64>,
+    hi: DVector<f64>,
+    grad: DVector<f64>,
+    step: DVector<f64>,
+    cand: DVector<f64>,
+    hk: DVector<f64>,
+    /// Which components are free (not held at a bound by the gradient).
+    free: Vec<bool>,
+    /// Storage of the Cholesky factor of `h` with its clamped rows and columns replaced by
+    /// the identity (so one m×m solve gives the free block's solution and zeros elsewhere).
+    masked: Option<DMatrix<f64>>,
 }
 
-/// `min ½kᵀHk + gᵀk` subject to `lo ≤ k ≤ hi` by projected Newton (Tassa et al. 2014).
-/// Returns the minimizer and the indices of the free (unclamped) components.
-pub(crate) fn box_qp(
-    h: &DMatrix<f64>,
-    g: &DVector<f64>,
-    lo: &DVector<f64>,
-    hi: &DVector<f64>,
-    warm: &DVector<f64>,
-) -> Option<(DVector<f64>, Vec<usize>)> {
-    let clamp = |k: &DVector<f64>| k.zip_zip_map(lo, hi, |v, l, u| v.clamp(l, u));
-    let value = |k: &DVector<f64>| 0.5 * k.dot(&(h * k)) + g.dot(k);
-    let free_set = |k: &DVector<f64>, grad: &DVector<f64>| -> Vec<usize> {
-        (0..k.len())
-            .filter(|&i| !((k[i] <= lo[i] && grad[i] > 0.0) || (k[i] >= hi[i] && grad[i] < 0.0)))
-            .collect()
-    };
-    let mut k = clamp(warm);
-    for _ in 0..100 {
-        let grad = g + h * &k;
-        let free = free_set(&k, &grad);
-        if free.is_empty() {
-            return Some((k, free));
-        }
-        let hff = h.select_rows(&free).select_columns(&free);
-        let step_f = -hff.cholesky()?.solve(&grad.select_rows(&free));
-        if step_f.amax() <= 1e-15 * (1.0 + k.amax()) {
-            return Some((k, free));
-        }
-        let mut step = DVector::zeros(k.len());
-        for (row, &i) in free.iter().enumerate() {
-            step[i] = step_f[row];
-        }
-        let v0 = value(&k);
-        let mut alpha = 1.0;
-        let accepted = loop {
-            let cand = clamp(&(&k + &step * alpha));
-            if value(&cand) <= v0 + 0.1 * grad.dot(&(&cand - &k)) {
-                break Some(cand);
-            }
-            alpha *= 0.5;
-            if alpha < 1e-12 {
-                break None;
-            }
-        };
-        match accepted {
-            Some(cand) if (&cand - &k).amax() > 1e-15 * (1.0 + k.amax()) => k = cand,
-            _ => {
-                let grad = g + h * &k;
-                let free = free_set(&k, &grad);
-                return Some((k, free));
-            }
+impl BoxQp {
+    pub(crate) fn new(m: usize) -> Self {
+        Self {
+            h: DMatrix::zeros(m, m),
+            lo: DVector::zeros(m),
+            hi: DVector::zeros(m),
+            grad: DVector::zeros(m),
+            step: DVector::zeros(m),
+            cand: DVector::zeros(m),
+            hk: DVector::zeros(m),
+            free: vec![true; m],
+            masked: Some(DMatrix::zeros(m, m)),
         }
     }
-    let grad = g + h * &k;
-    let free = free_set(&k, &grad);
-    Some((k, free))
+
+    /// Gains of the bounded backward step at controls `u`: `k` minimizes
+    /// `½kᵀ(Q_uu + μI)k + q_uᵀk` subject to `lower − u ≤ k ≤ upper − u` (projected Newton,
+    /// Tassa et al. 2014, from `k = 0`); `K` is zero on the clamped rows and
+    /// `−H_ff⁻¹ Q_ux,f` on the free ones. `None` when the free block is not positive definite.
+    #[allow(clippy::too_many_arguments)]
+    pub(crate) fn gains(
+        &mut self,
+        quu: &DMatrix<f64>,
+        mu: f64,
+        qu: &DVector<f64>,
+        qux: &DMatrix<f64>,
+        u: &DVector<f64>,
+        bounds: &ControlBounds,
+        k: &mut DVector<f64>,
+        kk: &mut DMatrix<f64>,
+    ) -> Option<()> {
+        self.h.copy_from(quu);
+        for i in 0..self.h.nrows() {
+            self.h[(i, i)] += mu;
+        }
+        self.lo.copy_from(&bounds.lower);
+        self.lo -= u;
+        self.hi.copy_from(&bounds.upper);
+        self.hi -= u;
+        k.fill(0.0);
+        clamp(k, &self.lo, &self.hi);
+        for _ in 0..100 {
+            self.gradient_and_free_set(qu, k);
+            if !self.free.contains(&true) {
+                break;
+            }
+            let chol = self.factor_masked()?;
+            self.step.copy_from(&self.grad);
+            for (s, &free) in self.step.iter_mut().zip(&self.free) {
+                if !free {
+                    *s = 0.0;
+                }
+            }
+            chol.solve_mut(&mut self.step);
+            self.masked = Some(chol.unpack_dirty());
+            self.step.neg_mut();
+            let tiny = 1e-15 * (1.0 + k.amax());
+            if self.step.amax() <= tiny {
+                break;
+            }
+            let v0 = quadratic(&self.h, qu, k, &mut self.hk);
+            let gk = self.grad.dot(k);
+            let mut alpha = 1.0;
+            let accepted = loop {
+                self.cand.copy_from(k);
+                self.cand.axpy(alpha, &self.step, 1.0);
+                clamp(&mut self.cand, &self.lo, &self.hi);
+                let decrease = 0.1 * (self.grad.dot(&self.cand) - gk);
+                if quadratic(&self.h, qu, &self.cand, &mut self.hk) <= v0 + decrease {
+                    break true;
+                }
+                alpha *= 0.5;
+                if alpha < 1e-12 {
+                    break false;
+                }
+            };
+            let moved = (0..k.len()).any(|i| (self.cand[i] - k[i]).abs() > tiny);
+            if !(accepted && moved) {
+                break;
+            }
+            k.copy_from(&self.cand);
+        }
+        self.gradient_and_free_set(qu, k);
+        kk.fill(0.0);
+        if self.free.contains(&true) {
+            let chol = self.factor_masked()?;
+            kk.copy_from(qux);
+            for (row, &free) in self.free.iter().enumerate() {
+                if !free {
+                    kk.row_mut(row).fill(0.0);
+                }
+            }
+            chol.solve_mut(kk);
+            self.masked = Some(chol.unpack_dirty());
+            kk.neg_mut();
+        }
+        Some(())
+    }
+
+    /// `grad = g + Hk` and the free set: a component is clamped when it sits at a bound and
+    /// the gradient pushes it outwards.
+    fn gradient_and_free_set(&mut self, g: &DVector<f64>, k: &DVector<f64>) {
+        self.grad.copy_from(g);
+        self.grad.gemv(1.0, &self.h, k, 1.0);
+        for i in 0..k.len() {
+            let (v, d) = (k[i], self.grad[i]);
+            self.free[i] = !((v <= self.lo[i] && d > 0.0) || (v >= self.hi[i] && d < 0.0));
+        }
+    }
+
+    /// Cholesky factor of the masked `h` in the workspace's storage; `None` (storage kept)
+    /// when the free block is not positive definite.
+    fn factor_masked(&mut self) -> Option<Cholesky<f64, Dyn>> {
+        let mut storage = self.masked.take().expect("Cholesky storage is in place");
+        for j in 0..storage.ncols() {
+            for i in 0..storage.nrows() {
+                storage[(i, j)] = match (self.free[i] && self.free[j], i == j) {
+                    (true, _) => self.h[(i, j)],
+                    (false, true) => 1.0,
+                    (false, false) => 0.0,
+                };
+            }
+        }
+        let chol = Cholesky::new_unchecked(storage);
+        let l = chol.l_dirty();
+        if (0..l.nrows()).all(|i| l[(i, i)].is_finite() && l[(i, i)] > 0.0) {
+            Some(chol)
+        } else {
+            self.masked = Some(chol.unpack_dirty());
+            None
+        }
+    }
+}
+
+fn clamp(k: &mut DVector<f64>, lo: &DVector<f64>, hi: &DVector<f64>) {
+    for i in 0..k.len() {
+        k[i] = k[i].clamp(lo[i], hi[i]);
+    }
+}
+
+/// `½kᵀHk + gᵀk`, with `hk` as scratch.
+fn quadratic(h: &DMatrix<f64>, g: &DVector<f64>, k: &DVector<f64>, hk: &mut DVector<f64>) -> f64 {
+    hk.gemv(1.0, h, k, 0.0);
+    0.5 * k.dot(hk) + g.dot(k)
 }
 
 /// Backtracking on the step length α into `ws.cand`; accepts when the actual decrease is at
@@ -576,4 +654,74 @@ pub(crate) fn line_search(
         alpha *= 0.5;
     }
     None
+}
+
+#[cfg(test)]
+mod tests {
+    use super::BoxQp;
+    use crate::problem::ControlBounds;
+    use nalgebra::{DMatrix, DVector};
+
+    /// The box QP's answer satisfies the QP's optimality conditions (convex, so they are
+    /// sufficient): zero gradient on free components, a gradient pushing outwards on clamped
+    /// ones; and the feedback rows solve `H_ff K_f = −Q_ux,f`, zero on clamped rows.
+    #[test]
+    fn box_qp_meets_its_optimality_conditions() {
+        let mut seed = 7u64;
+        let mut uniform = move || {
+            seed = seed
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (seed >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
+        };
+        let m = 4;
+        let mut clamped_seen = 0;
+        for _ in 0..200 {
+            let a = DMatrix::from_fn(m, m, |_, _| uniform());
+            let quu = &a * a.transpose() + DMatrix::identity(m, m) * 0.1;
+            let qu = DVector::from_fn(m, |_, _| 3.0 * uniform());
+            let qux = DMatrix::from_fn(m, 3, |_, _| uniform());
+            let u = DVector::from_fn(m, |_, _| 0.5 * uniform());
+            let bounds = ControlBounds {
+                lower: DVector::from_element(m, -1.0),
+                upper: DVector::from_element(m, 1.0),
+            };
+            let mut qp = BoxQp::new(m);
+            let (mut k, mut kk) = (DVector::zeros(m), DMatrix::zeros(m, 3));
+            qp.gains(&quu, 0.0, &qu, &qux, &u, &bounds, &mut k, &mut kk)
+                .unwrap();
+            let grad = &qu + &quu * &k;
+            let free: Vec<bool> = (0..m)
+                .map(|i| {
+                    let (lo, hi) = (-1.0 - u[i], 1.0 - u[i]);
+                    assert!(k[i] >= lo - 1e-12 && k[i] <= hi + 1e-12, "k out of the box");
+                    if k[i] <= lo + 1e-12 {
+                        assert!(grad[i] >= -1e-9, "at the lower bound, gradient {}", grad[i]);
+                        false
+                    } else if k[i] >= hi - 1e-12 {
+                        assert!(grad[i] <= 1e-9, "at the upper bound, gradient {}", grad[i]);
+                        false
+                    } else {
+                        assert!(grad[i].abs() <= 1e-9, "free, gradient {}", grad[i]);
+                        true
+                    }
+                })
+                .collect();
+            clamped_seen += free.iter().filter(|f| !**f).count();
+            for i in 0..m {
+                for c in 0..3 {
+                    if free[i] {
+                        let row: f64 = (0..m)
+                            .filter(|&j| free[j])
+                            .map(|j| quu[(i, j)] * kk[(j, c)])
+                            .sum();
+                        assert!((row + qux[(i, c)]).abs() <= 1e-9, "feedback row {i}");
+                    } else {
+                        assert_eq!(kk[(i, c)], 0.0, "clamped row {i} has feedback");
+                    }
+                }
+            }
+        }
+        assert!(clamped_seen > 50, "the cases must exercise the bounds");
+    }
 }
