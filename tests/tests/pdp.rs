@@ -257,3 +257,35 @@ fn a_diverging_loss_fails_the_run_instead_of_logging_nan() {
     );
     assert!(losses.iter().all(|(_, l)| l.is_finite()));
 }
+
+#[test]
+fn a_forward_solve_that_fails_from_its_warm_start_is_retried_from_the_cold_start() {
+    // Seed 2 of experiments/pdp/quadrotor_imitation.toml: from a 0.077 m arm the first
+    // gradient step (|g| ≈ 8400, lr 3e-4) makes it 2.58 m; DDP fails from the last optimum
+    // and from its first-order prediction there, but converges from hover (14 iterations).
+    let o = 0.677039323567403;
+    let theta = [o, o, o, o, o - 0.6, o, o, o + 4.0, o];
+    let text = format!(
+        r#"name = "pdp-restart-test"
+seeds = [0]
+[[env]]
+name = "quadrotor"
+horizon = 50
+dt = 0.1
+learn = ["Jx", "Jy", "Jz", "mass", "l", "wr", "wv", "wq", "ww"]
+x0 = [[-8.0, -6.0, 9.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0], [8.0, 6.0, 9.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]]
+[env.data]
+source = "optimal"
+[[method]]
+name = "pdp.ioc"
+settings = {{ init = "explicit", init_values = {theta:?}, iterations = 2, lr = 3e-4 }}
+"#
+    );
+    let ran = run_with(&registry(), &text, false);
+    let l = ran.series("pdp.ioc", "theta/l");
+    assert!(
+        l[0].1 < 0.1 && l[1].1 > 2.0,
+        "the step is the large one: {l:?}"
+    );
+    assert_eq!(ran.series("pdp.ioc", "loss").len(), 3);
+}

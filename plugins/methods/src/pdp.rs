@@ -48,7 +48,6 @@ fn combine(gradients: Vec<DVector<f64>>, convention: &str) -> Vec<f64> {
 /// Where the next forward solve of one demonstration starts: the last solution's controls
 /// moved to first order along the parameter step ([`Sensitivity::predict_controls`]), so the
 /// solve starts O(Δθ²) from its optimum instead of O(Δθ) and needs one Newton step fewer.
-/// Should it fail from there, it is retried from the last controls themselves.
 struct WarmStart {
     /// The learned values the controls solve for.
     theta: Vec<f64>,
@@ -56,22 +55,27 @@ struct WarmStart {
     sens: Sensitivity,
 }
 
-impl WarmStart {
-    /// Solves `problem` (at learned values `theta`) from the predicted controls.
-    fn solve<'p>(
-        &self,
-        problem: &'p Problem<'p>,
-        theta: &[f64],
-        opts: &DdpOptions,
-    ) -> OcResult<Solved<'p>> {
-        let step = DVector::from_iterator(
-            theta.len(),
-            theta.iter().zip(&self.theta).map(|(a, b)| a - b),
-        );
-        let predicted = self.sens.predict_controls(&self.u, &step);
-        solve_for_sensitivity(problem, Some(&predicted), opts)
-            .or_else(|_| solve_for_sensitivity(problem, Some(&self.u), opts))
+/// The forward solve of one demonstration at learned values `theta`: from the warm start's
+/// prediction, then (should that fail, e.g. after a large parameter step) from its last
+/// controls, then from the environment's cold-start guess. The error is the cold start's.
+fn forward<'p>(
+    problem: &'p Problem<'p>,
+    theta: &[f64],
+    warm: Option<&WarmStart>,
+    cold: Option<&[DVector<f64>]>,
+    opts: &DdpOptions,
+) -> OcResult<Solved<'p>> {
+    if let Some(w) = warm {
+        let step =
+            DVector::from_iterator(theta.len(), theta.iter().zip(&w.theta).map(|(a, b)| a - b));
+        let predicted = w.sens.predict_controls(&w.u, &step);
+        for start in [&predicted, &w.u] {
+            if let Ok(solved) = solve_for_sensitivity(problem, Some(start), opts) {
+                return Ok(solved);
+            }
+        }
     }
+    solve_for_sensitivity(problem, cold, opts)
 }
 
 /// How the imitation loop differentiates each optimal trajectory.
@@ -115,8 +119,9 @@ impl Method for PdpIoc {
     fn help(&self) -> &'static str {
         match self.backward {
             Backward::Riccati => "Loss: mean over demonstrations of ‖ξ_θ − ξ_d‖² (states and controls). Forward pass: the engine's DDP \
-         from each demonstration's x_0 over its horizon, warm-started from the previous iteration's solution, \
-         converged to the PMP residual tolerance. Backward pass: the auxiliary control system (one Riccati \
+         from each demonstration's x_0 over its horizon, converged to the PMP residual tolerance; it starts from the \
+         previous iteration's solution moved to first order along the parameter step (u + ∂u/∂θ·Δθ), and should that \
+         fail from there, from the previous solution itself, then from the environment's cold-start guess. Backward pass: the auxiliary control system (one Riccati \
          sweep for all learned parameters) and the chain rule. Logs loss, grad_norm, theta/<name>, \
          theta_error (relative distance of the learned parameters to θ*; see the spec on identifiability), \
          time/forward_ms, time/backward_ms; iterates of demonstration 0 and the final trajectories go to MCAP. \
@@ -176,10 +181,8 @@ impl Method for PdpIoc {
             for (i, demo) in task.data.iter().enumerate() {
                 let problem =
                     task.problem_over(demo.traj.x[0].as_slice(), &params, demo.traj.horizon())?;
-                let (solved, ms) = timed(|| match &warm[i] {
-                    Some(w) => w.solve(&problem, theta, &opts),
-                    None => solve_for_sensitivity(&problem, cold[i].as_deref(), &opts),
-                });
+                let (solved, ms) =
+                    timed(|| forward(&problem, theta, warm[i].as_ref(), cold[i].as_deref(), &opts));
                 forward_ms += ms;
                 let solved = solved.map_err(|e| {
                     MethodError::at(
