@@ -49,7 +49,8 @@ fn allocations<R>(f: impl FnOnce() -> R) -> (usize, R) {
     (ALLOCATIONS.with(|c| c.get()) - before, r)
 }
 
-/// A damped pendulum swing-up with a two-dimensional control (so `Q_uu` is a matrix).
+/// A damped pendulum swing-up with one or two controls (two: `Q_uu` is a matrix, and the
+/// backward pass takes its dynamic-size path; one: a static-size instance).
 pub(crate) struct Pendulum {
     info: ModelInfo,
 }
@@ -60,10 +61,12 @@ impl Model for Pendulum {
     }
     fn dynamics<D: Scalar>(&self, x: &[D], u: &[D], p: &[D], dxdt: &mut [D]) {
         dxdt[0] = x[1];
-        dxdt[1] = (u[0] + u[1] * 0.5 - p[0] * 10.0 * x[0].sin() - p[1] * x[1]) / p[0];
+        let second = u.get(1).map_or(D::from(0.0), |&v| v * 0.5);
+        dxdt[1] = (u[0] + second - p[0] * 10.0 * x[0].sin() - p[1] * x[1]) / p[0];
     }
     fn stage_cost<D: Scalar>(&self, x: &[D], u: &[D], p: &[D]) -> D {
-        self.final_cost(x, p) + (u[0] * u[0] + u[1] * u[1]) * 0.01
+        let effort = u.iter().fold(D::from(0.0), |acc, &v| acc + v * v);
+        self.final_cost(x, p) + effort * 0.01
     }
     fn final_cost<D: Scalar>(&self, x: &[D], p: &[D]) -> D {
         let dq = x[0] - std::f64::consts::PI;
@@ -83,15 +86,18 @@ pub(crate) fn problem(model: &Pendulum, horizon: usize) -> Problem<'_> {
 }
 
 pub(crate) fn model() -> Pendulum {
+    model_with_controls(2)
+}
+
+fn model_with_controls(m: usize) -> Pendulum {
     Pendulum {
-        info: ModelInfo::new(&["q", "dq"], &["u1", "u2"], &["m", "damping", "wq"]),
+        info: ModelInfo::new(&["q", "dq"], &["u1", "u2"][..m], &["m", "damping", "wq"]),
     }
 }
 
 #[test]
 fn ddp_backward_pass_and_line_search_allocate_nothing() {
-    let model = model();
-    for horizon in [10, 40] {
+    for (model, horizon) in [(model(), 10), (model(), 40), (model_with_controls(1), 10)] {
         let problem = problem(&model, horizon);
         let traj = problem.rollout(&problem.zero_controls()).unwrap();
         let cost = problem.cost(&traj);
@@ -113,8 +119,10 @@ fn ddp_backward_pass_and_line_search_allocate_nothing() {
             });
             assert!(ok, "{hessian:?} backward pass failed");
             assert_eq!(
-                count, 0,
-                "{hessian:?} backward pass allocated (T = {horizon})"
+                count,
+                0,
+                "{hessian:?} backward pass allocated (T = {horizon}, m = {})",
+                problem.model.info().m()
             );
             let (count, step) =
                 allocations(|| ddp::line_search(&problem, &traj, cost, 1e-6, &mut ws));
@@ -126,9 +134,15 @@ fn ddp_backward_pass_and_line_search_allocate_nothing() {
 
 #[test]
 fn bounded_backward_pass_and_line_search_allocate_nothing() {
-    let model = model();
+    for m in [2, 1] {
+        bounded_allocations(m);
+    }
+}
+
+fn bounded_allocations(m: usize) {
+    let model = model_with_controls(m);
     let problem = problem(&model, 20)
-        .with_bounds(vec![-0.5, -0.5], vec![0.5, 0.5])
+        .with_bounds(vec![-0.5; m], vec![0.5; m])
         .unwrap();
     let traj = problem.rollout(&problem.zero_controls()).unwrap();
     let mut ws = ddp::Workspace::new(&problem);
@@ -142,7 +156,10 @@ fn bounded_backward_pass_and_line_search_allocate_nothing() {
             ddp::backward(&problem, &traj, &fin.hx, &fin.hxx, 1e-6, hessian, &mut ws)
         });
         assert!(ok, "{hessian:?} backward pass failed");
-        assert_eq!(count, 0, "{hessian:?} bounded backward pass allocated");
+        assert_eq!(
+            count, 0,
+            "{hessian:?} bounded backward pass allocated (m = {m})"
+        );
         let clamped =
             ws.k.iter()
                 .flat_map(|k| k.iter())

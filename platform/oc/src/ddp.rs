@@ -5,7 +5,11 @@ use crate::derivs::StageExpansion;
 use crate::error::{OcError, OcResult};
 use crate::pmp::costates_into;
 use crate::problem::{ControlBounds, Problem, Trajectory};
-use nalgebra::{Cholesky, DMatrix, DVector, Dyn};
+use nalgebra::allocator::Allocator;
+use nalgebra::{
+    Cholesky, Const, DMatrix, DVector, DefaultAllocator, Dim, Dyn, IsContiguous, Matrix, OMatrix,
+    OVector, RawStorage, U1,
+};
 
 /// How the second-order terms of the dynamics enter the backward pass.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
@@ -89,29 +93,93 @@ pub(crate) struct Workspace {
     d2: f64,
     /// The line-search candidate.
     cand: Trajectory,
-    /// Riccati temporaries.
-    riccati: RiccatiTemps,
-}
-
-/// Temporaries of one backward step (n states, m controls).
-struct RiccatiTemps {
-    vx: DVector<f64>,
-    vxx: DMatrix<f64>,
-    hzz: DMatrix<f64>,
-    qx: DVector<f64>,
-    qu: DVector<f64>,
-    qxx: DMatrix<f64>,
-    qux: DMatrix<f64>,
-    quu: DMatrix<f64>,
-    /// Storage of the Cholesky factor of `Q_uu + μI` (moved in and out, never reallocated).
-    chol: Option<DMatrix<f64>>,
-    vxx_fx: DMatrix<f64>,
-    vxx_fu: DMatrix<f64>,
-    kq: DMatrix<f64>,
-    tmp_m: DVector<f64>,
-    box_qp: BoxQp,
+    /// Line-search temporaries: `x − x̄` and the integrator's scratch.
     dx: DVector<f64>,
     scratch: Vec<f64>,
+    /// Riccati temporaries of models whose sizes have no static instance (see [`backward`]).
+    riccati: RiccatiTemps<Dyn, Dyn, Dyn>,
+    /// The box QP of bounded problems.
+    box_qp: BoxQp,
+}
+
+/// Temporaries of one backward step (n states, m controls, z = (x, u), sizes N, M, Z = N + M).
+/// The step works on stacked blocks (`F_z = [f_x f_u]`, `Q_zz`, `q_z`): two products per stage
+/// instead of one per block.
+struct RiccatiTemps<N: Dim, M: Dim, Z: Dim>
+where
+    DefaultAllocator: RiccatiAllocator<N, M, Z>,
+{
+    vx: OVector<f64, N>,
+    vxx: OMatrix<f64, N, N>,
+    /// `F_z = [f_x f_u]` (n×(n+m)).
+    fz: OMatrix<f64, N, Z>,
+    /// `V_xx F_z`.
+    vxx_fz: OMatrix<f64, N, Z>,
+    /// `Q_zz = H_zz + F_zᵀ V_xx F_z`.
+    qzz: OMatrix<f64, Z, Z>,
+    /// `q_z = c_z + F_zᵀ V_x`.
+    qz: OVector<f64, Z>,
+    /// The control blocks of `q_z` and `Q_zz`.
+    qu: OVector<f64, M>,
+    qux: OMatrix<f64, M, N>,
+    quu: OMatrix<f64, M, M>,
+    /// Storage of the Cholesky factor of `Q_uu + μI` (moved in and out, never reallocated).
+    chol: Option<OMatrix<f64, M, M>>,
+    /// The gains `k`, `K`.
+    k: OVector<f64, M>,
+    big_k: OMatrix<f64, M, N>,
+    /// `Q_uu K + Q_ux` (m×n) and `Q_uu k + q_u` (m).
+    quu_k: OMatrix<f64, M, N>,
+    quu_kt: OVector<f64, M>,
+}
+
+/// The allocations a [`RiccatiTemps`] of sizes N, M, Z needs (stack for static sizes).
+trait RiccatiAllocator<N: Dim, M: Dim, Z: Dim>:
+    Allocator<N>
+    + Allocator<M>
+    + Allocator<Z>
+    + Allocator<N, N>
+    + Allocator<N, Z>
+    + Allocator<Z, Z>
+    + Allocator<M, N>
+    + Allocator<M, M>
+{
+}
+impl<N: Dim, M: Dim, Z: Dim, A> RiccatiAllocator<N, M, Z> for A where
+    A: Allocator<N>
+        + Allocator<M>
+        + Allocator<Z>
+        + Allocator<N, N>
+        + Allocator<N, Z>
+        + Allocator<Z, Z>
+        + Allocator<M, N>
+        + Allocator<M, M>
+{
+}
+
+impl<N: Dim, M: Dim, Z: Dim> RiccatiTemps<N, M, Z>
+where
+    DefaultAllocator: RiccatiAllocator<N, M, Z>,
+{
+    fn new(n: usize, m: usize) -> Self {
+        let (nd, md, zd) = (N::from_usize(n), M::from_usize(m), Z::from_usize(n + m));
+        Self {
+            vx: OVector::zeros_generic(nd, U1),
+            vxx: OMatrix::zeros_generic(nd, nd),
+            fz: OMatrix::zeros_generic(nd, zd),
+            vxx_fz: OMatrix::zeros_generic(nd, zd),
+            qzz: OMatrix::zeros_generic(zd, zd),
+            qz: OVector::zeros_generic(zd, U1),
+            qu: OVector::zeros_generic(md, U1),
+            qux: OMatrix::zeros_generic(md, nd),
+            quu: OMatrix::zeros_generic(md, md),
+            chol: Some(OMatrix::zeros_generic(md, md)),
+            k: OVector::zeros_generic(md, U1),
+            big_k: OMatrix::zeros_generic(md, nd),
+            quu_k: OMatrix::zeros_generic(md, nd),
+            quu_kt: OVector::zeros_generic(md, U1),
+        }
+    }
 }
 
 impl Workspace {
@@ -130,24 +198,10 @@ impl Workspace {
                 x: vec![DVector::zeros(n); horizon + 1],
                 u: vec![DVector::zeros(m); horizon],
             },
-            riccati: RiccatiTemps {
-                vx: DVector::zeros(n),
-                vxx: DMatrix::zeros(n, n),
-                hzz: DMatrix::zeros(n + m, n + m),
-                qx: DVector::zeros(n),
-                qu: DVector::zeros(m),
-                qxx: DMatrix::zeros(n, n),
-                qux: DMatrix::zeros(m, n),
-                quu: DMatrix::zeros(m, m),
-                chol: Some(DMatrix::zeros(m, m)),
-                vxx_fx: DMatrix::zeros(n, n),
-                vxx_fu: DMatrix::zeros(n, m),
-                kq: DMatrix::zeros(n, m),
-                tmp_m: DVector::zeros(m),
-                box_qp: BoxQp::new(m),
-                dx: DVector::zeros(n),
-                scratch: vec![0.0; 4 * n],
-            },
+            dx: DVector::zeros(n),
+            scratch: vec![0.0; 4 * n],
+            riccati: RiccatiTemps::new(n, m),
+            box_qp: BoxQp::new(n, m),
         }
     }
 }
@@ -319,7 +373,14 @@ fn finite_cost(problem: &Problem, traj: &Trajectory) -> OcResult<f64> {
 
 /// Cholesky factor of `a + μI` in the storage `buf` (moved in; given back by
 /// [`Cholesky::unpack_dirty`]). `None` (with `buf` restored) when it is not positive definite.
-fn factor(a: &DMatrix<f64>, mu: f64, buf: &mut Option<DMatrix<f64>>) -> Option<Cholesky<f64, Dyn>> {
+fn factor<D: Dim>(
+    a: &OMatrix<f64, D, D>,
+    mu: f64,
+    buf: &mut Option<OMatrix<f64, D, D>>,
+) -> Option<Cholesky<f64, D>>
+where
+    DefaultAllocator: Allocator<D, D> + Allocator<D>,
+{
     let mut storage = buf.take().expect("Cholesky storage is in place");
     storage.copy_from(a);
     for i in 0..storage.nrows() {
@@ -338,6 +399,11 @@ fn factor(a: &DMatrix<f64>, mu: f64, buf: &mut Option<DMatrix<f64>>) -> Option<C
 
 /// The backward pass into `ws.k`, `ws.big_k`, `ws.d1`, `ws.d2`; `false` when `Q_uu + μI` is not
 /// positive definite somewhere. Allocates nothing.
+///
+/// The products of a backward step are tiny (n + m ≤ 17 for every model of the thesis), where
+/// dynamic-size matrices cost more in loop set-up than in arithmetic; the common sizes get a
+/// static-size instance (temporaries on the stack), every other size the workspace's
+/// dynamic-size temporaries. Both are the same code.
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn backward(
     problem: &Problem,
@@ -348,82 +414,135 @@ pub(crate) fn backward(
     hessian: Hessian,
     ws: &mut Workspace,
 ) -> bool {
-    let n = hx.len();
-    let r = &mut ws.riccati;
-    r.vx.copy_from(hx);
-    r.vxx.copy_from(hxx);
-    let (mut d1, mut d2) = (0.0, 0.0);
-    for t in (0..problem.horizon).rev() {
-        let e = &ws.exp[t];
-        let lam = match hessian {
-            Hessian::Exact => Some(&r.vx),
-            Hessian::GaussNewton => None,
-        };
-        e.hamiltonian_hessian_into(lam, &mut r.hzz);
-        r.qx.copy_from(&e.cx);
-        r.qx.gemv_tr(1.0, &e.fx, &r.vx, 1.0);
-        r.qu.copy_from(&e.cu);
-        r.qu.gemv_tr(1.0, &e.fu, &r.vx, 1.0);
-        r.vxx_fx.gemm(1.0, &r.vxx, &e.fx, 0.0);
-        r.vxx_fu.gemm(1.0, &r.vxx, &e.fu, 0.0);
-        r.qxx.copy_from(&r.hzz.view((0, 0), (n, n)));
-        r.qxx.gemm_tr(1.0, &e.fx, &r.vxx_fx, 1.0);
-        r.qux.copy_from(&r.hzz.view((n, 0), (r.qux.nrows(), n)));
-        r.qux.gemm_tr(1.0, &e.fu, &r.vxx_fx, 1.0);
-        let m = r.quu.nrows();
-        r.quu.copy_from(&r.hzz.view((n, n), (m, m)));
-        r.quu.gemm_tr(1.0, &e.fu, &r.vxx_fu, 1.0);
-        let (kt, kk) = (&mut ws.k[t], &mut ws.big_k[t]);
-        match &problem.bounds {
-            None => {
-                let Some(chol) = factor(&r.quu, mu, &mut r.chol) else {
-                    return false;
-                };
-                kt.copy_from(&r.qu);
-                chol.solve_mut(kt);
-                kk.copy_from(&r.qux);
-                chol.solve_mut(kk);
-                r.chol = Some(chol.unpack_dirty());
-                kt.neg_mut();
-                kk.neg_mut();
+    let (n, m) = (hx.len(), problem.model.info().m());
+    let sweep = Sweep {
+        problem,
+        traj,
+        hx,
+        hxx,
+        mu,
+        hessian,
+    };
+    macro_rules! sized {
+        ($(($n:literal, $m:literal)),*) => {
+            match (n, m) {
+                $(($n, $m) => sweep.run(
+                    &mut RiccatiTemps::<Const<$n>, Const<$m>, Const<{ $n + $m }>>::new(n, m),
+                    ws,
+                ),)*
+                _ => {
+                    let mut temps = std::mem::replace(&mut ws.riccati, RiccatiTemps::new(0, 0));
+                    let ok = sweep.run(&mut temps, ws);
+                    ws.riccati = temps;
+                    ok
+                }
             }
-            Some(b) => {
-                let gains = r
-                    .box_qp
-                    .gains(&r.quu, mu, &r.qu, &r.qux, &traj.u[t], b, kt, kk);
-                if gains.is_none() {
-                    return false;
+        };
+    }
+    // Pendulum, cart-pole, two-link arm, three-link arm, rocket, quadrotor.
+    sized!((2, 1), (4, 1), (4, 2), (6, 3), (13, 3), (13, 4))
+}
+
+/// The inputs of one backward pass.
+struct Sweep<'a> {
+    problem: &'a Problem<'a>,
+    traj: &'a Trajectory,
+    hx: &'a DVector<f64>,
+    hxx: &'a DMatrix<f64>,
+    mu: f64,
+    hessian: Hessian,
+}
+
+impl Sweep<'_> {
+    fn run<N: Dim, M: Dim, Z: Dim>(&self, r: &mut RiccatiTemps<N, M, Z>, ws: &mut Workspace) -> bool
+    where
+        DefaultAllocator: RiccatiAllocator<N, M, Z>,
+    {
+        let (n, m) = (r.vx.len(), r.qu.len());
+        let (nd, md) = (N::from_usize(n), M::from_usize(m));
+        // Dynamic-size data enters and leaves the sized temporaries as column-major slices.
+        r.vx.as_mut_slice().copy_from_slice(self.hx.as_slice());
+        r.vxx.as_mut_slice().copy_from_slice(self.hxx.as_slice());
+        let (mut d1, mut d2) = (0.0, 0.0);
+        for t in (0..self.problem.horizon).rev() {
+            let e = &ws.exp[t];
+            let lam = match self.hessian {
+                Hessian::Exact => Some(&r.vx),
+                Hessian::GaussNewton => None,
+            };
+            e.hamiltonian_hessian_into(lam, &mut r.qzz);
+            let (fx, fu) = r.fz.as_mut_slice().split_at_mut(n * n);
+            fx.copy_from_slice(e.fx.as_slice());
+            fu.copy_from_slice(e.fu.as_slice());
+            r.vxx_fz.gemm(1.0, &r.vxx, &r.fz, 0.0);
+            r.qzz.gemm_tr(1.0, &r.fz, &r.vxx_fz, 1.0);
+            let (cx, cu) = r.qz.as_mut_slice().split_at_mut(n);
+            cx.copy_from_slice(e.cx.as_slice());
+            cu.copy_from_slice(e.cu.as_slice());
+            r.qz.gemv_tr(1.0, &r.fz, &r.vx, 1.0);
+            r.qu.copy_from(&r.qz.rows_generic(n, md));
+            r.qux.copy_from(&r.qzz.generic_view((n, 0), (md, nd)));
+            r.quu.copy_from(&r.qzz.generic_view((n, n), (md, md)));
+            match &self.problem.bounds {
+                None => {
+                    let Some(chol) = factor(&r.quu, self.mu, &mut r.chol) else {
+                        return false;
+                    };
+                    r.k.copy_from(&r.qu);
+                    chol.solve_mut(&mut r.k);
+                    r.big_k.copy_from(&r.qux);
+                    chol.solve_mut(&mut r.big_k);
+                    r.chol = Some(chol.unpack_dirty());
+                    r.k.neg_mut();
+                    r.big_k.neg_mut();
+                }
+                Some(b) => {
+                    let (kt, kk) = (&mut ws.k[t], &mut ws.big_k[t]);
+                    let u = &self.traj.u[t];
+                    let gains = ws
+                        .box_qp
+                        .gains(&r.quu, self.mu, &r.qu, &r.qux, u, b, kt, kk);
+                    if gains.is_none() {
+                        return false;
+                    }
+                    r.k.as_mut_slice().copy_from_slice(kt.as_slice());
+                    r.big_k.as_mut_slice().copy_from_slice(kk.as_slice());
+                }
+            }
+            if r.k.iter().chain(r.big_k.iter()).any(|v| !v.is_finite()) {
+                return false;
+            }
+            ws.k[t].as_mut_slice().copy_from_slice(r.k.as_slice());
+            ws.big_k[t]
+                .as_mut_slice()
+                .copy_from_slice(r.big_k.as_slice());
+            let (kt, kk) = (&r.k, &r.big_k);
+            d1 += kt.dot(&r.qu);
+            r.quu_kt.gemv(1.0, &r.quu, kt, 0.0);
+            d2 += 0.5 * kt.dot(&r.quu_kt);
+            // V_x = q_x + Kᵀ(Q_uu k + q_u) + Q_uxᵀ k;
+            // V_xx = sym(Q_xx + Kᵀ(Q_uu K + Q_ux) + Q_uxᵀ K).
+            r.quu_kt += &r.qu;
+            r.vx.copy_from(&r.qz.rows_generic(0, nd));
+            r.vx.gemv_tr(1.0, kk, &r.quu_kt, 1.0);
+            r.vx.gemv_tr(1.0, &r.qux, kt, 1.0);
+            r.quu_k.copy_from(&r.qux);
+            r.quu_k.gemm(1.0, &r.quu, kk, 1.0);
+            r.vxx.copy_from(&r.qzz.generic_view((0, 0), (nd, nd)));
+            r.vxx.gemm_tr(1.0, kk, &r.quu_k, 1.0);
+            r.vxx.gemm_tr(1.0, &r.qux, kk, 1.0);
+            for i in 0..n {
+                for j in 0..i {
+                    let s = 0.5 * (r.vxx[(i, j)] + r.vxx[(j, i)]);
+                    r.vxx[(i, j)] = s;
+                    r.vxx[(j, i)] = s;
                 }
             }
         }
-        if kt.iter().chain(kk.iter()).any(|v| !v.is_finite()) {
-            return false;
-        }
-        d1 += kt.dot(&r.qu);
-        r.tmp_m.gemv(1.0, &r.quu, kt, 0.0);
-        d2 += 0.5 * kt.dot(&r.tmp_m);
-        // kq = Kᵀ Q_uu; V_x = q_x + Kᵀ Q_uu k + Kᵀ q_u + Q_uxᵀ k;
-        // V_xx = sym(Q_xx + Kᵀ Q_uu K + Kᵀ Q_ux + Q_uxᵀ K).
-        r.kq.gemm_tr(1.0, kk, &r.quu, 0.0);
-        r.vx.copy_from(&r.qx);
-        r.vx.gemv(1.0, &r.kq, kt, 1.0);
-        r.vx.gemv_tr(1.0, kk, &r.qu, 1.0);
-        r.vx.gemv_tr(1.0, &r.qux, kt, 1.0);
-        r.vxx.copy_from(&r.qxx);
-        r.vxx.gemm(1.0, &r.kq, kk, 1.0);
-        r.vxx.gemm_tr(1.0, kk, &r.qux, 1.0);
-        r.vxx.gemm_tr(1.0, &r.qux, kk, 1.0);
-        for i in 0..n {
-            for j in 0..i {
-                let s = 0.5 * (r.vxx[(i, j)] + r.vxx[(j, i)]);
-                r.vxx[(i, j)] = s;
-                r.vxx[(j, i)] = s;
-            }
-        }
+        ws.d1 = d1;
+        ws.d2 = d2;
+        true
     }
-    ws.d1 = d1;
-    ws.d2 = d2;
-    true
 }
 
 /// The box-constrained QP of a bounded backward step (m controls) and its workspace,
@@ -437,6 +556,9 @@ pub(crate) struct BoxQp {
     step: DVector<f64>,
     cand: DVector<f64>,
     hk: DVector<f64>,
+    /// `q_u`, `Q_ux`.
+    qu: DVector<f64>,
+    qux: DMatrix<f64>,
     /// Which components are free (not held at a bound by the gradient).
     free: Vec<bool>,
     /// Storage of the Cholesky factor of `h` with its clamped rows and columns replaced by
@@ -445,7 +567,8 @@ pub(crate) struct BoxQp {
 }
 
 impl BoxQp {
-    pub(crate) fn new(m: usize) -> Self {
+    /// The workspace for m controls and n states.
+    pub(crate) fn new(n: usize, m: usize) -> Self {
         Self {
             h: DMatrix::zeros(m, m),
             lo: DVector::zeros(m),
@@ -454,6 +577,8 @@ impl BoxQp {
             step: DVector::zeros(m),
             cand: DVector::zeros(m),
             hk: DVector::zeros(m),
+            qu: DVector::zeros(m),
+            qux: DMatrix::zeros(m, n),
             free: vec![true; m],
             masked: Some(DMatrix::zeros(m, m)),
         }
@@ -464,18 +589,25 @@ impl BoxQp {
     /// Tassa et al. 2014, from `k = 0`); `K` is zero on the clamped rows and
     /// `−H_ff⁻¹ Q_ux,f` on the free ones. `None` when the free block is not positive definite.
     #[allow(clippy::too_many_arguments)]
-    pub(crate) fn gains(
+    pub(crate) fn gains<M: Dim, N: Dim, S1, S2, S3>(
         &mut self,
-        quu: &DMatrix<f64>,
+        quu: &Matrix<f64, M, M, S1>,
         mu: f64,
-        qu: &DVector<f64>,
-        qux: &DMatrix<f64>,
+        qu: &Matrix<f64, M, U1, S2>,
+        qux: &Matrix<f64, M, N, S3>,
         u: &DVector<f64>,
         bounds: &ControlBounds,
         k: &mut DVector<f64>,
         kk: &mut DMatrix<f64>,
-    ) -> Option<()> {
-        self.h.copy_from(quu);
+    ) -> Option<()>
+    where
+        S1: RawStorage<f64, M, M> + IsContiguous,
+        S2: RawStorage<f64, M> + IsContiguous,
+        S3: RawStorage<f64, M, N> + IsContiguous,
+    {
+        self.h.as_mut_slice().copy_from_slice(quu.as_slice());
+        self.qu.as_mut_slice().copy_from_slice(qu.as_slice());
+        self.qux.as_mut_slice().copy_from_slice(qux.as_slice());
         for i in 0..self.h.nrows() {
             self.h[(i, i)] += mu;
         }
@@ -486,7 +618,7 @@ impl BoxQp {
         k.fill(0.0);
         clamp(k, &self.lo, &self.hi);
         for _ in 0..100 {
-            self.gradient_and_free_set(qu, k);
+            self.gradient_and_free_set(k);
             if !self.free.contains(&true) {
                 break;
             }
@@ -504,7 +636,7 @@ impl BoxQp {
             if self.step.amax() <= tiny {
                 break;
             }
-            let v0 = quadratic(&self.h, qu, k, &mut self.hk);
+            let v0 = quadratic(&self.h, &self.qu, k, &mut self.hk);
             let gk = self.grad.dot(k);
             let mut alpha = 1.0;
             let accepted = loop {
@@ -512,7 +644,7 @@ impl BoxQp {
                 self.cand.axpy(alpha, &self.step, 1.0);
                 clamp(&mut self.cand, &self.lo, &self.hi);
                 let decrease = 0.1 * (self.grad.dot(&self.cand) - gk);
-                if quadratic(&self.h, qu, &self.cand, &mut self.hk) <= v0 + decrease {
+                if quadratic(&self.h, &self.qu, &self.cand, &mut self.hk) <= v0 + decrease {
                     break true;
                 }
                 alpha *= 0.5;
@@ -526,11 +658,11 @@ impl BoxQp {
             }
             k.copy_from(&self.cand);
         }
-        self.gradient_and_free_set(qu, k);
+        self.gradient_and_free_set(k);
         kk.fill(0.0);
         if self.free.contains(&true) {
             let chol = self.factor_masked()?;
-            kk.copy_from(qux);
+            kk.copy_from(&self.qux);
             for (row, &free) in self.free.iter().enumerate() {
                 if !free {
                     kk.row_mut(row).fill(0.0);
@@ -543,10 +675,10 @@ impl BoxQp {
         Some(())
     }
 
-    /// `grad = g + Hk` and the free set: a component is clamped when it sits at a bound and
+    /// `grad = q_u + Hk` and the free set: a component is clamped when it sits at a bound and
     /// the gradient pushes it outwards.
-    fn gradient_and_free_set(&mut self, g: &DVector<f64>, k: &DVector<f64>) {
-        self.grad.copy_from(g);
+    fn gradient_and_free_set(&mut self, k: &DVector<f64>) {
+        self.grad.copy_from(&self.qu);
         self.grad.gemv(1.0, &self.h, k, 1.0);
         for i in 0..k.len() {
             let (v, d) = (k[i], self.grad[i]);
@@ -605,19 +737,18 @@ pub(crate) fn line_search(
     let model = problem.model;
     let p = &problem.params;
     let rounding = 1e-13 * (1.0 + cost.abs());
-    let r = &mut ws.riccati;
     let cand = &mut ws.cand;
     let mut alpha = 1.0;
     while alpha >= min_step {
         cand.x[0].copy_from(&problem.x0);
         let mut ok = true;
         for t in 0..problem.horizon {
-            r.dx.copy_from(&cand.x[t]);
-            r.dx -= &traj.x[t];
+            ws.dx.copy_from(&cand.x[t]);
+            ws.dx -= &traj.x[t];
             let ut = &mut cand.u[t];
             ut.copy_from(&traj.u[t]);
             ut.axpy(alpha, &ws.k[t], 1.0);
-            ut.gemv(1.0, &ws.big_k[t], &r.dx, 1.0);
+            ut.gemv(1.0, &ws.big_k[t], &ws.dx, 1.0);
             if let Some(b) = &problem.bounds {
                 for i in 0..ut.len() {
                     ut[i] = ut[i].clamp(b.lower[i], b.upper[i]);
@@ -631,7 +762,7 @@ pub(crate) fn line_search(
                 cand.u[t].as_slice(),
                 p,
                 next.as_mut_slice(),
-                &mut r.scratch,
+                &mut ws.scratch,
             );
             if next.iter().any(|v| !v.is_finite()) {
                 ok = false;
@@ -686,7 +817,7 @@ mod tests {
                 lower: DVector::from_element(m, -1.0),
                 upper: DVector::from_element(m, 1.0),
             };
-            let mut qp = BoxQp::new(m);
+            let mut qp = BoxQp::new(3, m);
             let (mut k, mut kk) = (DVector::zeros(m), DMatrix::zeros(m, 3));
             qp.gains(&quu, 0.0, &qu, &qux, &u, &bounds, &mut k, &mut kk)
                 .unwrap();

@@ -15,7 +15,10 @@
 
 use crate::discretize::{step, step_into, Discretization};
 use crate::model::{Model, ModelInfo};
-use nalgebra::{Const, DMatrix, DVector, DVectorViewMut};
+use nalgebra::{
+    Const, DMatrix, DVector, DVectorView, DVectorViewMut, Dim, IsContiguous, Matrix, RawStorage,
+    RawStorageMut, U1,
+};
 use num_dual::{Derivative, Dual2SVec64, DualSVec64, HyperDualSVec64};
 
 /// Largest `n + m` (and `n`) of a second-order evaluation.
@@ -128,13 +131,21 @@ impl StageExpansion {
 
     /// Writes `H_zz = c_zz + Σ_i λ_i ∂²f_i/∂z²` into `out` ((n+m)×(n+m)); with `lam = None`
     /// only the cost Hessian (the Gauss–Newton approximation). Does not allocate.
-    pub fn hamiltonian_hessian_into(&self, lam: Option<&DVector<f64>>, out: &mut DMatrix<f64>) {
+    pub fn hamiltonian_hessian_into<Z: Dim, S, N: Dim, SL>(
+        &self,
+        lam: Option<&Matrix<f64, N, U1, SL>>,
+        out: &mut Matrix<f64, Z, Z, S>,
+    ) where
+        S: RawStorageMut<f64, Z, Z> + IsContiguous,
+        SL: RawStorage<f64, N> + IsContiguous,
+    {
         let len = self.czz.len();
         assert_eq!(out.len(), len, "H_zz has the wrong size");
         let mut flat = DVectorViewMut::from_slice(out.as_mut_slice(), len);
         flat.copy_from(&self.czz);
         if let Some(lam) = lam {
-            flat.gemv(1.0, &self.fzz, lam, 1.0);
+            let lam = DVectorView::from_slice(lam.as_slice(), lam.len());
+            flat.gemv(1.0, &self.fzz, &lam, 1.0);
         }
     }
 }
