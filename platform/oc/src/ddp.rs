@@ -431,6 +431,8 @@ pub(crate) fn backward(
                     ws,
                 ),)*
                 _ => {
+                    // Moved out (an empty stand-in allocates nothing) so that the sweep can
+                    // borrow the rest of the workspace.
                     let mut temps = std::mem::replace(&mut ws.riccati, RiccatiTemps::new(0, 0));
                     let ok = sweep.run(&mut temps, ws);
                     ws.riccati = temps;
