@@ -190,6 +190,41 @@ fn pdp_control_per_step_plan_reaches_the_ddp_optimum() {
     assert!(gap < 1e-9, "gap {gap:e}");
 }
 
+#[test]
+fn pdp_control_started_at_the_optimum_has_the_optimal_cost_and_a_vanishing_gradient() {
+    // `init = "optimum"` with no noise plays the DDP optimum of the (non-convex) pendulum
+    // swing-up: its cost is the optimum's, and the plan's gradient, ∂H_t/∂u_t by PMP, is ≈ 0.
+    // A Lagrange plan of degree T passes through every step, so it plays the optimum too. A
+    // feedback policy cannot start from a plan: that run fails and says why.
+    let plan = |label: &str, settings: &str| {
+        format!(
+            "[[method]]\nname = \"pdp.control\"\nlabel = \"{label}\"\nsettings = {{ init = \"optimum\", init_std = 0.0, iterations = 3, lr = 1e-4, {settings} }}\n"
+        )
+    };
+    let text = format!(
+        "name = \"pdp-control-optimum-test\"\nseeds = [0]\n[[env]]\nname = \"pendulum\"\nhorizon = 20\ndt = 0.1\nx0 = [0.0, 0.0]\n{}{}{}",
+        plan("per_step", "policy = \"per_step\""),
+        plan("lagrange", "policy = \"lagrange\", degree = 20"),
+        plan("mlp", "policy = \"mlp\""),
+    );
+    let ran = run_with(&registry(), &text, true);
+    for label in ["per_step", "lagrange"] {
+        let loss = ran.series(label, "loss")[0].1;
+        let optimum = ran.series(label, "oc_optimum")[0].1;
+        let grad = ran.series(label, "grad_norm")[0].1;
+        println!("{label}: loss {loss:.12} optimum {optimum:.12} |grad| {grad:e}");
+        assert!(
+            ((loss - optimum) / optimum).abs() < 1e-12,
+            "{label}: {loss} vs {optimum}"
+        );
+        assert!(grad < 1e-6, "{label}: gradient {grad:e} at the optimum");
+    }
+    let run = ran.store.find_run(&ran.key("mlp")).unwrap();
+    assert_eq!(run.status, RunStatus::Failed);
+    let error = run.error.unwrap_or_default();
+    assert!(error.contains("needs an open-loop plan"), "{error}");
+}
+
 /// The iteration a failed run's error names (`iteration K: …`).
 fn failed_iteration(ran: &Ran, label: &str) -> usize {
     let run = ran.store.find_run(&ran.key(label)).unwrap();

@@ -22,7 +22,7 @@ pub fn settings(iterations: i64, lr: f64) -> Vec<SettingSpec> {
 /// Settings of the parameter initialization θ_0 (for methods that learn environment parameters).
 pub fn init_settings(width: f64) -> Vec<SettingSpec> {
     vec![
-        SettingSpec::choice("init", &["same_offset", "independent", "explicit"], "θ_0 = θ* + U(−w, w): one offset for every parameter (the reference code), independent offsets, or `init_values`"),
+        SettingSpec::choice("init", &["same_offset", "independent", "explicit"], "θ_0 = θ* + U(−w, w): one offset shared by every parameter (the reference's pendulum, quadrotor, rocket and SysID scripts), an independent offset per parameter (its cart-pole and arm imitation scripts), or `init_values`"),
         SettingSpec::float("init_width", width, "w of the uniform initial offset"),
         SettingSpec { name: "init_values", kind: oclab_core::SettingKind::FloatList, default: oclab_core::SettingValue::FloatList(vec![]), help: "explicit θ_0 of the learned parameters (init = \"explicit\")" },
         SettingSpec::choice("gradient", &["half_mean", "sum"], "half_mean: gradient of ½·(mean loss over trajectories), the reference code's convention its learning rates assume; sum: gradient of the summed loss (thesis eq. 3.4)"),

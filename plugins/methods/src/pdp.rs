@@ -321,6 +321,15 @@ impl Method for PdpSysId {
     }
 }
 
+/// The engine's DDP optimum of `problem` (x_0 number `i`), from the environment's cold start.
+fn reference_optimum(task: &Task, problem: &Problem, i: usize) -> Result<Solution, MethodError> {
+    let guess = task.env.cold_start(&task.params, task.horizon);
+    solve(problem, guess.as_deref(), &DdpOptions::default()).map_err(|e| MethodError::Failed {
+        iteration: None,
+        reason: format!("reference optimum from x0 {i}: {e}"),
+    })
+}
+
 /// `pdp.control`.
 pub struct PdpControl;
 
@@ -337,8 +346,11 @@ impl Method for PdpControl {
          (degree N, pivots t_i = i·T/N, θ = controls at the pivots), `per_step` (one control per step, the \
          reference code's \"N = T\"), `mlp` (tanh hidden layers of width `hidden_width` (0: n), linear \
          output; the reference uses two hidden layers of width n). θ_0 ~ N(0, init_std²) per entry, \
-         seeded by the run. At the end the engine's DDP optimum from the same x_0 is logged as \
-         oc_optimum with optimality_gap = (loss − optimum)/|optimum|."
+         seeded by the run; with `init = \"optimum\"` (a plan from a single x_0 only) θ_0 is instead the \
+         plan through the engine's DDP optimum plus that noise — the reference's rocket-landing set-up \
+         (θ_0 = optimum + 5·N(0, 1)); a Lagrange plan takes the optimum's controls at its pivots, \
+         rounded to a step (t = T at step T − 1). At the end the engine's DDP optimum from the same \
+         x_0 is logged as oc_optimum with optimality_gap = (loss − optimum)/|optimum|."
     }
     fn settings(&self) -> Vec<SettingSpec> {
         let mut s = settings(1000, 1e-4);
@@ -356,6 +368,11 @@ impl Method for PdpControl {
                 "width of each hidden layer (0: the state dimension n)",
             ),
             SettingSpec::float("init_std", 1.0, "θ_0 ~ N(0, init_std²)"),
+            SettingSpec::choice(
+                "init",
+                &["random", "optimum"],
+                "random: θ_0 is the noise alone (the thesis); optimum: the plan through the DDP optimum plus the noise",
+            ),
         ]);
         s
     }
@@ -387,17 +404,43 @@ impl Method for PdpControl {
                 reason: e.to_string(),
             }
         })?;
-        let mut rng = ctx.rng(2);
-        let start: Vec<f64> = (0..policy.param_count())
-            .map(|_| normal.sample(&mut rng))
-            .collect();
-        let names: Vec<String> = (0..start.len()).map(|i| format!("p{i}")).collect();
-        let iterations = settings.count("iterations");
         let problems = task
             .x0
             .iter()
             .map(|x0| task.problem(x0, &task.params))
             .collect::<Result<Vec<_>, _>>()?;
+        let mut optima = Vec::new();
+        let mut start = vec![0.0; policy.param_count()];
+        if settings.text("init") == "optimum" {
+            let failed = |reason: String| MethodError::Failed {
+                iteration: None,
+                reason,
+            };
+            if problems.len() != 1 {
+                return Err(failed(format!(
+                    "init = \"optimum\" starts a plan from one x_0's optimum, but the environment has {} initial states; give one `x0`",
+                    problems.len()
+                )));
+            }
+            let optimum = reference_optimum(task, &problems[0], 0)?;
+            start = match settings.text("policy") {
+                "per_step" => PerStep::params_through(&optimum.traj.u),
+                "lagrange" => Lagrange::new(n, m, settings.count("degree"), horizon)
+                    .params_through(&optimum.traj.u),
+                other => {
+                    return Err(failed(format!(
+                        "init = \"optimum\" needs an open-loop plan (policy = \"per_step\" or \"lagrange\"), not policy = \"{other}\""
+                    )))
+                }
+            };
+            optima.push(optimum);
+        }
+        let mut rng = ctx.rng(2);
+        for v in &mut start {
+            *v += normal.sample(&mut rng);
+        }
+        let names: Vec<String> = (0..start.len()).map(|i| format!("p{i}")).collect();
+        let iterations = settings.count("iterations");
         let mut finals = Vec::new();
         run_loop(ctx, settings, &names, start, |theta, k, ctx| {
             let (mut loss, mut grad) = (0.0, DVector::zeros(theta.len()));
@@ -442,14 +485,10 @@ impl Method for PdpControl {
                 Some(*cost),
                 Some(*cost),
             )?;
-            let guess = task.env.cold_start(&task.params, task.horizon);
-            let sol =
-                solve(&problems[i], guess.as_deref(), &DdpOptions::default()).map_err(|e| {
-                    MethodError::Failed {
-                        iteration: None,
-                        reason: format!("reference optimum from x0 {i}: {e}"),
-                    }
-                })?;
+            if optima.len() <= i {
+                optima.push(reference_optimum(task, &problems[i], i)?);
+            }
+            let sol = &optima[i];
             optimum += sol.cost;
             achieved += cost;
         }

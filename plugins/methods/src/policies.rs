@@ -1,6 +1,7 @@
 //! Control-law parameterizations for the control/planning mode, written once over the engine's
 //! scalar so their Jacobians are exact.
 
+use nalgebra::DVector;
 use oclab_oc::{Policy, Scalar};
 
 /// Open-loop Lagrange polynomial in time (thesis eq. 3.36): `u(t) = Σ_i θ_i b_i(t)` with
@@ -20,6 +21,16 @@ impl Lagrange {
             .map(|i| i as f64 * horizon as f64 / degree as f64)
             .collect();
         Self { n, m, pivots }
+    }
+
+    /// The θ whose polynomial passes through `controls` (one per step) at the pivots, each
+    /// pivot rounded to the nearest step and the last one (t = T) taken at step T − 1.
+    pub fn params_through(&self, controls: &[DVector<f64>]) -> Vec<f64> {
+        let last = controls.len().saturating_sub(1);
+        self.pivots
+            .iter()
+            .flat_map(|&t| controls[(t.round() as usize).min(last)].iter().copied())
+            .collect()
     }
 
     /// The basis values `b_i(t)`.
@@ -68,6 +79,13 @@ impl PerStep {
     /// For n states, m controls and horizon T.
     pub fn new(n: usize, m: usize, horizon: usize) -> Self {
         Self { n, m, horizon }
+    }
+}
+
+impl PerStep {
+    /// The θ that plays `controls` (one per step).
+    pub fn params_through(controls: &[DVector<f64>]) -> Vec<f64> {
+        controls.iter().flat_map(|u| u.iter().copied()).collect()
     }
 }
 
