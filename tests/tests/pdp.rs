@@ -225,6 +225,35 @@ fn pdp_control_started_at_the_optimum_has_the_optimal_cost_and_a_vanishing_gradi
     assert!(error.contains("needs an open-loop plan"), "{error}");
 }
 
+#[test]
+fn many_learned_values_are_logged_at_the_iterate_steps_only() {
+    // A per-step plan over 40 steps has 40 entries (> THETA_LOGGED_EVERY_ITERATION): they are
+    // logged at every `iterate_every`-th iteration and the last, the loss at every one.
+    let text = r#"name = "pdp-theta-log-test"
+seeds = [0]
+iterate_every = 5
+[[env]]
+name = "example.point_mass"
+horizon = 40
+dt = 0.1
+x0 = [1.0, 0.0]
+[[method]]
+name = "pdp.control"
+settings = { policy = "per_step", lr = 0.1, iterations = 12 }
+"#;
+    let ran = run_with(&registry(), text, false);
+    assert!(40 > oclab_methods::learning::THETA_LOGGED_EVERY_ITERATION);
+    let steps = |name: &str| -> Vec<u64> {
+        ran.series("pdp.control", name)
+            .iter()
+            .map(|(k, _)| *k)
+            .collect()
+    };
+    assert_eq!(steps("loss"), (0..=12).collect::<Vec<u64>>());
+    assert_eq!(steps("theta/p0"), vec![0, 5, 10, 12]);
+    assert_eq!(steps("theta/p39"), vec![0, 5, 10, 12]);
+}
+
 /// The iteration a failed run's error names (`iteration K: …`).
 fn failed_iteration(ran: &Ran, label: &str) -> usize {
     let run = ran.store.find_run(&ran.key(label)).unwrap();

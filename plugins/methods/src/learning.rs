@@ -138,10 +138,15 @@ pub fn timed<T>(f: impl FnOnce() -> T) -> (T, f64) {
     (out, started.elapsed().as_secs_f64() * 1e3)
 }
 
-/// The outer loop: evaluates, logs `loss`, `grad_norm`, `theta/<name>`, `time/forward_ms`,
-/// `time/backward_ms` at every iteration (and a final evaluation after the last update),
-/// steps the optimizer, and turns a non-finite loss into a failure at that iteration.
-/// `evaluate(θ, k)` returns the loss and gradient at the learned values θ.
+/// Up to this many learned values are logged as `theta/<name>` at every iteration; more (a
+/// per-step plan, a policy network) only at the run's iterate steps (`iterate_every`, and the
+/// last): 150 plan entries over 50 000 iterations would be 7.5 million rows (≈ 2 GB).
+pub const THETA_LOGGED_EVERY_ITERATION: usize = 32;
+
+/// The outer loop: evaluates, logs `loss`, `grad_norm`, `time/forward_ms`, `time/backward_ms`
+/// and `theta/<name>` (see [`THETA_LOGGED_EVERY_ITERATION`]) at every iteration (and a final
+/// evaluation after the last update), steps the optimizer, and turns a non-finite loss into a
+/// failure at that iteration. `evaluate(θ, k)` returns the loss and gradient at θ.
 pub fn run_loop(
     ctx: &mut RunContext,
     settings: &Settings,
@@ -171,8 +176,10 @@ pub fn run_loop(
                 ("time/backward_ms", e.backward_ms),
             ],
         )?;
-        for (name, v) in names.iter().zip(&theta) {
-            ctx.metric(&format!("theta/{name}"), step, *v)?;
+        if names.len() <= THETA_LOGGED_EVERY_ITERATION || ctx.log_iterate(k, k == iterations) {
+            for (name, v) in names.iter().zip(&theta) {
+                ctx.metric(&format!("theta/{name}"), step, *v)?;
+            }
         }
         ctx.progress(step, iterations as u64, e.loss);
         if k < iterations {
