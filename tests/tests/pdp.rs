@@ -242,7 +242,7 @@ name = "pdp.control"
 settings = { policy = "per_step", lr = 0.1, iterations = 12 }
 "#;
     let ran = run_with(&registry(), text, false);
-    assert!(40 > oclab_methods::learning::THETA_LOGGED_EVERY_ITERATION);
+    const { assert!(40 > oclab_methods::learning::THETA_LOGGED_EVERY_ITERATION) };
     let steps = |name: &str| -> Vec<u64> {
         ran.series("pdp.control", name)
             .iter()
