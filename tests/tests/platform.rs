@@ -463,6 +463,50 @@ name = "oc.ddp"
 }
 
 #[test]
+fn manifest_learn_patterns_select_parameters_by_prefix() {
+    // `w*` selects the pendulum's weights in θ order; a pattern matching nothing and a name
+    // selected twice are errors naming the entry.
+    let m = parse_ok(
+        r#"name = "patterns"
+[[env]]
+name = "pendulum"
+learn = ["l", "w*"]
+[env.data]
+source = "optimal"
+[[method]]
+name = "pdp.ioc"
+"#,
+    );
+    assert_eq!(m.runs[0].env.learn, ["l", "wq", "wdq", "wu"]);
+    let text = r#"name = "patterns"
+[[env]]
+name = "pendulum"
+learn = ["nn_*", "wq", "w*"]
+[[method]]
+name = "oc.ddp"
+"#;
+    let e = errors(text);
+    assert_eq!(e.len(), 2, "{e:#?}");
+    assert_error(
+        &e[0],
+        text,
+        "nn_*",
+        "env[0].learn",
+        &[
+            "no parameter of `pendulum` starts with `nn_`",
+            "parameters: l, m",
+        ],
+    );
+    assert_error(
+        &e[1],
+        text,
+        "nn_*",
+        "env[0].learn",
+        &["`wq` is listed twice"],
+    );
+}
+
+#[test]
 fn manifest_vectors_of_the_wrong_dimension() {
     let text = r#"name = "dims"
 

@@ -1058,27 +1058,48 @@ fn resolve_env(
             ),
         }
     }
-    let mut learn = Vec::new();
+    // An entry is a parameter name, or a prefix ending in `*` that selects every parameter
+    // starting with it (in θ order), e.g. `nn_*` for a network's weights.
+    let mut learn: Vec<String> = Vec::new();
     for l in &raw.learn {
         let key = l.get_ref();
-        if !params.contains_key(key) {
-            report.at(
-                Some(l.span()),
-                format!("{field}.learn"),
+        let selected: Vec<String> = match key.strip_suffix('*') {
+            Some(prefix) => names
+                .iter()
+                .filter(|n| n.starts_with(prefix))
+                .map(|n| n.to_string())
+                .collect(),
+            None if params.contains_key(key) => vec![key.clone()],
+            None => Vec::new(),
+        };
+        if selected.is_empty() {
+            let what = if key.ends_with('*') {
                 format!(
-                    "`{name}` has no parameter `{key}`{} (parameters: {})",
-                    did_you_mean(key, names.iter().copied()),
-                    names.join(", ")
-                ),
-            );
-        } else if learn.contains(key) {
+                    "no parameter of `{name}` starts with `{}`",
+                    key.trim_end_matches('*')
+                )
+            } else {
+                format!(
+                    "`{name}` has no parameter `{key}`{}",
+                    did_you_mean(key, names.iter().copied())
+                )
+            };
             report.at(
                 Some(l.span()),
                 format!("{field}.learn"),
-                format!("`{key}` is listed twice"),
+                format!("{what} (parameters: {})", names.join(", ")),
             );
-        } else {
-            learn.push(key.clone());
+        }
+        for n in selected {
+            if learn.contains(&n) {
+                report.at(
+                    Some(l.span()),
+                    format!("{field}.learn"),
+                    format!("`{n}` is listed twice"),
+                );
+            } else {
+                learn.push(n);
+            }
         }
     }
     let x0 = match &raw.x0 {
