@@ -153,6 +153,50 @@ settings = { lr = 1e-3, iterations = 1500, init_width = 1.0 }
     ran.assert_trajectories("pdp.sysid", 3);
 }
 
+#[test]
+fn pdp_sysid_learns_a_neural_dynamics_model_from_the_physical_system_s_data() {
+    // Thesis Fig. 3.3d in small: the pendulum's dynamics replaced by a (n+m)–2(n+m)–n network
+    // (`dynamics = "neural"`), trained by PDP on rollouts of the physical pendulum (`expert`).
+    let text = r#"name = "pdp-neural-sysid-test"
+seeds = [0]
+[[env]]
+name = "pendulum"
+options = { dynamics = "neural" }
+learn = ["nd_*"]
+dt = 0.05
+horizon = 10
+[env.data]
+source = "random_inputs"
+inputs = [-2.0, 2.0]
+x0 = [[0.5, -0.3]]
+expert = { dynamics = "physical" }
+[[method]]
+name = "pdp.sysid"
+settings = { lr = 1e-3, iterations = 300, init = "normal", init_width = 0.3 }
+"#;
+    let ran = run_with(&registry(), text, false);
+    // The data are the physical pendulum's rollout under the recorded inputs.
+    let env = &ran.manifest.runs[0].env;
+    assert_eq!(env.learn.len(), 38);
+    let demo = &oclab_core::data::generate(env, 0).unwrap()[0];
+    let pendulum = oclab_envs::Pendulum::new();
+    let problem = oclab_oc::Problem::new(
+        &pendulum,
+        oclab_oc::Discretization::euler(0.05),
+        oclab_envs::Pendulum::DEFAULTS.to_vec(),
+        vec![0.5, -0.3],
+        10,
+    )
+    .unwrap();
+    let physical = problem.rollout(&demo.traj.u).unwrap();
+    for (a, b) in demo.traj.x.iter().zip(&physical.x) {
+        assert!((a - b).amax() < 1e-14, "{a} vs {b}");
+    }
+    let (first, last) = ran.first_last("pdp.sysid", "loss");
+    println!("pdp.sysid neural pendulum: loss {first:e} -> {last:e}");
+    assert!(last < 0.1 * first, "{first} -> {last}");
+}
+
 /// pdp.control with one control per step on the example point mass (a convex LQ problem)
 /// from x0 = [1, 0], by plain gradient descent at `lr` for `iterations`.
 fn point_mass_plan(lr: f64, iterations: usize) -> String {

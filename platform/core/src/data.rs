@@ -27,9 +27,6 @@ pub fn generate(env: &EnvSpec, seed: u64) -> Result<Vec<Demo>, String> {
     };
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     rng.set_stream(DATA_STREAM);
-    let problem = |x0: &[f64], horizon| {
-        Problem::new(model, disc, params.clone(), x0.to_vec(), horizon).map_err(|e| e.to_string())
-    };
     let mut demos = match spec {
         DataSpec::Optimal {
             x0,
@@ -68,16 +65,32 @@ pub fn generate(env: &EnvSpec, seed: u64) -> Result<Vec<Demo>, String> {
             x0,
             horizon,
             inputs: [lo, hi],
+            expert,
             ..
         } => {
             let m = model.info().m();
+            let (system, theta) = match expert {
+                Some(e) => (
+                    e.built.as_ref().expect("validated expert is built"),
+                    e.param_vector(&env.params),
+                ),
+                None => (built, params.clone()),
+            };
             x0.iter()
                 .enumerate()
                 .map(|(i, x)| {
                     let controls: Vec<DVector<f64>> = (0..*horizon)
                         .map(|_| DVector::from_fn(m, |_, _| rng.random_range(*lo..*hi)))
                         .collect();
-                    let traj = problem(x, *horizon)?
+                    let problem = Problem::new(
+                        system.model.as_ref(),
+                        disc,
+                        theta.clone(),
+                        x.to_vec(),
+                        *horizon,
+                    )
+                    .map_err(|e| e.to_string())?;
+                    let traj = problem
                         .rollout(&controls)
                         .map_err(|e| format!("rollout {i} (x0 = {x:?}): {e}"))?;
                     Ok(Demo { traj, cost: None })

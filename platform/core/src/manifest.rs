@@ -149,6 +149,9 @@ pub enum DataSpec {
         noise: f64,
         /// `[lo, hi]` of the uniform input distribution.
         inputs: [f64; 2],
+        /// The environment that is rolled out, when not the learner's own (`expert = { … }`).
+        #[serde(skip_serializing_if = "Option::is_none")]
+        expert: Option<Expert>,
     },
     /// The `/demonstrations` channel of an oclab MCAP file.
     Mcap {
@@ -157,8 +160,8 @@ pub enum DataSpec {
     },
 }
 
-/// The environment that produces optimal demonstrations when it is not the learner's: the same
-/// plugin built with other options — e.g. the environment's true weighted cost while the
+/// The environment that produces the data when it is not the learner's: the same plugin built
+/// with other options — e.g. the environment's true weighted cost (or physics) while the
 /// learner's model has a neural one. Its θ* is its plugin's defaults with the env's `params`
 /// for the names it shares.
 #[derive(Clone, Serialize)]
@@ -1179,10 +1182,14 @@ fn resolve_env(
         let span = d.expert.values().next().map(|v| v.span());
         let f = format!("{field}.data.expert");
         match &mut data {
-            Some(DataSpec::Optimal { expert, .. }) => {
+            Some(DataSpec::Optimal { expert, .. } | DataSpec::RandomInputs { expert, .. }) => {
                 *expert = resolve_expert(plugin.as_ref(), raw, d, &built, &f, base, report);
             }
-            Some(_) => report.at(span, f, "`expert` applies to `source = \"optimal\"` only"),
+            Some(_) => report.at(
+                span,
+                f,
+                "`expert` applies to `source = \"optimal\"` and `\"random_inputs\"` only",
+            ),
             None => {}
         }
     }
@@ -1440,6 +1447,7 @@ fn resolve_data(
                     horizon,
                     noise,
                     inputs: [*lo, *hi],
+                    expert: None,
                 }),
                 _ => {
                     report.at(

@@ -90,6 +90,9 @@ pub fn step_into<M: Model + ?Sized, D: Scalar>(
     let dt = D::from(disc.dt);
     let zero = D::from(0.0);
     out.fill(zero);
+    if model.discrete_step(x, u, p, out) {
+        return;
+    }
     match disc.integrator {
         Integrator::Euler => {
             model.dynamics(x, u, p, out);

@@ -63,4 +63,11 @@ pub trait Model: Send + Sync {
     fn stage_cost<D: Scalar>(&self, x: &[D], u: &[D], p: &[D]) -> D;
     /// Final cost `h(x_T, θ)`.
     fn final_cost<D: Scalar>(&self, x: &[D], p: &[D]) -> D;
+    /// A model defined in discrete time (a learned map `x⁺ = F(x, u, θ)`, e.g. a network)
+    /// writes `x⁺` into `next` and returns `true`: every step then uses it, whatever the
+    /// integrator, and [`Model::dynamics`] is not called. Continuous-time models keep this
+    /// default, which returns `false`.
+    fn discrete_step<D: Scalar>(&self, _x: &[D], _u: &[D], _p: &[D], _next: &mut [D]) -> bool {
+        false
+    }
 }

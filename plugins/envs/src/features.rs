@@ -184,6 +184,9 @@ impl<M: Model, F: FeatureSet> Model for FeatureModel<M, F> {
     fn final_cost<D: Scalar>(&self, x: &[D], p: &[D]) -> D {
         dot(self.weights(p).1, &self.features.terminal(x))
     }
+    fn discrete_step<D: Scalar>(&self, x: &[D], u: &[D], p: &[D], next: &mut [D]) -> bool {
+        self.base.discrete_step(x, u, &self.map.base(p), next)
+    }
 }
 
 /// Geometry, physics checks or an observation map written for a wrapped model's θ, read

@@ -5,6 +5,7 @@ pub mod cartpole;
 pub mod features;
 pub mod geometry;
 pub mod neural_cost;
+pub mod neural_dynamics;
 pub mod observations;
 pub mod pendulum;
 pub mod physics;

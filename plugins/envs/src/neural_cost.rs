@@ -133,6 +133,9 @@ impl<M: Model> Model for NeuralCostModel<M> {
     fn final_cost<D: Scalar>(&self, x: &[D], p: &[D]) -> D {
         self.value(x, p)
     }
+    fn discrete_step<D: Scalar>(&self, x: &[D], u: &[D], p: &[D], next: &mut [D]) -> bool {
+        self.base.discrete_step(x, u, &self.map.base(p), next)
+    }
 }
 
 #[cfg(test)]

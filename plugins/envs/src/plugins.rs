@@ -11,6 +11,7 @@ use crate::geometry::{
     ArmGeometry, CartPoleGeometry, PendulumGeometry, QuadrotorGeometry, RocketGeometry,
 };
 use crate::neural_cost::NeuralCostModel;
+use crate::neural_dynamics::NeuralDynamicsModel;
 use crate::observations::{EndEffector, EnvObservation, StateComponents};
 use crate::physics::{RapierChecks, System};
 use crate::quadrotor::quaternion_from_axis_angle;
@@ -31,13 +32,18 @@ pub fn register(registry: &mut Registry) {
     registry.add_env(RocketEnv);
 }
 
-/// The options every environment has: which cost family.
+/// The options every environment has: which dynamics and which cost family.
 fn cost_options() -> Vec<SettingSpec> {
     vec![
         SettingSpec::choice(
             "cost",
             &["weights", "features", "neural"],
             "cost family: the environment's weighted distances (`weights`, parameters w*), a weighted feature sum c = ωᵀφ(x,u), h = ω_fᵀφ_f(x) (`features`, parameters w_<feature>, wf_<feature>), or a neural objective c = V(x) + w_u‖u‖², h = V(x) with V an n–n–1 tanh network (`neural`, thesis eq. 3.33; parameters nn_w1_<i>_<j>, nn_b1_<i>, nn_w2_<i>, nn_b2, nn_wu; the network starts at zero: learn it from init = \"independent\")",
+        ),
+        SettingSpec::choice(
+            "dynamics",
+            &["physical", "neural"],
+            "the model's dynamics: its physics (`physical`), or a network mapping (x_t, u_t) directly to x_{t+1}, (n+m)–2(n+m)–n with tanh on the hidden layer (`neural`, thesis Fig. 3.3d; parameters nd_w1_<i>_<j>, nd_b1_<i>, nd_w2_<i>_<j>, nd_b2_<i>, all 0 by default: learn them with `learn = [\"nd_*\"]` from random values; the integrator does not apply)",
         ),
         SettingSpec::choice(
             "features",
@@ -73,10 +79,40 @@ struct Parts {
     initial_guess: Option<Guess>,
 }
 
-/// Builds the environment: `model` with its own cost, or wrapped in a [`FeatureModel`] or a
-/// [`NeuralCostModel`] as the options ask; geometry, physics and observations read θ
-/// accordingly.
+/// Builds the environment: `model`, or its dynamics replaced by a [`NeuralDynamicsModel`]
+/// (`dynamics = "neural"`, network parameters after the model's), with the cost family the
+/// options ask for ([`with_cost`]).
 fn assemble<M, F>(
+    model: M,
+    mut parts: Parts,
+    options: &Settings,
+    features: impl FnOnce(Family) -> F,
+) -> Result<BuiltEnv, String>
+where
+    M: Model + 'static,
+    F: FeatureSet + 'static,
+{
+    match option(options, "dynamics", "physical") {
+        "neural" => {
+            let model = NeuralDynamicsModel::new(model);
+            let first = parts.params.len();
+            parts.params.extend(
+                model
+                    .network_specs()
+                    .iter()
+                    .map(|(name, help)| ParamSpec::new(name, 0.0, help)),
+            );
+            // The cost families keep the network: the dynamics read it.
+            parts.physical.extend(first..parts.params.len());
+            with_cost(model, parts, options, features)
+        }
+        _ => with_cost(model, parts, options, features),
+    }
+}
+
+/// `model` with its own cost, or wrapped in a [`FeatureModel`] or a [`NeuralCostModel`] as the
+/// options ask; geometry, physics and observations read θ accordingly.
+fn with_cost<M, F>(
     model: M,
     parts: Parts,
     options: &Settings,

@@ -4,6 +4,7 @@
 use oclab_core::store::ParamKind;
 use oclab_core::{MethodError, RunContext, SettingSpec, Settings, Task};
 use rand::Rng;
+use rand_distr::{Distribution, Normal};
 use std::time::Instant;
 
 /// The settings every gradient-based learner takes.
@@ -22,8 +23,8 @@ pub fn settings(iterations: i64, lr: f64) -> Vec<SettingSpec> {
 /// Settings of the parameter initialization θ_0 (for methods that learn environment parameters).
 pub fn init_settings(width: f64) -> Vec<SettingSpec> {
     vec![
-        SettingSpec::choice("init", &["same_offset", "independent", "explicit"], "θ_0 = θ* + U(−w, w): one offset shared by every parameter (the reference's pendulum, quadrotor, rocket and SysID scripts), an independent offset per parameter (its cart-pole and arm imitation scripts), or `init_values`"),
-        SettingSpec::float("init_width", width, "w of the uniform initial offset"),
+        SettingSpec::choice("init", &["same_offset", "independent", "normal", "explicit"], "θ_0 = θ* + U(−w, w): one offset shared by every parameter (the reference's pendulum, quadrotor, rocket and SysID scripts), an independent offset per parameter (its cart-pole and arm imitation scripts); θ* + N(0, w²) per parameter (`normal`: the reference's neural networks, w = 1); or `init_values`"),
+        SettingSpec::float("init_width", width, "w of the initial offset (half-width of the uniform, or standard deviation of the normal)"),
         SettingSpec { name: "init_values", kind: oclab_core::SettingKind::FloatList, default: oclab_core::SettingValue::FloatList(vec![]), help: "explicit θ_0 of the learned parameters (init = \"explicit\")" },
         SettingSpec::choice("gradient", &["half_mean", "sum"], "half_mean: gradient of ½·(mean loss over trajectories), the reference code's convention its learning rates assume; sum: gradient of the summed loss (thesis eq. 3.4)"),
     ]
@@ -59,6 +60,15 @@ pub fn initial_params(
         "independent" => {
             for &i in learn {
                 theta[i] += rng.random_range(-width..=width);
+            }
+        }
+        "normal" => {
+            let normal = Normal::new(0.0, width.abs()).map_err(|e| MethodError::Failed {
+                iteration: None,
+                reason: format!("init_width: {e}"),
+            })?;
+            for &i in learn {
+                theta[i] += normal.sample(&mut rng);
             }
         }
         _ => {

@@ -1,0 +1,183 @@
+//! Neural dynamics (thesis §3.10.3, Fig. 3.3d): the environment's dynamics replaced by a
+//! network that maps `(x_t, u_t)` directly to `x_{t+1}` — `(n+m)–2(n+m)–n`, tanh on the hidden
+//! layer, linear output, not a residual — written once as a wrapper around any environment.
+//!
+//! The map is in discrete time, so the model implements [`Model::discrete_step`] and every
+//! step uses the network whatever the integrator. θ = (the wrapped model's parameters, which
+//! its cost reads, then `nd_w1_<i>_<j>` (hidden unit i from input j, inputs x then u),
+//! `nd_b1_<i>`, `nd_w2_<i>_<j>` (state i from hidden unit j), `nd_b2_<i>`). The network
+//! defaults to zero (every trajectory collapses to the origin); learners start from random
+//! weights.
+
+use oclab_oc::{Model, ModelInfo, Scalar};
+
+/// A model whose step is a tanh network of `(x, u)`, with `base`'s cost.
+pub struct NeuralDynamicsModel<M> {
+    base: M,
+    info: ModelInfo,
+    /// Number of the wrapped model's parameters (the network's come after them).
+    base_params: usize,
+    hidden: usize,
+    /// What each network parameter means (for `oclab plugins`).
+    meanings: Vec<String>,
+}
+
+impl<M: Model> NeuralDynamicsModel<M> {
+    /// Wraps `base` with a network of one hidden layer of `2(n + m)` units.
+    pub fn new(base: M) -> Self {
+        let binfo = base.info().clone();
+        let (n, m) = (binfo.n(), binfo.m());
+        let hidden = 2 * (n + m);
+        let inputs: Vec<String> = binfo
+            .states
+            .iter()
+            .chain(&binfo.controls)
+            .cloned()
+            .collect();
+        let mut network: Vec<(String, String)> = Vec::new();
+        for i in 0..hidden {
+            for (j, input) in inputs.iter().enumerate() {
+                network.push((
+                    format!("nd_w1_{i}_{j}"),
+                    format!("dynamics network: weight from {input} to hidden unit {i}"),
+                ));
+            }
+        }
+        network.extend((0..hidden).map(|i| {
+            (
+                format!("nd_b1_{i}"),
+                format!("dynamics network: bias of hidden unit {i}"),
+            )
+        }));
+        for (i, state) in binfo.states.iter().enumerate() {
+            for j in 0..hidden {
+                network.push((
+                    format!("nd_w2_{i}_{j}"),
+                    format!("dynamics network: weight from hidden unit {j} to next {state}"),
+                ));
+            }
+        }
+        network.extend(binfo.states.iter().enumerate().map(|(i, state)| {
+            (
+                format!("nd_b2_{i}"),
+                format!("dynamics network: bias of next {state}"),
+            )
+        }));
+        let mut params = binfo.params.clone();
+        params.extend(network.iter().map(|(name, _)| name.clone()));
+        Self {
+            info: ModelInfo {
+                states: binfo.states.clone(),
+                controls: binfo.controls.clone(),
+                params,
+            },
+            base_params: binfo.r(),
+            hidden,
+            meanings: network.into_iter().map(|(_, m)| m).collect(),
+            base,
+        }
+    }
+
+    /// `(name, meaning)` of every network parameter (all default to 0).
+    pub fn network_specs(&self) -> Vec<(String, String)> {
+        self.info.params[self.base_params..]
+            .iter()
+            .cloned()
+            .zip(self.meanings.iter().cloned())
+            .collect()
+    }
+}
+
+impl<M: Model> Model for NeuralDynamicsModel<M> {
+    fn info(&self) -> &ModelInfo {
+        &self.info
+    }
+    /// A map in discrete time has no vector field: NaN, so that a caller of the continuous
+    /// dynamics (none of the engine's steps) fails loudly instead of using the wrong model.
+    fn dynamics<D: Scalar>(&self, _x: &[D], _u: &[D], _p: &[D], dxdt: &mut [D]) {
+        dxdt.fill(D::from(f64::NAN));
+    }
+    fn stage_cost<D: Scalar>(&self, x: &[D], u: &[D], p: &[D]) -> D {
+        self.base.stage_cost(x, u, &p[..self.base_params])
+    }
+    fn final_cost<D: Scalar>(&self, x: &[D], p: &[D]) -> D {
+        self.base.final_cost(x, &p[..self.base_params])
+    }
+    fn discrete_step<D: Scalar>(&self, x: &[D], u: &[D], p: &[D], next: &mut [D]) -> bool {
+        let (n, k, h) = (x.len(), x.len() + u.len(), self.hidden);
+        let net = &p[self.base_params..];
+        let (w1, rest) = net.split_at(h * k);
+        let (b1, rest) = rest.split_at(h);
+        let (w2, b2) = rest.split_at(n * h);
+        let input = |j: usize| if j < n { x[j] } else { u[j - n] };
+        let hidden: Vec<D> = (0..h)
+            .map(|i| {
+                let mut a = b1[i];
+                for j in 0..k {
+                    a += w1[i * k + j] * input(j);
+                }
+                a.tanh()
+            })
+            .collect();
+        for (i, out) in next.iter_mut().enumerate() {
+            let mut v = b2[i];
+            for (j, &z) in hidden.iter().enumerate() {
+                v += w2[i * h + j] * z;
+            }
+            *out = v;
+        }
+        true
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::quadrotor::check;
+    use crate::Pendulum;
+    use oclab_oc::Discretization;
+
+    #[test]
+    fn the_network_is_the_step_and_its_derivatives_are_exact() {
+        let model = NeuralDynamicsModel::new(Pendulum::new());
+        let r0 = Pendulum::DEFAULTS.len();
+        // n = 2, m = 1: hidden 6, 6·3 + 6 + 2·6 + 2 = 38 network parameters.
+        assert_eq!(Model::info(&model).r(), r0 + 38);
+        assert_eq!(Model::info(&model).params[r0], "nd_w1_0_0");
+        let mut theta = Pendulum::DEFAULTS.to_vec();
+        theta.extend((0..38).map(|i| 0.7 * ((i as f64) * 1.3 + 0.2).sin()));
+        let (x, u) = ([0.4, -0.9], [1.5]);
+        // The step by hand, the same under Euler and RK4.
+        let net = &theta[r0..];
+        let input = [x[0], x[1], u[0]];
+        let z: Vec<f64> = (0..6)
+            .map(|i| (net[18 + i] + (0..3).map(|j| net[i * 3 + j] * input[j]).sum::<f64>()).tanh())
+            .collect();
+        let expect: Vec<f64> = (0..2)
+            .map(|i| net[36 + i] + (0..6).map(|j| net[24 + i * 6 + j] * z[j]).sum::<f64>())
+            .collect();
+        for disc in [Discretization::euler(0.1), Discretization::rk4(0.05)] {
+            let next = oclab_oc::discretize::step(&model, &disc, &x, &u, &theta);
+            for i in 0..2 {
+                assert!(
+                    (next[i] - expect[i]).abs() < 1e-14,
+                    "{next:?} vs {expect:?}"
+                );
+            }
+            let lam = [0.3, -0.6];
+            for (block, err) in check::derivatives(&model, &disc, &x, &u, &theta, &lam) {
+                assert!(err <= 1e-6, "{block}: {err:e}");
+            }
+        }
+        // The cost is the pendulum's.
+        let c = Model::stage_cost(&model, &x, &u, &theta);
+        assert_eq!(
+            c,
+            Model::stage_cost(&Pendulum::new(), &x, &u, &Pendulum::DEFAULTS)
+        );
+        assert_eq!(model.network_specs().len(), 38);
+        assert!(model.network_specs()[0]
+            .1
+            .contains("from q to hidden unit 0"));
+    }
+}
