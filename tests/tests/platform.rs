@@ -1728,17 +1728,20 @@ fn data_an_expert_with_other_options_makes_the_demonstrations() {
         );
         assert!((sol.cost - demo.cost.unwrap()).abs() < 1e-9 * sol.cost);
     }
-    // `expert` is for optimal demonstrations only, and its options are checked like the env's.
-    let text = neural_pendulum(
-        "source = \"random_inputs\"\ninputs = [-1.0, 1.0]\nexpert = { cost = \"weights\" }",
-    );
+    // `expert` is for generated data only (optimal or random-input rollouts), not for a file
+    // of trajectories, and its options are checked like the env's.
+    let file = tempfile::NamedTempFile::new().unwrap();
+    let text = neural_pendulum(&format!(
+        "source = \"mcap\"\npath = {:?}\nexpert = {{ cost = \"weights\" }}",
+        file.path().display().to_string()
+    ));
     let e = only_error(&text);
     assert_error(
         &e,
         &text,
         "expert =",
         "env[0].data.expert",
-        &["`source = \"optimal\"` only"],
+        &["`source = \"optimal\"` and `\"random_inputs\"` only"],
     );
     let text = neural_pendulum("source = \"optimal\"\nexpert = { cost = \"wieghts\" }");
     let e = only_error(&text);
