@@ -29,6 +29,14 @@ impl ModelInfo {
             params: own(params),
         }
     }
+    /// The same states and controls with other parameters (a model wrapping another).
+    pub fn with_params(&self, params: Vec<String>) -> Self {
+        Self {
+            states: self.states.clone(),
+            controls: self.controls.clone(),
+            params,
+        }
+    }
     /// State dimension n.
     pub fn n(&self) -> usize {
         self.states.len()

@@ -133,11 +133,7 @@ impl<M: Model, F: FeatureSet> FeatureModel<M, F> {
         params.extend(stage.iter().map(|f| format!("w_{}", f.name)));
         params.extend(terminal.iter().map(|f| format!("wf_{}", f.name)));
         Self {
-            info: ModelInfo {
-                states: binfo.states,
-                controls: binfo.controls,
-                params,
-            },
+            info: binfo.with_params(params),
             map,
             n_stage: stage.len(),
             base,

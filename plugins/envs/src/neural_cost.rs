@@ -63,11 +63,7 @@ impl<M: Model> NeuralCostModel<M> {
         let mut params = map.kept_names(&binfo);
         params.extend(network.iter().map(|(name, _)| name.clone()));
         Self {
-            info: ModelInfo {
-                states: binfo.states.clone(),
-                controls: binfo.controls.clone(),
-                params,
-            },
+            info: binfo.with_params(params),
             map,
             meanings: network.into_iter().map(|(_, m)| m).collect(),
             base,

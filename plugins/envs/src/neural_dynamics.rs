@@ -66,11 +66,7 @@ impl<M: Model> NeuralDynamicsModel<M> {
         let mut params = binfo.params.clone();
         params.extend(network.iter().map(|(name, _)| name.clone()));
         Self {
-            info: ModelInfo {
-                states: binfo.states.clone(),
-                controls: binfo.controls.clone(),
-                params,
-            },
+            info: binfo.with_params(params),
             base_params: binfo.r(),
             hidden,
             meanings: network.into_iter().map(|(_, m)| m).collect(),
