@@ -57,25 +57,27 @@ struct WarmStart {
 
 /// The forward solve of one demonstration at learned values `theta`: from the warm start's
 /// prediction, then (should that fail, e.g. after a large parameter step) from its last
-/// controls, then from the environment's cold-start guess. The error is the cold start's.
+/// controls, then from the environment's cold-start guess. The error is the cold start's;
+/// with the solution comes whether it needed a restart (a solve that restarts may land on
+/// another local optimum, so the loss can jump there).
 fn forward<'p>(
     problem: &'p Problem<'p>,
     theta: &[f64],
     warm: Option<&WarmStart>,
     cold: Option<&[DVector<f64>]>,
     opts: &DdpOptions,
-) -> OcResult<Solved<'p>> {
+) -> OcResult<(Solved<'p>, bool)> {
     if let Some(w) = warm {
         let step =
             DVector::from_iterator(theta.len(), theta.iter().zip(&w.theta).map(|(a, b)| a - b));
         let predicted = w.sens.predict_controls(&w.u, &step);
-        for start in [&predicted, &w.u] {
+        for (restarted, start) in [(false, &predicted), (true, &w.u)] {
             if let Ok(solved) = solve_for_sensitivity(problem, Some(start), opts) {
-                return Ok(solved);
+                return Ok((solved, restarted));
             }
         }
     }
-    solve_for_sensitivity(problem, cold, opts)
+    solve_for_sensitivity(problem, cold, opts).map(|solved| (solved, warm.is_some()))
 }
 
 /// How the imitation loop differentiates each optimal trajectory.
@@ -121,9 +123,12 @@ impl Method for PdpIoc {
             Backward::Riccati => "Loss: mean over demonstrations of ‖ξ_θ − ξ_d‖² (states and controls). Forward pass: the engine's DDP \
          from each demonstration's x_0 over its horizon, converged to the PMP residual tolerance; it starts from the \
          previous iteration's solution moved to first order along the parameter step (u + ∂u/∂θ·Δθ), and should that \
-         fail from there, from the previous solution itself, then from the environment's cold-start guess. Backward pass: the auxiliary control system (one Riccati \
-         sweep for all learned parameters) and the chain rule. Logs loss, grad_norm, theta/<name>, \
-         theta_error (relative distance of the learned parameters to θ*; see the spec on identifiability), \
+         fail from there, from the previous solution itself, then from the environment's cold-start guess \
+         (forward_restarts counts the demonstrations that needed a restart at an iteration: on a non-convex \
+         objective a restarted solve may land on another local optimum, and the loss jump). Backward pass: the \
+         auxiliary control system (one Riccati sweep for all learned parameters) and the chain rule. Logs loss, \
+         grad_norm, theta/<name>, theta_error (relative distance of the learned parameters to θ*; see the spec on \
+         identifiability), forward_restarts, \
          time/forward_ms, time/backward_ms; iterates of demonstration 0 and the final trajectories go to MCAP. \
          A forward solve that fails ends the run as failed at that iteration, with its history kept.",
             Backward::DenseKkt => "A stand-in, not Amos et al.'s mpc.pytorch (the thesis's Fig. 3.5 baseline; no code of it is \
@@ -176,6 +181,7 @@ impl Method for PdpIoc {
         let learned = run_loop(ctx, settings, &names, start, |theta, k, ctx| {
             let params = task.with_learned(theta);
             let (mut forward_ms, mut backward_ms, mut loss) = (0.0, 0.0, 0.0);
+            let mut restarts = 0;
             let mut grads = Vec::with_capacity(task.data.len());
             last.clear();
             for (i, demo) in task.data.iter().enumerate() {
@@ -184,12 +190,13 @@ impl Method for PdpIoc {
                 let (solved, ms) =
                     timed(|| forward(&problem, theta, warm[i].as_ref(), cold[i].as_deref(), &opts));
                 forward_ms += ms;
-                let solved = solved.map_err(|e| {
+                let (solved, restarted) = solved.map_err(|e| {
                     MethodError::at(
                         k,
                         format!("forward solve of demonstration {i} at θ = {theta:?}: {e}"),
                     )
                 })?;
+                restarts += usize::from(restarted);
                 let (sens, ms) = timed(|| match self.backward {
                     Backward::Riccati => solved.sensitivity(&task.learn),
                     Backward::DenseKkt => {
@@ -223,6 +230,7 @@ impl Method for PdpIoc {
                 last.push(sol);
             }
             ctx.metric("theta_error", k as u64, relative_error(task, theta))?;
+            ctx.metric("forward_restarts", k as u64, restarts as f64)?;
             let n = task.data.len() as f64;
             Ok(Evaluation {
                 loss: loss / n,
