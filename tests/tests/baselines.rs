@@ -307,6 +307,59 @@ fn policy_cloning_supervised_gradient_matches_finite_differences() {
 }
 
 // ---------------------------------------------------------------------------------------------
+// GAIL (its gradients are checked against finite differences in its own module).
+
+#[test]
+fn gail_runs_its_discriminator_learns_and_its_rollouts_are_logged() {
+    let ran = run_text(
+        r#"name = "gail"
+[[env]]
+name = "pendulum"
+horizon = 10
+dt = 0.1
+x0 = [[0.0, 0.0], [0.5, 0.0], [-0.5, 0.0]]
+[env.data]
+source = "optimal"
+[[method]]
+name = "baseline.gail"
+settings = { iterations = 200, lr = 1e-4, disc_lr = 1e-3, action_std = 0.3, policy_widths = [16, 16], discriminator_widths = [16, 16], eval_every = 50 }
+"#,
+        false,
+    );
+    let label = "baseline.gail";
+    let (d0, d1) = ran.first_last(label, "disc_loss");
+    report(label, "disc_loss", (d0, d1));
+    // At D ≡ 1/2 the logistic loss is 2·log 2; a discriminator that separates the expert's pairs
+    // from the policy's ends well below it.
+    assert!(d0 > 1.0 && d1 < 0.5 * d0, "discriminator loss {d0} -> {d1}");
+    assert_eq!(ran.series(label, "disc_loss").len(), 200);
+    assert_eq!(ran.series(label, "loss").len(), 5);
+    assert!(ran
+        .series(label, "reward")
+        .iter()
+        .all(|(_, r)| r.is_finite() && *r > 0.0));
+    ran.assert_trajectories(label, 3);
+}
+
+#[test]
+fn gail_refuses_settings_it_cannot_run() {
+    for (settings, says) in [
+        ("rollouts = 1", "at least 2"),
+        ("action_std = 0.0", "must be positive"),
+        ("policy_widths = [16.5]", "not a positive whole layer width"),
+    ] {
+        let text = format!(
+            "name = \"gail-bad\"\n[[env]]\nname = \"pendulum\"\nhorizon = 5\n[env.data]\nsource = \"optimal\"\n[[method]]\nname = \"baseline.gail\"\nsettings = {{ iterations = 2, {settings} }}\n"
+        );
+        let ran = run_text(&text, true);
+        let run = ran.store.find_run(&ran.key("baseline.gail")).unwrap();
+        assert_eq!(run.status, RunStatus::Failed, "{settings}");
+        let err = run.error.unwrap_or_default();
+        assert!(err.contains(says), "{settings}: {err}");
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
 // DMDc.
 
 const POINT_MASS_DATA: &str = r#"

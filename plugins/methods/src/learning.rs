@@ -93,9 +93,14 @@ pub struct Optimizer {
 impl Optimizer {
     /// From the `optimizer` and `lr` settings, for `dim` parameters.
     pub fn new(settings: &Settings, dim: usize) -> Self {
+        Self::with(settings.text("optimizer"), settings.float("lr"), dim)
+    }
+
+    /// Optimizer `kind` (`gd`, `adam` or `nesterov`) with learning rate `lr`.
+    pub fn with(kind: &str, lr: f64, dim: usize) -> Self {
         Self {
-            kind: settings.text("optimizer").to_string(),
-            lr: settings.float("lr"),
+            kind: kind.to_string(),
+            lr,
             m: vec![0.0; dim],
             v: vec![0.0; dim],
             t: 0,

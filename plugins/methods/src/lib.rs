@@ -22,4 +22,5 @@ pub fn register(registry: &mut Registry) {
     registry.add_method(baselines::Dmdc);
     registry.add_method(baselines::NnSysId);
     registry.add_method(baselines::Gps);
+    registry.add_method(baselines::Gail);
 }

@@ -6,6 +6,7 @@
 //!   `x ↦ u` on the demonstration pairs;
 //! * [`Dmdc`] (`baseline.dmdc`, §8.4) — SysID: linear model `x⁺ = A x + B u` on one-step pairs;
 //! * [`NnSysId`] (`baseline.nn_sysid`, §8.5/§8.6) — SysID: neural dynamics `(x, u) ↦ x⁺`;
+//! * [`Gail`] (`baseline.gail`, §8.3) — IOC: generative adversarial imitation learning;
 //! * [`Gps`] (`baseline.gps`, §8.7) — control: deterministic guided policy search.
 //!
 //! Each logs `loss`, the quantity the leaderboard compares with PDP on the same experiment
@@ -14,18 +15,20 @@
 //! gradient ([`Net`]), rollouts and losses.
 
 pub mod dmdc;
+pub mod gail;
 pub mod gps;
 pub mod inverse_kkt;
 pub mod nn_sysid;
 pub mod policy_cloning;
 
 pub use dmdc::Dmdc;
+pub use gail::Gail;
 pub use gps::Gps;
 pub use inverse_kkt::InverseKkt;
 pub use nn_sysid::NnSysId;
 pub use policy_cloning::PolicyCloning;
 
-use nalgebra::DVector;
+use nalgebra::{DMatrixView, DMatrixViewMut, DVector, DVectorView};
 use oclab_core::trajlog::Channel;
 use oclab_core::{MethodError, RunContext};
 use oclab_oc::{OcError, Policy, Problem, Scalar, Trajectory};
@@ -39,6 +42,29 @@ pub enum Activation {
     Tanh,
     /// None: every layer affine (the reference code's GPS policy, `a = (a)` in `GuidePS`).
     Linear,
+    /// `max(0, ·)` (the thesis's GAIL policy).
+    Relu,
+}
+
+impl Activation {
+    /// The hidden-layer nonlinearity applied to `s`.
+    fn apply<D: Scalar>(self, s: D) -> D {
+        match self {
+            Activation::Tanh => s.tanh(),
+            Activation::Linear => s,
+            Activation::Relu if s.re() > 0.0 => s,
+            Activation::Relu => D::zero(),
+        }
+    }
+
+    /// Its derivative, from the activation's output `y`.
+    fn slope(self, y: f64) -> f64 {
+        match self {
+            Activation::Tanh => 1.0 - y * y,
+            Activation::Linear => 1.0,
+            Activation::Relu => f64::from(y > 0.0),
+        }
+    }
 }
 
 /// A fully connected network with the parameter layout of [`crate::policies::Mlp`]: each
@@ -91,9 +117,10 @@ impl Net {
                     for i in 0..fan_in {
                         s += w[o * fan_in + i] * a[i];
                     }
-                    match (l + 1 < layers, self.activation) {
-                        (true, Activation::Tanh) => s.tanh(),
-                        _ => s,
+                    if l + 1 < layers {
+                        self.activation.apply(s)
+                    } else {
+                        s
                     }
                 })
                 .collect();
@@ -101,34 +128,41 @@ impl Net {
         a
     }
 
-    /// Forward pass that keeps what the backward pass needs.
+    /// Layer `l`'s weights, viewed as the `fan_in × fan_out` column-major matrix `Wᵀ` (the
+    /// row-major `out × in` layout read column by column), and its biases.
+    fn layer<'a>(
+        &self,
+        theta: &'a [f64],
+        offset: usize,
+        l: usize,
+    ) -> (DMatrixView<'a, f64>, &'a [f64]) {
+        let (fan_in, fan_out) = (self.sizes[l], self.sizes[l + 1]);
+        let w = &theta[offset..offset + fan_in * fan_out];
+        let b = &theta[offset + fan_in * fan_out..offset + fan_in * fan_out + fan_out];
+        (DMatrixView::from_slice(w, fan_in, fan_out), b)
+    }
+
+    /// Forward pass that keeps what the backward pass needs (the `f64` path, through
+    /// matrix–vector products).
     pub fn forward_tape(&self, input: &[f64], theta: &[f64]) -> Tape {
         let layers = self.sizes.len() - 1;
         let mut inputs = Vec::with_capacity(layers);
-        let mut a = input.to_vec();
+        let mut a = DVector::from_column_slice(input);
         let mut offset = 0;
         for l in 0..layers {
-            let (fan_in, fan_out) = (self.sizes[l], self.sizes[l + 1]);
-            let w = &theta[offset..offset + fan_in * fan_out];
-            let b = &theta[offset + fan_in * fan_out..offset + fan_in * fan_out + fan_out];
-            offset += fan_in * fan_out + fan_out;
-            let next: Vec<f64> = (0..fan_out)
-                .map(|o| {
-                    let s = b[o]
-                        + w[o * fan_in..(o + 1) * fan_in]
-                            .iter()
-                            .zip(&a)
-                            .map(|(wi, ai)| wi * ai)
-                            .sum::<f64>();
-                    match (l + 1 < layers, self.activation) {
-                        (true, Activation::Tanh) => s.tanh(),
-                        _ => s,
-                    }
-                })
-                .collect();
-            inputs.push(std::mem::replace(&mut a, next));
+            let (wt, b) = self.layer(theta, offset, l);
+            offset += wt.len() + b.len();
+            let mut next = DVector::from_column_slice(b);
+            next.gemv_tr(1.0, &wt, &a, 1.0);
+            if l + 1 < layers {
+                next.apply(|s| *s = self.activation.apply(*s));
+            }
+            inputs.push(std::mem::replace(&mut a, next).data.into());
         }
-        Tape { inputs, output: a }
+        Tape {
+            inputs,
+            output: a.data.into(),
+        }
     }
 
     /// Reverse pass: adds `(∂out/∂θ)ᵀ out_bar` to `theta_bar` and returns `(∂out/∂in)ᵀ out_bar`.
@@ -147,36 +181,26 @@ impl Net {
             offset += self.sizes[l] * self.sizes[l + 1] + self.sizes[l + 1];
         }
         // `bar` is the cotangent of layer l's output (after its activation).
-        let mut bar = out_bar.to_vec();
+        let mut bar = DVector::from_column_slice(out_bar);
         for l in (0..layers).rev() {
             let (fan_in, fan_out) = (self.sizes[l], self.sizes[l + 1]);
-            // Cotangent of the pre-activation: through tanh' = 1 − tanh² of the output,
-            // which is the input of layer l + 1 (or the network output for the last layer).
-            if l + 1 < layers && self.activation == Activation::Tanh {
-                let out = &tape.inputs[l + 1];
-                for (b, y) in bar.iter_mut().zip(out) {
-                    *b *= 1.0 - y * y;
+            // Cotangent of the pre-activation: through the activation's slope at its output,
+            // which is the input of layer l + 1 (the last layer is affine).
+            if l + 1 < layers {
+                for (b, y) in bar.iter_mut().zip(&tape.inputs[l + 1]) {
+                    *b *= self.activation.slope(*y);
                 }
             }
-            let a = &tape.inputs[l];
+            let a = DVectorView::from_slice(&tape.inputs[l], fan_in);
             let off = offsets[l];
-            let w = &theta[off..off + fan_in * fan_out];
-            let mut in_bar = vec![0.0; fan_in];
-            for o in 0..fan_out {
-                let g = bar[o];
-                if g == 0.0 {
-                    continue;
-                }
-                let row = &mut theta_bar[off + o * fan_in..off + (o + 1) * fan_in];
-                for i in 0..fan_in {
-                    row[i] += g * a[i];
-                    in_bar[i] += g * w[o * fan_in + i];
-                }
-                theta_bar[off + fan_in * fan_out + o] += g;
-            }
-            bar = in_bar;
+            let (w_bar, b_bar) =
+                theta_bar[off..off + fan_in * fan_out + fan_out].split_at_mut(fan_in * fan_out);
+            DMatrixViewMut::from_slice(w_bar, fan_in, fan_out).ger(1.0, &a, &bar, 1.0);
+            b_bar.iter_mut().zip(bar.iter()).for_each(|(p, g)| *p += g);
+            let (wt, _) = self.layer(theta, off, l);
+            bar = wt * &bar;
         }
-        bar
+        bar.data.into()
     }
 }
 
@@ -300,6 +324,80 @@ pub fn policy_rollout(
     Ok((Trajectory { x, u }, cost))
 }
 
+/// The deterministic policy's rollout from one demonstration's `x_0`: trajectory, its cost,
+/// and its imitation loss ([`trajectory_distance`] to the demonstration).
+pub struct Imitation {
+    /// The closed-loop trajectory.
+    pub traj: Trajectory,
+    /// Its cost `Σ c + h` under the true model.
+    pub cost: f64,
+    /// `‖ξ_π − ξ_d‖²`.
+    pub loss: f64,
+}
+
+/// Rolls `net` (parameters `theta`) out from every demonstration's `x_0` over its horizon
+/// (`problems[i]` is demonstration `i`'s problem): the mean imitation loss over the
+/// demonstrations, which the leaderboard compares with `pdp.ioc`'s, and each rollout. A
+/// diverging rollout or a non-finite loss fails iteration `k`.
+pub fn imitation_rollouts(
+    problems: &[Problem],
+    demos: &[Trajectory],
+    net: &Net,
+    theta: &[f64],
+    k: usize,
+) -> Result<(f64, Vec<Imitation>), MethodError> {
+    let mut rolls = Vec::with_capacity(problems.len());
+    for (i, (p, d)) in problems.iter().zip(demos).enumerate() {
+        let (traj, cost) = policy_rollout(p, net, theta).map_err(|e| {
+            MethodError::at(
+                k,
+                format!("rollout of the policy from demonstration {i}'s x_0: {e}"),
+            )
+        })?;
+        let loss = trajectory_distance(&traj, d);
+        rolls.push(Imitation { traj, cost, loss });
+    }
+    let loss = rolls.iter().map(|r| r.loss).sum::<f64>() / problems.len().max(1) as f64;
+    ensure_finite(k, "the rollout imitation loss", loss, "")?;
+    Ok((loss, rolls))
+}
+
+/// Logs rollout 0 as the iterate of iteration `k` (when the run logs iterates there).
+pub fn log_imitation_iterate(
+    ctx: &mut RunContext,
+    k: usize,
+    last: bool,
+    rolls: &[Imitation],
+) -> Result<(), MethodError> {
+    if ctx.log_iterate(k, last) {
+        let r = &rolls[0];
+        ctx.trajectory(
+            Channel::Iterate,
+            k as u64,
+            &r.traj,
+            None,
+            Some(r.cost),
+            Some(r.loss),
+        )?;
+    }
+    Ok(())
+}
+
+/// Logs every demonstration's final rollout.
+pub fn log_imitation_finals(ctx: &mut RunContext, rolls: &[Imitation]) -> Result<(), MethodError> {
+    for (i, r) in rolls.iter().enumerate() {
+        ctx.trajectory(
+            Channel::Final,
+            i as u64,
+            &r.traj,
+            None,
+            Some(r.cost),
+            Some(r.loss),
+        )?;
+    }
+    Ok(())
+}
+
 /// A recorded transition `(x_t, u_t) → x_{t+1}`.
 #[derive(Clone, Debug)]
 pub struct Transition {
@@ -382,7 +480,7 @@ mod tests {
 
     #[test]
     fn backward_is_the_exact_jacobian() {
-        for act in [Activation::Tanh, Activation::Linear] {
+        for act in [Activation::Tanh, Activation::Linear, Activation::Relu] {
             let net = Net::new(vec![3, 6, 5, 2], act);
             let th = theta(net.param_count(), 2);
             let x = [0.4, -1.2, 0.8];

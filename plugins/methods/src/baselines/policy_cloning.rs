@@ -3,13 +3,12 @@
 //! by rolling the cloned policy out through the true dynamics.
 
 use super::{
-    ensure_finite, init_normal, init_pytorch, layer_sizes, policy_rollout, trajectory_distance,
-    Activation, Net,
+    ensure_finite, imitation_rollouts, init_normal, init_pytorch, layer_sizes,
+    log_imitation_finals, log_imitation_iterate, Activation, Net,
 };
 use crate::learning::{timed, Optimizer};
 use nalgebra::DVector;
 use oclab_core::store::ParamKind;
-use oclab_core::trajlog::Channel;
 use oclab_core::{Method, MethodError, RunContext, SettingSpec, Settings, Task};
 use oclab_oc::Trajectory;
 use std::time::Instant;
@@ -146,29 +145,11 @@ impl Method for PolicyCloning {
             ctx.check_cancel()?;
             let step = k as u64;
             if k % eval_every == 0 || k == iterations {
-                let (out, eval_ms) = timed(|| -> Result<_, MethodError> {
-                    let mut loss = 0.0;
-                    let mut rolls = Vec::with_capacity(problems.len());
-                    for (i, (p, d)) in problems.iter().zip(&demos).enumerate() {
-                        let (traj, cost) = policy_rollout(p, &net, &theta).map_err(|e| {
-                            MethodError::at(
-                                k,
-                                format!("rollout of the policy from demonstration {i}'s x_0: {e}"),
-                            )
-                        })?;
-                        let l = trajectory_distance(&traj, d);
-                        loss += l;
-                        rolls.push((traj, cost, l));
-                    }
-                    Ok((loss / problems.len() as f64, rolls))
-                });
+                let (out, eval_ms) =
+                    timed(|| imitation_rollouts(&problems, &demos, &net, &theta, k));
                 let (loss, rolls) = out?;
-                ensure_finite(k, "the rollout imitation loss", loss, "")?;
                 ctx.metrics(step, &[("loss", loss), ("time/eval_ms", eval_ms)])?;
-                if ctx.log_iterate(k, k == iterations) {
-                    let (traj, cost, l) = &rolls[0];
-                    ctx.trajectory(Channel::Iterate, step, traj, None, Some(*cost), Some(*l))?;
-                }
+                log_imitation_iterate(ctx, k, k == iterations, &rolls)?;
                 last = rolls;
             }
             let started = Instant::now();
@@ -190,9 +171,7 @@ impl Method for PolicyCloning {
             )?;
             ctx.progress(step, iterations as u64, sup);
         }
-        for (i, (traj, cost, l)) in last.iter().enumerate() {
-            ctx.trajectory(Channel::Final, i as u64, traj, None, Some(*cost), Some(*l))?;
-        }
+        log_imitation_finals(ctx, &last)?;
         ctx.params(ParamKind::Final, &named(&theta))
     }
 }
