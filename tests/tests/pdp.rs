@@ -396,4 +396,9 @@ settings = {{ init = "explicit", init_values = {theta:?}, iterations = 2, lr = 3
         "the step is the large one: {l:?}"
     );
     assert_eq!(ran.series("pdp.ioc", "loss").len(), 3);
+    // Iteration 0 solves from the cold start (no restart); iteration 1 restarts at least the
+    // demonstration that fails from its warm start.
+    let restarts = ran.series("pdp.ioc", "forward_restarts");
+    assert_eq!(restarts[0].1, 0.0, "{restarts:?}");
+    assert!(restarts[1].1 >= 1.0, "{restarts:?}");
 }

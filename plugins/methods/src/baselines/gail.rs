@@ -299,7 +299,7 @@ impl Method for Gail {
         "generative adversarial imitation learning (neural-objective IRL baseline, spec §8.3): Gaussian ReLU policy against a tanh discriminator, judged by its rollout"
     }
     fn help(&self) -> &'static str {
-        "Set-up (thesis §3.8, spec §8.3): policy network n–400–300–m with ReLU hidden layers (policy_widths), \
+        "Set-up (thesis §3.10.2, spec §8.3): policy network n–400–300–m with ReLU hidden layers (policy_widths), \
          discriminator (n+m)–400–300–1 with tanh hidden layers and a sigmoid output (discriminator_widths), no \
          policy (entropy) regularizer (λ = 0). Everything else is unspecified in the thesis, and the reference \
          repository has no GAIL code, so chosen here: PyTorch's nn.Linear initialization for both networks; a \
