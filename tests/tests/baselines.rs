@@ -346,7 +346,9 @@ fn gail_refuses_settings_it_cannot_run() {
     for (settings, says) in [
         ("rollouts = 1", "at least 2"),
         ("action_std = 0.0", "must be positive"),
-        ("policy_widths = [16.5]", "not a positive whole layer width"),
+        ("policy_widths = [16.5]", "not a whole layer width"),
+        ("discriminator_widths = [1e12]", "not a whole layer width"),
+        ("disc_steps = 0", "at least one step"),
     ] {
         let text = format!(
             "name = \"gail-bad\"\n[[env]]\nname = \"pendulum\"\nhorizon = 5\n[env.data]\nsource = \"optimal\"\n[[method]]\nname = \"baseline.gail\"\nsettings = {{ iterations = 2, {settings} }}\n"

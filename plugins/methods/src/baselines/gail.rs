@@ -157,17 +157,21 @@ pub fn policy_surrogate(
     (loss, g_theta, g_std)
 }
 
+/// The widest hidden layer accepted.
+const MAX_WIDTH: f64 = 100_000.0;
+
 /// Reads a list of layer widths (positive integers) from `settings`.
 fn widths(settings: &Settings, name: &str) -> Result<Vec<usize>, MethodError> {
     settings
         .floats(name)
         .iter()
         .map(|&w| {
-            if w >= 1.0 && w.fract() == 0.0 {
+            // The upper bound keeps a typo from asking for terabytes of weights.
+            if (1.0..=MAX_WIDTH).contains(&w) && w.fract() == 0.0 {
                 Ok(w as usize)
             } else {
                 Err(failed(format!(
-                    "{name}: {w} is not a positive whole layer width"
+                    "{name}: {w} is not a whole layer width between 1 and {MAX_WIDTH}"
                 )))
             }
         })
@@ -353,6 +357,12 @@ impl Method for Gail {
                 "rollouts = {per_demo}: at least 2 are needed (the advantage baseline is their mean)"
             )));
         }
+        let disc_steps = settings.count("disc_steps");
+        if disc_steps == 0 {
+            return Err(failed(
+                "disc_steps = 0: the discriminator needs at least one step per iteration",
+            ));
+        }
         let action_std = settings.float("action_std");
         if !(action_std > 0.0 && action_std.is_finite()) {
             return Err(failed(format!(
@@ -394,7 +404,6 @@ impl Method for Gail {
             .collect::<Result<Vec<_>, _>>()?;
         let iterations = settings.count("iterations");
         let eval_every = settings.count("eval_every").max(1);
-        let disc_steps = settings.count("disc_steps");
         let max_kl = settings.float("max_kl");
         let mut policy_opt = Optimizer::new(settings, theta.len() + m);
         let mut disc_opt = Optimizer::with("adam", settings.float("disc_lr"), phi.len());
