@@ -258,10 +258,8 @@ fn inverse_kkt_residual_vanishes_at_the_truth_and_its_gradient_is_exact() {
 // ---------------------------------------------------------------------------------------------
 // Policy cloning.
 
-#[test]
-fn policy_cloning_runs_and_its_losses_decrease() {
-    let ran = run_text(
-        r#"name = "cloning"
+/// Three optimal pendulum demonstrations (T = 10), the imitation baselines' data.
+const PENDULUM_DEMOS: &str = r#"
 [[env]]
 name = "pendulum"
 horizon = 10
@@ -269,10 +267,18 @@ dt = 0.1
 x0 = [[0.0, 0.0], [0.5, 0.0], [-0.5, 0.0]]
 [env.data]
 source = "optimal"
-[[method]]
+"#;
+
+#[test]
+fn policy_cloning_runs_and_its_losses_decrease() {
+    let ran = run_text(
+        &format!(
+            "name = \"cloning\"\n{PENDULUM_DEMOS}{}",
+            r#"[[method]]
 name = "baseline.policy_cloning"
 settings = { iterations = 400, lr = 1e-2, eval_every = 50 }
-"#,
+"#
+        ),
         false,
     );
     let label = "baseline.policy_cloning";
@@ -312,18 +318,13 @@ fn policy_cloning_supervised_gradient_matches_finite_differences() {
 #[test]
 fn gail_runs_its_discriminator_learns_and_its_rollouts_are_logged() {
     let ran = run_text(
-        r#"name = "gail"
-[[env]]
-name = "pendulum"
-horizon = 10
-dt = 0.1
-x0 = [[0.0, 0.0], [0.5, 0.0], [-0.5, 0.0]]
-[env.data]
-source = "optimal"
-[[method]]
+        &format!(
+            "name = \"gail\"\n{PENDULUM_DEMOS}{}",
+            r#"[[method]]
 name = "baseline.gail"
 settings = { iterations = 200, lr = 1e-4, disc_lr = 1e-3, action_std = 0.3, policy_widths = [16, 16], discriminator_widths = [16, 16], eval_every = 50 }
-"#,
+"#
+        ),
         false,
     );
     let label = "baseline.gail";

@@ -3,9 +3,10 @@
 //! policy is judged, like every imitation method here, by its deterministic rollout's
 //! imitation loss.
 
+use super::policy_cloning::pairs;
 use super::{
-    ensure_finite, failed, imitation_rollouts, init_pytorch, log_imitation_finals,
-    log_imitation_iterate, Activation, Net,
+    demonstration_problems, ensure_finite, failed, imitation_rollouts, init_pytorch,
+    log_imitation_finals, log_imitation_iterate, Activation, Net,
 };
 use crate::learning::{timed, Optimizer};
 use oclab_core::store::ParamKind;
@@ -388,20 +389,13 @@ impl Method for Gail {
         let mut phi = init_pytorch(&mut rng, disc.sizes());
         let mut log_std = vec![action_std.ln(); m];
         let demos: Vec<Trajectory> = task.data.iter().map(|d| d.traj.clone()).collect();
-        let raw: Vec<Vec<f64>> = demos
+        let raw: Vec<Vec<f64>> = pairs(&demos)
             .iter()
-            .flat_map(|d| {
-                d.u.iter()
-                    .enumerate()
-                    .map(|(t, u)| d.x[t].iter().chain(u.iter()).copied().collect())
-            })
+            .map(|p| p.x.iter().chain(p.u.iter()).copied().collect())
             .collect();
         let inputs = Standardize::fit(&raw);
         let expert: Vec<Vec<f64>> = raw.iter().map(|p| inputs.pair(&p[..n], &p[n..])).collect();
-        let problems = demos
-            .iter()
-            .map(|d| task.problem_over(d.x[0].as_slice(), &task.params, d.horizon()))
-            .collect::<Result<Vec<_>, _>>()?;
+        let problems = demonstration_problems(task, &demos)?;
         let iterations = settings.count("iterations");
         let eval_every = settings.count("eval_every").max(1);
         let max_kl = settings.float("max_kl");

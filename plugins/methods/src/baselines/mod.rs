@@ -30,7 +30,7 @@ pub use policy_cloning::PolicyCloning;
 
 use nalgebra::{DMatrixView, DMatrixViewMut, DVector, DVectorView};
 use oclab_core::trajlog::Channel;
-use oclab_core::{MethodError, RunContext};
+use oclab_core::{MethodError, RunContext, Task};
 use oclab_oc::{OcError, Policy, Problem, Scalar, Trajectory};
 use rand::Rng;
 use rand_distr::{Distribution, Normal};
@@ -333,6 +333,18 @@ pub struct Imitation {
     pub cost: f64,
     /// `‖ξ_π − ξ_d‖²`.
     pub loss: f64,
+}
+
+/// The true-parameter problem of every demonstration: from its `x_0` over its horizon (what a
+/// policy's imitation rollouts run on).
+pub fn demonstration_problems<'t>(
+    task: &'t Task,
+    demos: &[Trajectory],
+) -> Result<Vec<Problem<'t>>, MethodError> {
+    Ok(demos
+        .iter()
+        .map(|d| task.problem_over(d.x[0].as_slice(), &task.params, d.horizon()))
+        .collect::<Result<Vec<_>, _>>()?)
 }
 
 /// Rolls `net` (parameters `theta`) out from every demonstration's `x_0` over its horizon

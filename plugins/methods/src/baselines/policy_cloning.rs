@@ -3,8 +3,8 @@
 //! by rolling the cloned policy out through the true dynamics.
 
 use super::{
-    ensure_finite, imitation_rollouts, init_normal, init_pytorch, layer_sizes,
-    log_imitation_finals, log_imitation_iterate, Activation, Net,
+    demonstration_problems, ensure_finite, imitation_rollouts, init_normal, init_pytorch,
+    layer_sizes, log_imitation_finals, log_imitation_iterate, Activation, Net,
 };
 use crate::learning::{timed, Optimizer};
 use nalgebra::DVector;
@@ -128,10 +128,7 @@ impl Method for PolicyCloning {
         let demos: Vec<Trajectory> = task.data.iter().map(|d| d.traj.clone()).collect();
         let data = pairs(&demos);
         let mean = settings.text("reduction") == "mean";
-        let problems = demos
-            .iter()
-            .map(|d| task.problem_over(d.x[0].as_slice(), &task.params, d.horizon()))
-            .collect::<Result<Vec<_>, _>>()?;
+        let problems = demonstration_problems(task, &demos)?;
         let iterations = settings.count("iterations");
         let eval_every = settings.count("eval_every").max(1);
         let names: Vec<String> = (0..theta.len()).map(|i| format!("p{i}")).collect();
