@@ -123,7 +123,8 @@ fn pdp_ioc_steps_along_the_exact_gradient_of_its_loss() {
 
 #[test]
 fn pdp_sysid_identifies_the_cartpole_to_machine_precision() {
-    // The reference set-up of experiments/pdp/cartpole_sysid.toml, seed 0, 1500 iterations.
+    // The set-up of experiments/pdp/cartpole_sysid.toml with three fixed initial states, seed 0,
+    // 1500 iterations.
     let ran = run_with(
         &registry(),
         r#"name = "pdp-sysid-test"

@@ -1748,3 +1748,106 @@ fn data_an_expert_with_other_options_makes_the_demonstrations() {
     assert!(e.field.starts_with("env[0].data.expert"), "{e:?}");
     assert!(e.reason.contains("weights"), "{e:?}");
 }
+
+/// A pendulum SysID manifest over two seeds whose random-input data have `data` extra keys.
+fn random_input_pendulum(data: &str) -> String {
+    format!(
+        r#"name = "data-seed"
+seeds = [0, 1]
+[[env]]
+name = "pendulum"
+learn = ["l"]
+x0 = [[0.0, 0.0], [0.5, 0.0]]
+[env.data]
+source = "random_inputs"
+inputs = [-2.0, 2.0]
+noise = 0.01
+{data}
+[[method]]
+name = "pdp.sysid"
+"#
+    )
+}
+
+#[test]
+fn data_seed_gives_every_run_the_same_data_set() {
+    let inputs = |text: &str, run: usize| -> Vec<Vec<f64>> {
+        let m = parse_ok(text);
+        let spec = &m.runs[run];
+        oclab_core::data::generate(&spec.env, spec.seed)
+            .unwrap()
+            .iter()
+            .flat_map(|d| {
+                d.traj
+                    .u
+                    .iter()
+                    .chain(&d.traj.x)
+                    .map(|v| v.as_slice().to_vec())
+            })
+            .collect()
+    };
+    // Without a data seed each run draws its own inputs and noise…
+    let own = random_input_pendulum("");
+    assert_ne!(inputs(&own, 0), inputs(&own, 1));
+    // …with one, both runs learn from the data set that run seed would have drawn.
+    let fixed = random_input_pendulum("seed = 1");
+    assert_eq!(inputs(&fixed, 0), inputs(&fixed, 1));
+    assert_eq!(inputs(&fixed, 0), inputs(&own, 1));
+
+    // Initial states drawn with the data (the reference draws its SysID x_0 ~ N(0, I)).
+    let drawn = |data: &str, run: usize| -> Vec<Vec<f64>> {
+        let m =
+            parse_ok(&random_input_pendulum(data).replace("x0 = [[0.0, 0.0], [0.5, 0.0]]\n", ""));
+        let spec = &m.runs[run];
+        oclab_core::data::generate(&spec.env, spec.seed)
+            .unwrap()
+            .iter()
+            .map(|d| d.traj.x[0].as_slice().to_vec())
+            .collect()
+    };
+    let x0 = drawn("x0 = { normal = 2.0, count = 3 }", 0);
+    assert_eq!(x0.len(), 3);
+    assert!(
+        x0.iter().flatten().all(|v| v.abs() > 0.0 && v.abs() < 20.0),
+        "{x0:?}"
+    );
+    assert_ne!(x0, drawn("x0 = { normal = 2.0, count = 3 }", 1));
+    let fixed = "x0 = { normal = 2.0, count = 3 }\nseed = 5";
+    assert_eq!(drawn(fixed, 0), drawn(fixed, 1));
+    for bad in [
+        "{ normal = 1.0 }",
+        "{ normal = -1.0, count = 2 }",
+        "{ normal = 1.0, count = 2, mean = 3.0 }",
+    ] {
+        let text = random_input_pendulum(&format!("x0 = {bad}"))
+            .replace("x0 = [[0.0, 0.0], [0.5, 0.0]]\n", "");
+        assert_error(
+            &only_error(&text),
+            &text,
+            "x0 = {",
+            "env[0].data.x0",
+            &["normal = σ, count = k"],
+        );
+    }
+
+    let text = random_input_pendulum("seed = -3");
+    assert_error(
+        &only_error(&text),
+        &text,
+        "seed = -3",
+        "env[0].data.seed",
+        &["non-negative integer", "-3"],
+    );
+    let file = tempfile::NamedTempFile::new().unwrap();
+    let text = format!(
+        "name = \"x\"\n[[env]]\nname = \"pendulum\"\nlearn = [\"l\"]\n[env.data]\nsource = \"mcap\"\npath = {:?}\nseed = 2\n[[method]]\nname = \"pdp.sysid\"\n",
+        file.path().display().to_string()
+    );
+    assert_error(
+        &only_error(&text),
+        &text,
+        "seed = 2",
+        "env[0].data.seed",
+        &["applies to", "MCAP"],
+    );
+}

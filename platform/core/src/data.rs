@@ -1,7 +1,7 @@
 //! Producing the data a method learns from: optimal demonstrations, random-input rollouts, or
 //! trajectories read back from an MCAP log.
 
-use crate::manifest::{DataSpec, EnvSpec};
+use crate::manifest::{DataSpec, EnvSpec, InitialStates};
 use crate::plugin::Demo;
 use crate::trajlog::{read_trajectories, Channel};
 use nalgebra::DVector;
@@ -13,10 +13,17 @@ use rand_distr::{Distribution, Normal};
 /// Random stream of data generation (methods use other streams of the same seed).
 const DATA_STREAM: u64 = 0xDA7A;
 
-/// Generates the data of `env` (empty when it asks for none), seeded by `seed`.
+/// Generates the data of `env` (empty when it asks for none), seeded by the data's own `seed`
+/// when the manifest fixes one, else by the run's `seed`.
 pub fn generate(env: &EnvSpec, seed: u64) -> Result<Vec<Demo>, String> {
     let Some(spec) = &env.data else {
         return Ok(Vec::new());
+    };
+    let seed = match spec {
+        DataSpec::Optimal { seed: Some(s), .. } | DataSpec::RandomInputs { seed: Some(s), .. } => {
+            *s
+        }
+        _ => seed,
     };
     let built = env.built.as_ref().expect("validated env is built");
     let model = built.model.as_ref();
@@ -33,7 +40,7 @@ pub fn generate(env: &EnvSpec, seed: u64) -> Result<Vec<Demo>, String> {
             horizon,
             expert,
             ..
-        } => x0
+        } => initial_states(x0, model.info().n(), &mut rng)?
             .iter()
             .enumerate()
             .map(|(i, x)| {
@@ -76,7 +83,8 @@ pub fn generate(env: &EnvSpec, seed: u64) -> Result<Vec<Demo>, String> {
                 ),
                 None => (built, params.clone()),
             };
-            x0.iter()
+            initial_states(x0, model.info().n(), &mut rng)?
+                .iter()
                 .enumerate()
                 .map(|(i, x)| {
                     let controls: Vec<DVector<f64>> = (0..*horizon)
@@ -144,4 +152,21 @@ pub fn generate(env: &EnvSpec, seed: u64) -> Result<Vec<Demo>, String> {
         }
     }
     Ok(demos)
+}
+
+/// The states the trajectories start from: as given, or drawn from `rng` (`n` components each).
+fn initial_states(
+    x0: &InitialStates,
+    n: usize,
+    rng: &mut ChaCha8Rng,
+) -> Result<Vec<Vec<f64>>, String> {
+    match x0 {
+        InitialStates::Given(x0) => Ok(x0.clone()),
+        InitialStates::Normal { normal, count } => {
+            let dist = Normal::new(0.0, *normal).map_err(|e| format!("x0: {e}"))?;
+            Ok((0..*count)
+                .map(|_| (0..n).map(|_| dist.sample(rng)).collect())
+                .collect())
+        }
+    }
 }

@@ -92,6 +92,7 @@ struct RawData {
     x0: Option<Spanned<toml::Value>>,
     horizon: Option<Spanned<i64>>,
     noise: Option<Spanned<f64>>,
+    seed: Option<Spanned<i64>>,
     inputs: Option<Spanned<Vec<f64>>>,
     path: Option<Spanned<String>>,
     #[serde(default)]
@@ -130,23 +131,32 @@ pub enum DataSpec {
     /// with Gaussian noise of standard deviation `noise` added to the states.
     Optimal {
         /// Initial states.
-        x0: Vec<Vec<f64>>,
+        x0: InitialStates,
         /// Horizon of each demonstration.
         horizon: usize,
         /// State noise standard deviation.
         noise: f64,
+        /// Seed of the noise, when fixed for every run (`seed = …`); else the run's seed.
+        #[serde(skip_serializing_if = "Option::is_none")]
+        seed: Option<u64>,
         /// The environment that demonstrates, when not the learner's own (`expert = { … }`).
         #[serde(skip_serializing_if = "Option::is_none")]
         expert: Option<Expert>,
     },
-    /// Rollouts under controls drawn uniformly from `[lo, hi]` (seeded by the run's seed).
+    /// Rollouts under controls drawn uniformly from `[lo, hi]` (seeded by the run's seed, or by
+    /// `seed` when given).
     RandomInputs {
         /// Initial states.
-        x0: Vec<Vec<f64>>,
+        x0: InitialStates,
         /// Horizon of each rollout.
         horizon: usize,
         /// State noise standard deviation.
         noise: f64,
+        /// Seed of the inputs and noise, when fixed for every run (`seed = …`: one data set
+        /// shared by all the manifest's seeds, as the reference's scripts record theirs once);
+        /// else the run's seed.
+        #[serde(skip_serializing_if = "Option::is_none")]
+        seed: Option<u64>,
         /// `[lo, hi]` of the uniform input distribution.
         inputs: [f64; 2],
         /// The environment that is rolled out, when not the learner's own (`expert = { … }`).
@@ -157,6 +167,22 @@ pub enum DataSpec {
     Mcap {
         /// Path to the file (absolute, resolved against the manifest's folder).
         path: PathBuf,
+    },
+}
+
+/// The initial states of generated data: given, or drawn with the data.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+#[serde(untagged)]
+pub enum InitialStates {
+    /// These states, one trajectory each.
+    Given(Vec<Vec<f64>>),
+    /// `count` states drawn from N(0, std² I) (every component), with the data's random stream:
+    /// the reference's SysID scripts draw theirs with `np.random.randn`.
+    Normal {
+        /// Standard deviation of every component.
+        normal: f64,
+        /// How many trajectories.
+        count: usize,
     },
 }
 
@@ -698,7 +724,7 @@ fn check(
                 let (Some(env_spec), Some((method_spec, plugin))) = (env_spec, method_spec) else {
                     break; // the same mistake would repeat at every grid point
                 };
-                if plugin.needs_data() && env_spec.data.is_none() {
+                if plugin.needs_data() && env.data.is_none() {
                     report.at(Some(method.name.span()), format!("method[{mi}]"), format!("`{}` learns from data, but env `{}` has no `[env.data]` table (e.g. `data = {{ source = \"optimal\", x0 = [[0.0, 0.0]] }}`)", plugin.name(), env_spec.label));
                 }
                 if plugin.needs_learned_params() && env_spec.learn.is_empty() {
@@ -1400,8 +1426,9 @@ fn resolve_data(
 ) -> Option<DataSpec> {
     let field = format!("{field}.data");
     let x0 = match &d.x0 {
-        None => task_x0.to_vec(),
-        Some(v) => states(v, n, state_names, &format!("{field}.x0"), report)?,
+        None => InitialStates::Given(task_x0.to_vec()),
+        Some(v) if v.get_ref().is_table() => drawn_states(v, &format!("{field}.x0"), report)?,
+        Some(v) => InitialStates::Given(states(v, n, state_names, &format!("{field}.x0"), report)?),
     };
     let horizon = match &d.horizon {
         None => horizon,
@@ -1424,12 +1451,34 @@ fn resolve_data(
         );
         return None;
     }
+    let seed = match &d.seed {
+        None => None,
+        Some(v) => match u64::try_from(*v.get_ref()) {
+            Ok(s) => Some(s),
+            Err(_) => {
+                report.at(
+                    Some(v.span()),
+                    format!("{field}.seed"),
+                    format!("must be a non-negative integer, got {}", v.get_ref()),
+                );
+                None
+            }
+        },
+    };
     let source = d.source.get_ref().as_str();
+    if source == "mcap" && seed.is_some() {
+        report.at(
+            d.seed.as_ref().map(|v| v.span()),
+            format!("{field}.seed"),
+            "`seed` applies to `source = \"optimal\"` and `\"random_inputs\"` only (an MCAP file holds fixed data)",
+        );
+    }
     match source {
         "optimal" => Some(DataSpec::Optimal {
             x0,
             horizon,
             noise,
+            seed,
             expert: None,
         }),
         "random_inputs" => {
@@ -1446,6 +1495,7 @@ fn resolve_data(
                     x0,
                     horizon,
                     noise,
+                    seed,
                     inputs: [*lo, *hi],
                     expert: None,
                 }),
@@ -1521,6 +1571,48 @@ fn positive_int(v: &Spanned<toml::Value>, field: &str, report: &mut Report) -> O
 }
 
 /// One state `[a, b]` or a list of states `[[a, b], [c, d]]`, each of dimension `n`.
+/// `x0 = { normal = σ, count = k }`: k initial states drawn from N(0, σ² I).
+fn drawn_states(
+    v: &Spanned<toml::Value>,
+    field: &str,
+    report: &mut Report,
+) -> Option<InitialStates> {
+    let table = v.get_ref().as_table()?;
+    let usage = "`x0 = { normal = σ, count = k }` draws k initial states from N(0, σ² I)";
+    if let Some(key) = table
+        .keys()
+        .find(|k| !["normal", "count"].contains(&k.as_str()))
+    {
+        report.at(
+            Some(v.span()),
+            field,
+            format!("unknown key `{key}`: {usage}"),
+        );
+        return None;
+    }
+    let normal = table.get("normal").and_then(number);
+    let count = table.get("count").and_then(toml::Value::as_integer);
+    match (normal, count) {
+        (Some(normal), Some(count)) if normal >= 0.0 && normal.is_finite() && count >= 1 => {
+            Some(InitialStates::Normal {
+                normal,
+                count: count as usize,
+            })
+        }
+        _ => {
+            report.at(
+                Some(v.span()),
+                field,
+                format!(
+                    "{usage}, with σ ≥ 0 and k ≥ 1 an integer; got {}",
+                    v.get_ref()
+                ),
+            );
+            None
+        }
+    }
+}
+
 fn states(
     v: &Spanned<toml::Value>,
     n: usize,
