@@ -62,7 +62,7 @@ enum Command {
     Solve(solve::SolveArgs),
     /// Rank the methods of each experiment and environment by the manifest's metric.
     ///
-    /// Per method: the final value's mean ± std and best over seeds, runs with a value out of
+    /// Per method: the final value's mean ± std, median and best over seeds, runs with a value out of
     /// the seeds asked for (failed, interrupted and missing runs are counted, never averaged
     /// in), wall time per iteration. `=2` marks a tie.
     ///

@@ -161,7 +161,7 @@ pub fn table_html(
     let _ = write!(
         h,
         "<table class=\"leaderboard\">\n<thead><tr><th>rank</th><th>{what}</th>\
-         <th>final {} (mean ± std over seeds)</th><th>best seed</th><th>runs with a value</th>\
+         <th>final {} (mean ± std over seeds)</th><th>median</th><th>best seed</th><th>runs with a value</th>\
          <th>wall time / iteration</th><th>wall time / run</th></tr></thead>\n<tbody>\n",
         esc(&board.metric)
     );
@@ -181,11 +181,12 @@ pub fn table_html(
         let _ = writeln!(
             h,
             "<tr{}><td class=\"rank num\">{}</td><td><span class=\"swatch\" style=\"background:{color}\"></span>{}</td>\
-             <td class=\"num\">{}</td><td class=\"num\">{best}</td><td>{}</td><td class=\"num\">{}</td><td class=\"num\">{}</td></tr>",
+             <td class=\"num\">{}</td><td class=\"num\">{}</td><td class=\"num\">{best}</td><td>{}</td><td class=\"num\">{}</td><td class=\"num\">{}</td></tr>",
             if winner { " class=\"winner\"" } else { "" },
             e.rank_text(),
             esc(&label),
             mean_pm(e),
+            e.median.map_or("—".into(), fmt_num),
             runs_cell(e, board.seeds.len()),
             e.wall_per_iteration.map_or("—".into(), |w| format!("{} ms", fmt_num(w * 1e3))),
             e.wall_s.map_or("—".into(), |w| format!("{} s", fmt_num(w))),

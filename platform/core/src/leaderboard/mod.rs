@@ -128,6 +128,10 @@ pub struct Entry {
     pub mean: Option<f64>,
     /// Sample standard deviation (n − 1) of the final values; `None` below two values.
     pub std: Option<f64>,
+    /// Median of the final values (the middle one, or the mean of the two middle ones): the
+    /// typical seed when one outlier dominates the mean, as losses spanning orders of
+    /// magnitude often do.
+    pub median: Option<f64>,
     /// Best final value over seeds.
     pub best: Option<f64>,
     /// Worst final value over seeds.
@@ -429,6 +433,15 @@ pub fn summarize(
     let std = mean
         .filter(|_| n > 1)
         .map(|m| (values.iter().map(|v| (v - m) * (v - m)).sum::<f64>() / (n - 1) as f64).sqrt());
+    let median = {
+        let mut sorted = values.clone();
+        sorted.sort_by(f64::total_cmp);
+        match n {
+            0 => None,
+            _ if n % 2 == 1 => Some(sorted[n / 2]),
+            _ => Some(0.5 * (sorted[n / 2 - 1] + sorted[n / 2])),
+        }
+    };
     let better = |a: f64, b: f64| if lower { a < b } else { a > b };
     let mut best: Option<&RunResult> = None;
     let mut worst: Option<f64> = None;
@@ -467,6 +480,7 @@ pub fn summarize(
         n,
         mean,
         std,
+        median,
         wall_per_iteration,
         wall_s,
     }
@@ -582,6 +596,15 @@ mod tests {
     }
 
     #[test]
+    fn the_median_is_the_typical_seed_when_an_outlier_dominates_the_mean() {
+        let e = entry("m", &[3e-27, 280.0, 1e-6, 4e-7, 5e-6]);
+        assert_eq!(e.median, Some(1e-6));
+        assert!(e.mean.unwrap() > 50.0);
+        assert_eq!(entry("m", &[4.0, 1.0, 3.0, 2.0]).median, Some(2.5));
+        assert_eq!(entry("m", &[]).median, None);
+    }
+
+    #[test]
     fn statistics_skip_failures_and_non_finite_values() {
         let runs = vec![
             run(0, RunStatus::Finished, Some(1.0)),
@@ -594,6 +617,7 @@ mod tests {
         assert_eq!(e.n, 2);
         assert_eq!(e.mean, Some(2.0));
         assert!((e.std.unwrap() - 2f64.sqrt()).abs() < 1e-15);
+        assert_eq!(e.median, Some(2.0));
         assert_eq!((e.best, e.worst), (Some(1.0), Some(3.0)));
         assert_eq!(e.best_run.as_deref(), Some("id0"));
         assert_eq!(e.count(RunStatus::Failed), 1);

@@ -90,6 +90,7 @@ pub fn render_text(boards: &[Leaderboard]) -> String {
                     GroupBy::Method => "env".into(),
                 },
                 format!("{} mean ± std", b.metric),
+                "median".into(),
                 "best (run)".into(),
                 "runs".into(),
                 "wall/iter".into(),
@@ -104,6 +105,7 @@ pub fn render_text(boards: &[Leaderboard]) -> String {
                         (Some(m), None) => fmt_num(m),
                         _ => "-".into(),
                     },
+                    e.median.map_or("-".into(), fmt_num),
                     match (e.best, &e.best_run) {
                         (Some(v), Some(id)) => format!("{} ({id})", fmt_num(v)),
                         _ => "-".into(),
@@ -148,7 +150,7 @@ fn csv_field(s: &str) -> String {
 /// The leaderboards as CSV, one row per entry.
 pub fn render_csv(boards: &[Leaderboard]) -> String {
     let mut out = String::from(
-        "experiment,env,method,sweep,metric,lower_is_better,rank,tied,n,mean,std,best,worst,best_run,\
+        "experiment,env,method,sweep,metric,lower_is_better,rank,tied,n,mean,std,median,best,worst,best_run,\
          runs,finished,failed,interrupted,running,without_value,missing_seeds,wall_s_per_iteration,wall_s\n",
     );
     let opt = |v: Option<f64>| v.map_or(String::new(), |v| format!("{v:e}"));
@@ -167,6 +169,7 @@ pub fn render_csv(boards: &[Leaderboard]) -> String {
                 e.n.to_string(),
                 opt(e.mean),
                 opt(e.std),
+                opt(e.median),
                 opt(e.best),
                 opt(e.worst),
                 e.best_run.clone().unwrap_or_default(),
