@@ -1818,6 +1818,7 @@ fn data_seed_gives_every_run_the_same_data_set() {
         "{ normal = 1.0 }",
         "{ normal = -1.0, count = 2 }",
         "{ normal = 1.0, count = 2, mean = 3.0 }",
+        "{ normal = 1.0, count = 1000000000 }",
     ] {
         let text = random_input_pendulum(&format!("x0 = {bad}"))
             .replace("x0 = [[0.0, 0.0], [0.5, 0.0]]\n", "");

@@ -176,7 +176,7 @@ pub enum DataSpec {
 pub enum InitialStates {
     /// These states, one trajectory each.
     Given(Vec<Vec<f64>>),
-    /// `count` states drawn from N(0, std² I) (every component), with the data's random stream:
+    /// `count` states drawn from N(0, normal² I) (every component), with the data's random stream:
     /// the reference's SysID scripts draw theirs with `np.random.randn`.
     Normal {
         /// Standard deviation of every component.
@@ -1570,7 +1570,10 @@ fn positive_int(v: &Spanned<toml::Value>, field: &str, report: &mut Report) -> O
     }
 }
 
-/// One state `[a, b]` or a list of states `[[a, b], [c, d]]`, each of dimension `n`.
+/// Most initial states `x0 = { normal, count }` may draw (a typo of a few digits must not hang
+/// the run generating data).
+const MAX_DRAWN_STATES: i64 = 100_000;
+
 /// `x0 = { normal = σ, count = k }`: k initial states drawn from N(0, σ² I).
 fn drawn_states(
     v: &Spanned<toml::Value>,
@@ -1593,7 +1596,9 @@ fn drawn_states(
     let normal = table.get("normal").and_then(number);
     let count = table.get("count").and_then(toml::Value::as_integer);
     match (normal, count) {
-        (Some(normal), Some(count)) if normal >= 0.0 && normal.is_finite() && count >= 1 => {
+        (Some(normal), Some(count))
+            if normal >= 0.0 && normal.is_finite() && (1..=MAX_DRAWN_STATES).contains(&count) =>
+        {
             Some(InitialStates::Normal {
                 normal,
                 count: count as usize,
@@ -1604,7 +1609,7 @@ fn drawn_states(
                 Some(v.span()),
                 field,
                 format!(
-                    "{usage}, with σ ≥ 0 and k ≥ 1 an integer; got {}",
+                    "{usage}, with σ ≥ 0 and k an integer in 1 ..= {MAX_DRAWN_STATES}; got {}",
                     v.get_ref()
                 ),
             );
@@ -1613,6 +1618,7 @@ fn drawn_states(
     }
 }
 
+/// One state `[a, b]` or a list of states `[[a, b], [c, d]]`, each of dimension `n`.
 fn states(
     v: &Spanned<toml::Value>,
     n: usize,
