@@ -1,7 +1,8 @@
 //! Engine benchmarks (issue: optimal-control engine): a cold cart-pole solve (DDP and iLQR),
 //! one PDP imitation iteration on the cart-pole (5 demonstrations, T = 30, 7 learned
 //! parameters), and the cost of a solve and of the auxiliary system against the horizon
-//! T = 25..400 (the slope is in the README's performance section). That the Riccati loops
+//! T = 25..400 (the slope is in the README's performance section), and one forward and
+//! reverse pass of the baselines' networks at GAIL's sizes. That the Riccati loops
 //! allocate nothing is a test (`platform/oc/src/alloc_tests.rs`), not a benchmark.
 //!
 //! Run: `cargo bench -p oclab-tests --bench engine`.
@@ -9,6 +10,7 @@
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
 use nalgebra::DVector;
 use oclab_envs::{ArmClosedForm, CartPole};
+use oclab_methods::baselines::{Activation, Net};
 use oclab_oc::{
     optimal_sensitivity, solve, solve_for_sensitivity, DdpOptions, Discretization, Hessian,
     Problem, Sensitivity, Trajectory,
@@ -214,9 +216,47 @@ fn derivatives(c: &mut Criterion) {
     group.finish();
 }
 
+/// One sample through GAIL's networks on the arm (thesis §3.10.2 sizes): the policy
+/// 4–400–300–2 (ReLU) and the discriminator 6–400–300–1 (tanh), forward with the tape, then the
+/// reverse pass of a unit cotangent.
+fn networks(c: &mut Criterion) {
+    let mut group = c.benchmark_group("gail_network_sample");
+    for (name, sizes, activation) in [
+        (
+            "policy_4_400_300_2_relu",
+            vec![4, 400, 300, 2],
+            Activation::Relu,
+        ),
+        (
+            "discriminator_6_400_300_1_tanh",
+            vec![6, 400, 300, 1],
+            Activation::Tanh,
+        ),
+    ] {
+        let net = Net::new(sizes.clone(), activation);
+        let theta: Vec<f64> = (0..net.param_count())
+            .map(|i| ((i * 7919) % 1000) as f64 / 1000.0 - 0.5)
+            .map(|v| v * 0.1)
+            .collect();
+        let input: Vec<f64> = (0..sizes[0]).map(|i| 0.3 * i as f64 - 0.5).collect();
+        let out_bar = vec![1.0; *sizes.last().unwrap()];
+        let mut theta_bar = vec![0.0; theta.len()];
+        group.bench_function(format!("{name}_forward"), |b| {
+            b.iter(|| black_box(net.forward_tape(black_box(&input), &theta)))
+        });
+        group.bench_function(format!("{name}_forward_backward"), |b| {
+            b.iter(|| {
+                let tape = net.forward_tape(black_box(&input), &theta);
+                black_box(net.backward(&tape, &theta, &out_bar, &mut theta_bar))
+            })
+        });
+    }
+    group.finish();
+}
+
 criterion_group! {
     name = engine;
     config = Criterion::default().sample_size(20).measurement_time(std::time::Duration::from_secs(3));
-    targets = derivatives, cold_solve, pdp_iteration, aux_vs_horizon, solve_vs_horizon
+    targets = derivatives, cold_solve, pdp_iteration, aux_vs_horizon, solve_vs_horizon, networks
 }
 criterion_main!(engine);
