@@ -403,3 +403,28 @@ settings = {{ init = "explicit", init_values = {theta:?}, iterations = 2, lr = 3
     assert_eq!(restarts[0].1, 0.0, "{restarts:?}");
     assert!(restarts[1].1 >= 1.0, "{restarts:?}");
 }
+
+#[test]
+fn the_warm_start_prediction_error_is_second_order_in_the_parameter_step() {
+    // On one branch of optima the next optimum is u + (∂u/∂θ)Δθ + O(‖Δθ‖²): halving the
+    // learning rate (the step) quarters the logged prediction error of iteration 1.
+    let registry = registry();
+    let error_at = |lr: f64| {
+        let ran = run_with(&registry, &pendulum_ioc(&[8.0, 1.5, 1.2], 1, lr), false);
+        let e = ran.series("pdp.ioc", "forward_prediction_error");
+        assert_eq!(
+            e.len(),
+            1,
+            "logged from iteration 1 (a warm start) only: {e:?}"
+        );
+        assert_eq!(e[0].0, 1);
+        e[0].1
+    };
+    let (full, half) = (error_at(2e-5), error_at(1e-5));
+    println!(
+        "prediction error: lr 2e-5 {full:e}, lr 1e-5 {half:e}, ratio {}",
+        full / half
+    );
+    assert!(full > 0.0 && full < 1e-2, "{full:e}");
+    assert!((full / half - 4.0).abs() < 0.4, "ratio {}", full / half);
+}

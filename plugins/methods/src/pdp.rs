@@ -55,29 +55,61 @@ struct WarmStart {
     sens: Sensitivity,
 }
 
+/// A forward solve and how it got there.
+struct Forward<'p> {
+    solved: Solved<'p>,
+    /// Whether it needed a restart (a solve that restarts may land on another local optimum,
+    /// so the loss can jump there).
+    restarted: bool,
+    /// Largest |u − û| over steps and controls between the optimum found and the warm start's
+    /// first-order prediction û: O(‖Δθ‖²) while the solves follow one branch of optima, O(1)
+    /// when they jump to another (e.g. past a fold, where the branch ends). `None` when cold.
+    prediction_error: Option<f64>,
+}
+
 /// The forward solve of one demonstration at learned values `theta`: from the warm start's
 /// prediction, then (should that fail, e.g. after a large parameter step) from its last
-/// controls, then from the environment's cold-start guess. The error is the cold start's;
-/// with the solution comes whether it needed a restart (a solve that restarts may land on
-/// another local optimum, so the loss can jump there).
+/// controls, then from the environment's cold-start guess. The error is the cold start's.
 fn forward<'p>(
     problem: &'p Problem<'p>,
     theta: &[f64],
     warm: Option<&WarmStart>,
     cold: Option<&[DVector<f64>]>,
     opts: &DdpOptions,
-) -> OcResult<(Solved<'p>, bool)> {
-    if let Some(w) = warm {
-        let step =
-            DVector::from_iterator(theta.len(), theta.iter().zip(&w.theta).map(|(a, b)| a - b));
-        let predicted = w.sens.predict_controls(&w.u, &step);
-        for (restarted, start) in [(false, &predicted), (true, &w.u)] {
-            if let Ok(solved) = solve_for_sensitivity(problem, Some(start), opts) {
-                return Ok((solved, restarted));
-            }
-        }
-    }
-    solve_for_sensitivity(problem, cold, opts).map(|solved| (solved, warm.is_some()))
+) -> OcResult<Forward<'p>> {
+    let Some(w) = warm else {
+        return solve_for_sensitivity(problem, cold, opts).map(|solved| Forward {
+            solved,
+            restarted: false,
+            prediction_error: None,
+        });
+    };
+    let step = DVector::from_iterator(theta.len(), theta.iter().zip(&w.theta).map(|(a, b)| a - b));
+    let predicted = w.sens.predict_controls(&w.u, &step);
+    let solved = [(false, &predicted), (true, &w.u)]
+        .into_iter()
+        .find_map(|(restarted, start)| {
+            solve_for_sensitivity(problem, Some(start), opts)
+                .ok()
+                .map(|s| (s, restarted))
+        });
+    let (solved, restarted) = match solved {
+        Some(found) => found,
+        None => (solve_for_sensitivity(problem, cold, opts)?, true),
+    };
+    let prediction_error = solved
+        .solution
+        .traj
+        .u
+        .iter()
+        .zip(&predicted)
+        .map(|(u, p)| (u - p).amax())
+        .fold(0.0, f64::max);
+    Ok(Forward {
+        solved,
+        restarted,
+        prediction_error: Some(prediction_error),
+    })
 }
 
 /// How the imitation loop differentiates each optimal trajectory.
@@ -125,10 +157,13 @@ impl Method for PdpIoc {
          previous iteration's solution moved to first order along the parameter step (u + ∂u/∂θ·Δθ), and should that \
          fail from there, from the previous solution itself, then from the environment's cold-start guess \
          (forward_restarts counts the demonstrations that needed a restart at an iteration: on a non-convex \
-         objective a restarted solve may land on another local optimum, and the loss jump). Backward pass: the \
+         objective a restarted solve may land on another local optimum, and the loss jump; \
+         forward_prediction_error, from iteration 1, is the largest |u − û| between the optimum found and that \
+         first-order prediction: O(Δθ²) along one branch of optima, O(1) when a solve jumps to another, with or \
+         without a restart). Backward pass: the \
          auxiliary control system (one Riccati sweep for all learned parameters) and the chain rule. Logs loss, \
          grad_norm, theta/<name>, theta_error (relative distance of the learned parameters to θ*; see the spec on \
-         identifiability), forward_restarts, \
+         identifiability), forward_restarts, forward_prediction_error, \
          time/forward_ms, time/backward_ms; iterates of demonstration 0 and the final trajectories go to MCAP. \
          A forward solve that fails ends the run as failed at that iteration, with its history kept.",
             Backward::DenseKkt => "A stand-in, not Amos et al.'s mpc.pytorch (the thesis's Fig. 3.5 baseline; no code of it is \
@@ -182,6 +217,7 @@ impl Method for PdpIoc {
             let params = task.with_learned(theta);
             let (mut forward_ms, mut backward_ms, mut loss) = (0.0, 0.0, 0.0);
             let mut restarts = 0;
+            let mut prediction_error: Option<f64> = None;
             let mut grads = Vec::with_capacity(task.data.len());
             last.clear();
             for (i, demo) in task.data.iter().enumerate() {
@@ -190,13 +226,17 @@ impl Method for PdpIoc {
                 let (solved, ms) =
                     timed(|| forward(&problem, theta, warm[i].as_ref(), cold[i].as_deref(), &opts));
                 forward_ms += ms;
-                let (solved, restarted) = solved.map_err(|e| {
+                let solved = solved.map_err(|e| {
                     MethodError::at(
                         k,
                         format!("forward solve of demonstration {i} at θ = {theta:?}: {e}"),
                     )
                 })?;
-                restarts += usize::from(restarted);
+                restarts += usize::from(solved.restarted);
+                if let Some(e) = solved.prediction_error {
+                    prediction_error = Some(prediction_error.map_or(e, |p: f64| p.max(e)));
+                }
+                let solved = solved.solved;
                 let (sens, ms) = timed(|| match self.backward {
                     Backward::Riccati => solved.sensitivity(&task.learn),
                     Backward::DenseKkt => {
@@ -231,6 +271,9 @@ impl Method for PdpIoc {
             }
             ctx.metric("theta_error", k as u64, relative_error(task, theta))?;
             ctx.metric("forward_restarts", k as u64, restarts as f64)?;
+            if let Some(e) = prediction_error {
+                ctx.metric("forward_prediction_error", k as u64, e)?;
+            }
             let n = task.data.len() as f64;
             Ok(Evaluation {
                 loss: loss / n,
