@@ -269,17 +269,22 @@ x0 = [[0.0, 0.0], [0.5, 0.0], [-0.5, 0.0]]
 source = "optimal"
 "#;
 
+/// Runs `method` (a `[[method]]` table) on the pendulum imitation data of [`PENDULUM_DEMOS`].
+fn run_on_pendulum_demos(name: &str, method: &str) -> Ran {
+    run_text(
+        &format!("name = \"{name}\"\n{PENDULUM_DEMOS}{method}"),
+        false,
+    )
+}
+
 #[test]
 fn policy_cloning_runs_and_its_losses_decrease() {
-    let ran = run_text(
-        &format!(
-            "name = \"cloning\"\n{PENDULUM_DEMOS}{}",
-            r#"[[method]]
+    let ran = run_on_pendulum_demos(
+        "cloning",
+        r#"[[method]]
 name = "baseline.policy_cloning"
 settings = { iterations = 400, lr = 1e-2, eval_every = 50 }
-"#
-        ),
-        false,
+"#,
     );
     let label = "baseline.policy_cloning";
     let (s0, s1) = ran.first_last(label, "supervised_loss");
@@ -317,15 +322,12 @@ fn policy_cloning_supervised_gradient_matches_finite_differences() {
 
 #[test]
 fn gail_runs_its_discriminator_learns_and_its_rollouts_are_logged() {
-    let ran = run_text(
-        &format!(
-            "name = \"gail\"\n{PENDULUM_DEMOS}{}",
-            r#"[[method]]
+    let ran = run_on_pendulum_demos(
+        "gail",
+        r#"[[method]]
 name = "baseline.gail"
 settings = { iterations = 200, lr = 1e-4, disc_lr = 1e-3, action_std = 0.3, policy_widths = [16, 16], discriminator_widths = [16, 16], eval_every = 50 }
-"#
-        ),
-        false,
+"#,
     );
     let label = "baseline.gail";
     let (d0, d1) = ran.first_last(label, "disc_loss");
