@@ -17,7 +17,18 @@ pub fn settings(iterations: i64, lr: f64) -> Vec<SettingSpec> {
             &["gd", "adam", "nesterov"],
             "gd: plain gradient descent (the thesis); adam; nesterov (momentum 0.9)",
         ),
+        max_step_setting(),
     ]
+}
+
+/// The `max_step` setting every [`Optimizer`] reads (gradient-norm clipping in step units).
+pub fn max_step_setting() -> SettingSpec {
+    SettingSpec::float(
+        "max_step",
+        0.0,
+        "largest gradient step lr·‖g‖ of one iteration: a longer one is scaled down to it \
+         (gradient-norm clipping, before momentum or Adam); 0: no limit (the thesis)",
+    )
 }
 
 /// Settings of the parameter initialization θ_0 (for methods that learn environment parameters).
@@ -85,15 +96,18 @@ pub fn initial_params(
 pub struct Optimizer {
     kind: String,
     lr: f64,
+    max_step: f64,
     m: Vec<f64>,
     v: Vec<f64>,
     t: i32,
 }
 
 impl Optimizer {
-    /// From the `optimizer` and `lr` settings, for `dim` parameters.
+    /// From the `optimizer`, `lr` and `max_step` settings, for `dim` parameters.
     pub fn new(settings: &Settings, dim: usize) -> Self {
-        Self::with(settings.text("optimizer"), settings.float("lr"), dim)
+        let mut opt = Self::with(settings.text("optimizer"), settings.float("lr"), dim);
+        opt.max_step = settings.float("max_step");
+        opt
     }
 
     /// Optimizer `kind` (`gd`, `adam` or `nesterov`) with learning rate `lr`.
@@ -101,6 +115,7 @@ impl Optimizer {
         Self {
             kind: kind.to_string(),
             lr,
+            max_step: 0.0,
             m: vec![0.0; dim],
             v: vec![0.0; dim],
             t: 0,
@@ -110,6 +125,15 @@ impl Optimizer {
     /// Updates `x` with gradient `g`.
     pub fn step(&mut self, x: &mut [f64], g: &[f64]) {
         self.t += 1;
+        let step = self.lr * g.iter().map(|gi| gi * gi).sum::<f64>().sqrt();
+        let clipped: Vec<f64>;
+        let g = if self.max_step > 0.0 && step > self.max_step {
+            let scale = self.max_step / step;
+            clipped = g.iter().map(|gi| gi * scale).collect();
+            &clipped[..]
+        } else {
+            g
+        };
         match self.kind.as_str() {
             "adam" => {
                 let (b1, b2, eps) = (0.9, 0.999, 1e-8);
@@ -216,4 +240,50 @@ pub fn relative_error(task: &Task, learned: &[f64]) -> f64 {
         .sum();
     let den: f64 = truth.iter().map(|b| b * b).sum();
     (num / den.max(1e-300)).sqrt()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Minimizes ½ Σ c_i x_i² from x = 1 and returns the final x.
+    fn minimize(kind: &str, lr: f64, steps: usize) -> Vec<f64> {
+        let curvature = [1.0, 10.0];
+        let mut opt = Optimizer::with(kind, lr, 2);
+        let mut x = vec![1.0, 1.0];
+        for _ in 0..steps {
+            let g: Vec<f64> = x.iter().zip(curvature).map(|(xi, c)| c * xi).collect();
+            opt.step(&mut x, &g);
+        }
+        x
+    }
+
+    #[test]
+    fn every_optimizer_converges_on_a_quadratic_and_momentum_is_faster() {
+        let norm = |x: &[f64]| x.iter().map(|v| v * v).sum::<f64>().sqrt();
+        let gd = norm(&minimize("gd", 0.01, 200));
+        let nesterov = norm(&minimize("nesterov", 0.01, 200));
+        let adam = norm(&minimize("adam", 0.01, 2000));
+        // GD contracts the flat direction by (1 − 0.01) per step: 0.99^200 = 0.134.
+        assert!((gd - 0.99f64.powi(200)).abs() < 1e-3, "gd {gd}");
+        assert!(nesterov < 1e-3 * gd, "nesterov {nesterov} vs gd {gd}");
+        assert!(adam < 0.05, "adam {adam}");
+    }
+
+    #[test]
+    fn max_step_clips_a_long_gradient_step_and_leaves_short_ones() {
+        let mut opt = Optimizer::with("gd", 1e-2, 2);
+        opt.max_step = 0.1;
+        let mut x = vec![0.0, 0.0];
+        opt.step(&mut x, &[300.0, 400.0]); // lr·‖g‖ = 5 > 0.1
+        assert!(
+            (x[0] + 0.06).abs() < 1e-15 && (x[1] + 0.08).abs() < 1e-15,
+            "{x:?}"
+        );
+        opt.step(&mut x, &[3.0, 4.0]); // lr·‖g‖ = 0.05: unchanged
+        assert!(
+            (x[0] + 0.09).abs() < 1e-15 && (x[1] + 0.12).abs() < 1e-15,
+            "{x:?}"
+        );
+    }
 }

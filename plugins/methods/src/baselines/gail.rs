@@ -331,6 +331,7 @@ impl Method for Gail {
             SettingSpec::int("iterations", 1000, "adversarial iterations (rollouts, discriminator steps, one policy step)"),
             SettingSpec::float("lr", 1e-4, "policy learning rate"),
             SettingSpec::choice("optimizer", &["adam", "gd", "nesterov"], "policy optimizer (default adam; the thesis's is unknown)"),
+            crate::learning::max_step_setting(),
             SettingSpec::float("disc_lr", 1e-4, "discriminator learning rate (Adam)"),
             SettingSpec::int("disc_steps", 1, "discriminator steps per iteration"),
             SettingSpec::int("rollouts", 4, "stochastic rollouts per demonstration and iteration (at least 2: the advantage baseline averages over them)"),

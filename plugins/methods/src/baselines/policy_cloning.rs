@@ -93,6 +93,7 @@ impl Method for PolicyCloning {
             SettingSpec::int("iterations", 30000, "optimizer steps"),
             SettingSpec::float("lr", 1e-4, "learning rate"),
             SettingSpec::choice("optimizer", &["adam", "gd", "nesterov"], "adam (default here; the reference's optimizer is unknown), gd, nesterov"),
+            crate::learning::max_step_setting(),
             SettingSpec::int("hidden_layers", 1, "tanh hidden layers (reference: 1)"),
             SettingSpec::int("hidden_width", 0, "width of each hidden layer (0: 10·n, the reference)"),
             SettingSpec::choice("init", &["pytorch", "normal"], "pytorch: U(±1/√fan_in) per layer (nn.Linear default); normal: N(0, init_std²)"),
