@@ -1,7 +1,9 @@
 //! The engine refuses bad input with clear errors instead of returning wrong trajectories.
 
 use oclab_envs::Pendulum;
-use oclab_oc::{solve, DdpOptions, Discretization, Model, ModelInfo, OcError, Problem, Scalar};
+use oclab_oc::{
+    solve, DdpOptions, Discretization, Fixed, Model, ModelInfo, OcError, Problem, Scalar,
+};
 
 /// A pendulum whose dynamics blow up (division by zero) past |q| > 0.5.
 struct Exploding {
@@ -9,6 +11,7 @@ struct Exploding {
 }
 
 impl Model for Exploding {
+    type Directions = Fixed<3>;
     fn info(&self) -> &ModelInfo {
         &self.info
     }

@@ -4,6 +4,7 @@
 
 use crate::aux::{AuxiliarySystem, RiccatiWorkspace};
 use crate::ddp::{self, DdpOptions, Hessian};
+use crate::directions::Fixed;
 use crate::discretize::Discretization;
 use crate::model::{Model, ModelInfo, Scalar};
 use crate::problem::Problem;
@@ -56,6 +57,7 @@ pub(crate) struct Pendulum {
 }
 
 impl Model for Pendulum {
+    type Directions = (Fixed<3>, Fixed<4>);
     fn info(&self) -> &ModelInfo {
         &self.info
     }

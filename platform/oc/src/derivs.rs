@@ -9,10 +9,11 @@
 //!   (first direction set z, second θ), so only the mixed block `∂²H/∂z∂θ` is formed, never
 //!   `∂²H/∂θ²`.
 //!
-//! Dual numbers of static size are `Copy` and allocation-free; their size is picked at run time
-//! from buckets (exact up to 6 directions, unused directions stay zero), and parameter columns
-//! are done in chunks of [`PARAM_CHUNK`].
+//! Dual numbers of static size are `Copy` and allocation-free; their size is the smallest of the
+//! model's declared [`Model::Directions`] that holds `n + m` (unused directions stay zero), and
+//! parameter columns are done in chunks of [`PARAM_CHUNK`].
 
+use crate::directions::{dispatch, Kernel};
 use crate::discretize::{step, step_into, Discretization};
 use crate::model::{Model, ModelInfo};
 use nalgebra::{
@@ -21,10 +22,6 @@ use nalgebra::{
 };
 use num_dual::{Derivative, Dual2SVec64, DualSVec64, HyperDualSVec64};
 
-/// Largest `n + m` (and `n`) of a second-order evaluation.
-const MAX_SECOND: usize = 32;
-/// Largest number of first-order dual directions per evaluation.
-const MAX_FIRST: usize = 64;
 /// Parameter columns per hyper-dual evaluation of the θ-blocks.
 pub const PARAM_CHUNK: usize = 8;
 
@@ -300,27 +297,6 @@ pub trait DynModel: Send + Sync {
     }
 }
 
-/// Calls `$f::<_, $k>(args)` for the smallest bucket `$k` that holds `$size` directions.
-macro_rules! by_bucket {
-    ($size:expr, $f:ident, [$($k:literal),*], $args:tt) => {{
-        let size = $size;
-        $( if size <= $k { return $f::<_, $k> $args; } )*
-        unreachable!("size {size} exceeds the largest bucket")
-    }};
-}
-
-/// Buckets of second-order (and mixed first-direction) sizes: exact up to 6.
-macro_rules! second_buckets {
-    ($size:expr, $f:ident, $args:tt) => {
-        by_bucket!(
-            $size,
-            $f,
-            [1, 2, 3, 4, 5, 6, 8, 10, 12, 16, 20, 24, 32],
-            $args
-        )
-    };
-}
-
 impl<M: Model> DynModel for M {
     fn info(&self) -> &ModelInfo {
         Model::info(self)
@@ -390,14 +366,20 @@ impl<M: Model> DynModel for M {
     }
     fn final_derivs(&self, x: &[f64], p: &[f64], wrt: &[usize]) -> FinalDerivs {
         let n = x.len();
-        assert!(
-            n <= MAX_SECOND,
-            "n = {n} is beyond the engine's {MAX_SECOND} directions"
-        );
-        let mut out = final_second_bucket(self, x, p);
+        let mut out = dispatch::<M::Directions, _>(n, "n", FinalSecond { model: self, x, p });
         out.hxp = DMatrix::zeros(n, wrt.len());
         for (i, cols) in wrt.chunks(PARAM_CHUNK).enumerate() {
-            final_mixed_bucket(self, x, p, cols, i * PARAM_CHUNK, &mut out.hxp);
+            let hxp = &mut out.hxp;
+            let c0 = i * PARAM_CHUNK;
+            let kernel = FinalMixed {
+                model: self,
+                x,
+                p,
+                cols,
+                c0,
+                hxp,
+            };
+            dispatch::<M::Directions, _>(n, "n", kernel);
         }
         out
     }
@@ -410,18 +392,17 @@ impl<M: Model> DynModel for M {
         wrt: &[usize],
     ) -> StageJacobian {
         let nm = x.len() + u.len();
-        assert!(
-            nm < MAX_FIRST,
-            "n + m = {nm} is beyond the engine's {MAX_FIRST} directions"
-        );
-        let chunk = MAX_FIRST - nm;
-        let mut out = stage_first_bucket(self, disc, x, u, p, &wrt[..wrt.len().min(chunk)]);
-        if wrt.len() > chunk {
-            out.fp.resize_mut(x.len(), wrt.len(), 0.0);
-            for (i, cols) in wrt.chunks(chunk).enumerate().skip(1) {
-                let d = stage_first_bucket(self, disc, x, u, p, cols);
-                out.fp.columns_mut(i * chunk, cols.len()).copy_from(&d.fp);
-            }
+        let kernel = StageFirst {
+            model: self,
+            disc,
+            x,
+            u,
+            p,
+        };
+        let mut out = dispatch::<M::Directions, _>(nm, "n + m", kernel);
+        out.fp = DMatrix::zeros(x.len(), wrt.len());
+        for (i, cols) in wrt.chunks(PARAM_CHUNK).enumerate() {
+            step_param_jacobian(self, disc, x, u, p, cols, i * PARAM_CHUNK, &mut out.fp);
         }
         out
     }
@@ -436,14 +417,26 @@ impl<M: Model> DynModel for M {
     ) {
         let Some(first) = out.first() else { return };
         let nm = first.fx.nrows() + first.fu.ncols();
-        assert!(
-            nm <= MAX_SECOND,
-            "n + m = {nm} is beyond the engine's {MAX_SECOND} directions"
-        );
         if dynamics_hessians {
-            second_buckets!(nm, expand_stages, (self, disc, x, u, p, out))
+            let kernel = Expand {
+                model: self,
+                disc,
+                x,
+                u,
+                p,
+                out,
+            };
+            dispatch::<M::Directions, _>(nm, "n + m", kernel)
         } else {
-            second_buckets!(nm, expand_stages_gn, (self, disc, x, u, p, out))
+            let kernel = ExpandGaussNewton {
+                model: self,
+                disc,
+                x,
+                u,
+                p,
+                out,
+            };
+            dispatch::<M::Directions, _>(nm, "n + m", kernel)
         }
     }
     fn param_blocks(
@@ -458,63 +451,78 @@ impl<M: Model> DynModel for M {
     ) {
         let Some(first) = out.first() else { return };
         let nm = first.fp.nrows() + first.hup.nrows();
-        assert!(
-            nm <= MAX_SECOND,
-            "n + m = {nm} is beyond the engine's {MAX_SECOND} directions"
-        );
         for (i, cols) in wrt.chunks(PARAM_CHUNK).enumerate() {
-            param_bucket(self, disc, x, u, p, lam_next, cols, i * PARAM_CHUNK, out);
+            let (lam, c0, out) = (lam_next, i * PARAM_CHUNK, &mut *out);
+            let kernel = Params {
+                model: self,
+                disc,
+                x,
+                u,
+                p,
+                lam,
+                cols,
+                c0,
+                out,
+            };
+            dispatch::<M::Directions, _>(nm, "n + m", kernel);
         }
     }
 }
 
-#[allow(clippy::too_many_arguments)]
-fn param_bucket<M: Model>(
-    model: &M,
-    disc: &Discretization,
-    x: &[DVector<f64>],
-    u: &[DVector<f64>],
-    p: &[f64],
-    lam: &[DVector<f64>],
-    cols: &[usize],
+/// A [`Kernel`] `$name` that calls `$f::<M, K>(model, args…)` with the arguments it holds.
+macro_rules! kernel {
+    ($name:ident => $f:ident -> $out:ty { $($arg:ident: $ty:ty),* $(,)? }) => {
+        struct $name<'a, M> {
+            model: &'a M,
+            $($arg: $ty),*
+        }
+        impl<M: Model> Kernel for $name<'_, M> {
+            type Output = $out;
+            fn run<const K: usize>(self) -> $out {
+                $f::<M, K>(self.model, $(self.$arg),*)
+            }
+        }
+    };
+}
+
+kernel!(Expand => expand_stages -> () {
+    disc: &'a Discretization,
+    x: &'a [DVector<f64>],
+    u: &'a [DVector<f64>],
+    p: &'a [f64],
+    out: &'a mut [StageExpansion],
+});
+kernel!(ExpandGaussNewton => expand_stages_gn -> () {
+    disc: &'a Discretization,
+    x: &'a [DVector<f64>],
+    u: &'a [DVector<f64>],
+    p: &'a [f64],
+    out: &'a mut [StageExpansion],
+});
+kernel!(Params => param_stages -> () {
+    disc: &'a Discretization,
+    x: &'a [DVector<f64>],
+    u: &'a [DVector<f64>],
+    p: &'a [f64],
+    lam: &'a [DVector<f64>],
+    cols: &'a [usize],
     c0: usize,
-    out: &mut [ParamBlocks],
-) {
-    let nm = out[0].fp.nrows() + out[0].hup.nrows();
-    second_buckets!(nm, param_stages, (model, disc, x, u, p, lam, cols, c0, out))
-}
-
-fn final_second_bucket<M: Model>(model: &M, x: &[f64], p: &[f64]) -> FinalDerivs {
-    second_buckets!(x.len(), final_second, (model, x, p))
-}
-
-fn final_mixed_bucket<M: Model>(
-    model: &M,
-    x: &[f64],
-    p: &[f64],
-    cols: &[usize],
+    out: &'a mut [ParamBlocks],
+});
+kernel!(FinalSecond => final_second -> FinalDerivs { x: &'a [f64], p: &'a [f64] });
+kernel!(FinalMixed => final_mixed -> () {
+    x: &'a [f64],
+    p: &'a [f64],
+    cols: &'a [usize],
     c0: usize,
-    hxp: &mut DMatrix<f64>,
-) {
-    second_buckets!(x.len(), final_mixed, (model, x, p, cols, c0, hxp))
-}
-
-fn stage_first_bucket<M: Model>(
-    model: &M,
-    disc: &Discretization,
-    x: &[f64],
-    u: &[f64],
-    p: &[f64],
-    wrt: &[usize],
-) -> StageJacobian {
-    let size = x.len() + u.len() + wrt.len();
-    by_bucket!(
-        size,
-        stage_first,
-        [1, 2, 3, 4, 5, 6, 8, 10, 12, 16, 20, 24, 32, 48, 64],
-        (model, disc, x, u, p, wrt)
-    )
-}
+    hxp: &'a mut DMatrix<f64>,
+});
+kernel!(StageFirst => stage_first -> StageJacobian {
+    disc: &'a Discretization,
+    x: &'a [f64],
+    u: &'a [f64],
+    p: &'a [f64],
+});
 
 /// Copies the leading `nm`×`nm` block of a K×K dual Hessian (or zeros) into `dst`, column-major.
 fn copy_hessian<const K: usize>(
@@ -775,16 +783,17 @@ fn final_mixed<M: Model, const K: usize>(
     }
 }
 
+/// The step Jacobians and cost gradient of one stage (first-order duals over `z = (x, u)`);
+/// `fp` is left empty.
 fn stage_first<M: Model, const K: usize>(
     model: &M,
     disc: &Discretization,
     x: &[f64],
     u: &[f64],
     p: &[f64],
-    wrt: &[usize],
 ) -> StageJacobian {
     type D<const K: usize> = DualSVec64<K>;
-    let (n, m, r) = (x.len(), u.len(), wrt.len());
+    let (n, m) = (x.len(), u.len());
     let nm = n + m;
     let zero = D::<K>::from_re(0.0);
     let mut z = [zero; K];
@@ -794,10 +803,7 @@ fn stage_first<M: Model, const K: usize>(
     for j in 0..m {
         z[n + j] = D::<K>::from_re(u[j]).derivative(n + j);
     }
-    let mut pd: Vec<D<K>> = p.iter().map(|&v| D::<K>::from_re(v)).collect();
-    for (j, &i) in wrt.iter().enumerate() {
-        pd[i] = pd[i].derivative(nm + j);
-    }
+    let pd: Vec<D<K>> = p.iter().map(|&v| D::<K>::from_re(v)).collect();
     let (xd, ud) = z[..nm].split_at(n);
     let mut f = [zero; K];
     let mut scratch = [[zero; K]; 4];
@@ -819,6 +825,37 @@ fn stage_first<M: Model, const K: usize>(
         cu: DVector::from_fn(m, |i, _| g(&c, n + i)),
         fx: DMatrix::from_fn(n, n, |i, j| g(&f[i], j)),
         fu: DMatrix::from_fn(n, m, |i, j| g(&f[i], n + j)),
-        fp: DMatrix::from_fn(n, r, |i, j| g(&f[i], nm + j)),
+        fp: DMatrix::zeros(n, 0),
+    }
+}
+
+/// Columns `c0..c0 + cols.len()` of `∂f/∂θ` (θ_cols, at most [`PARAM_CHUNK`] of them) into `fp`:
+/// one step with dual directions in θ only, the same size for every model.
+#[allow(clippy::too_many_arguments)]
+fn step_param_jacobian<M: Model>(
+    model: &M,
+    disc: &Discretization,
+    x: &[f64],
+    u: &[f64],
+    p: &[f64],
+    cols: &[usize],
+    c0: usize,
+    fp: &mut DMatrix<f64>,
+) {
+    type D = DualSVec64<PARAM_CHUNK>;
+    let n = x.len();
+    let xd: Vec<D> = x.iter().map(|&v| D::from_re(v)).collect();
+    let ud: Vec<D> = u.iter().map(|&v| D::from_re(v)).collect();
+    let mut pd: Vec<D> = p.iter().map(|&v| D::from_re(v)).collect();
+    for (j, &i) in cols.iter().enumerate() {
+        pd[i] = pd[i].derivative(j);
+    }
+    let zero = D::from_re(0.0);
+    let (mut f, mut scratch) = (vec![zero; n], vec![zero; 4 * n]);
+    step_into(model, disc, &xd, &ud, &pd, &mut f, &mut scratch);
+    for (i, fi) in f.iter().enumerate() {
+        for j in 0..cols.len() {
+            fp[(i, c0 + j)] = fi.eps.0.as_ref().map_or(0.0, |g| g[j]);
+        }
     }
 }

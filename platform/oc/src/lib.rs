@@ -10,6 +10,7 @@ mod alloc_tests;
 pub mod aux;
 pub mod ddp;
 pub mod derivs;
+pub mod directions;
 pub mod discretize;
 #[cfg(test)]
 mod dyn_model_tests;
@@ -29,6 +30,7 @@ pub use ddp::{
     solve, solve_for_sensitivity, solve_observed, DdpOptions, Hessian, Iterate, Solution, Solved,
 };
 pub use derivs::{DynModel, FinalDerivs, ParamBlocks, StageDerivs, StageExpansion, StageJacobian};
+pub use directions::{Directions, Fixed};
 pub use discretize::{Discretization, Integrator};
 pub use error::{OcError, OcResult};
 pub use model::{Model, ModelInfo, Scalar};

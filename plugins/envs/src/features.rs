@@ -168,6 +168,7 @@ fn dot<D: Scalar>(w: &[D], phi: &[D]) -> D {
 }
 
 impl<M: Model, F: FeatureSet> Model for FeatureModel<M, F> {
+    type Directions = M::Directions;
     fn info(&self) -> &ModelInfo {
         &self.info
     }

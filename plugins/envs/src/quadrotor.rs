@@ -5,7 +5,7 @@
 //! `C_{B/I}(q)` maps inertial vectors into the body frame and `C_{I/B} = C_{B/I}ᵀ`,
 //! `q̇ = ½ Ω(ω_B) q` with `ω_B` the body angular rate, `J = diag(Jx, Jy, Jz)`.
 
-use oclab_oc::{Model, ModelInfo, Scalar};
+use oclab_oc::{Fixed, Model, ModelInfo, Scalar};
 
 /// The direction cosine matrix `C_{B/I}(q)` (inertial → body) of a scalar-first quaternion,
 /// exactly as in the reference; `m[i][j]` is row i, column j.
@@ -118,6 +118,7 @@ impl Default for Quadrotor {
 }
 
 impl Model for Quadrotor {
+    type Directions = Fixed<17>;
     fn info(&self) -> &ModelInfo {
         &self.info
     }

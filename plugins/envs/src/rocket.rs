@@ -3,7 +3,7 @@
 //! Same rigid-body conventions as [`crate::quadrotor`]; the inertial x axis points up.
 
 use crate::quadrotor::{attitude_rates, dcm_body_from_inertial};
-use oclab_oc::{Model, ModelInfo, Scalar};
+use oclab_oc::{Fixed, Model, ModelInfo, Scalar};
 
 /// Re-exported so rocket set-ups need not reach into the quadrotor module: the scalar-first
 /// quaternion of an axis-angle rotation.
@@ -58,6 +58,7 @@ fn sq<D: Scalar>(v: &[D]) -> D {
 }
 
 impl Model for Rocket {
+    type Directions = Fixed<16>;
     fn info(&self) -> &ModelInfo {
         &self.info
     }

@@ -8,7 +8,7 @@
 //! around it.
 
 use crate::arm_closed_form::ArmClosedForm;
-use oclab_oc::{Model, ModelInfo, Scalar};
+use oclab_oc::{Fixed, Model, ModelInfo, Scalar};
 use std::collections::{HashMap, HashSet};
 use std::f64::consts::FRAC_PI_2;
 use std::path::Path;
@@ -543,6 +543,8 @@ struct Bodies<D> {
 }
 
 impl Model for UrdfArm {
+    /// n + m = 3k: exact for the two-link arm, padded for the others (up to MAX_JOINTS = 10).
+    type Directions = (Fixed<6>, Fixed<12>, Fixed<30>);
     fn info(&self) -> &ModelInfo {
         &self.info
     }

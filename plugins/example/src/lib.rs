@@ -7,7 +7,7 @@ use oclab_core::{
     BuiltEnv, Environment, Method, MethodError, ParamSpec, Registry, RunContext, SettingSpec,
     Settings, Task,
 };
-use oclab_oc::{Model, ModelInfo, Scalar};
+use oclab_oc::{Fixed, Model, ModelInfo, Scalar};
 use std::sync::Arc;
 
 /// Adds this crate's plugins to `registry`; the binary calls it once.
@@ -22,6 +22,7 @@ pub struct PointMass {
 }
 
 impl Model for PointMass {
+    type Directions = Fixed<3>;
     fn info(&self) -> &ModelInfo {
         &self.info
     }
