@@ -80,7 +80,8 @@ enum Command {
     ///
     /// The recording holds the 3-D scene, demonstrations and learned trajectories (time line
     /// `step`), iterates (time line `iteration`) and every metric; entity paths are listed in
-    /// platform/viz/README.md. The viewer: pip install rerun-sdk==0.36.3.
+    /// platform/viz/README.md. The viewer: pip install rerun-sdk==0.36.3. Needs a binary built
+    /// with the `rerun` feature: cargo run --release --features rerun -- replay …
     ///
     /// Example: oclab replay 37f0 --spawn
     Replay(replay::ReplayArgs),

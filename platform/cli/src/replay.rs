@@ -1,205 +1,93 @@
 //! `oclab replay` and `oclab run --rerun`: rerun recordings from MCAP logs.
+//!
+//! They need the rerun SDK (~400 crates), which the default build leaves out: a binary built
+//! without the `rerun` feature keeps the commands and flags and says how to get them.
 
-use crate::inspect::open_store;
-use crate::{registry, Failure};
-use oclab_core::manifest::Manifest;
-use oclab_core::runner::{run_id, CODE_VERSION};
-use oclab_core::store::{sha256_file, RunStatus, Store};
-use oclab_core::Registry;
-use oclab_viz::{write_blueprint, write_recording, ReplayOptions, RERUN_VERSION};
-use std::path::{Path, PathBuf};
+#[cfg(feature = "rerun")]
+mod record;
+#[cfg(all(test, feature = "rerun"))]
+mod tests;
+
+use crate::Failure;
+use std::path::PathBuf;
+
+#[cfg(feature = "rerun")]
+pub use record::{after_run, replay};
 
 /// Arguments of `oclab replay`.
 #[derive(clap::Args)]
 pub struct ReplayArgs {
     /// Run id (any unique prefix of at least 4 characters), or the path of an MCAP file.
     #[arg(required_unless_present = "blueprints")]
-    run: Option<String>,
+    pub(crate) run: Option<String>,
     /// The recording (default: results/runs/<run-id>/run.rrd).
     #[arg(long, short)]
-    out: Option<PathBuf>,
+    pub(crate) out: Option<PathBuf>,
     /// Draw the iterates of these learning iterations only, e.g. `0,500,10000` (default: every
     /// iterate in the log).
     #[arg(long, value_delimiter = ',')]
-    iterations: Option<Vec<u64>>,
+    pub(crate) iterations: Option<Vec<u64>>,
     /// Open the recording in the rerun viewer (`pip install rerun-sdk==0.36.3` installs it).
     #[arg(long)]
-    spawn: bool,
+    pub(crate) spawn: bool,
     /// Instead of a recording: write the viewer layout of every environment as
     /// DIR/<env>.rbl (rerun blueprint files; `dashboards/rerun` holds them).
     #[arg(long, value_name = "DIR", conflicts_with_all = ["out", "iterations", "spawn"])]
-    blueprints: Option<PathBuf>,
+    pub(crate) blueprints: Option<PathBuf>,
     /// Results folder.
     #[arg(long, default_value = "results")]
-    results: PathBuf,
+    pub(crate) results: PathBuf,
 }
 
-fn not_installed() -> String {
-    format!(
-        "the rerun viewer is not installed (no `rerun` on PATH): install the matching one with \
-         `pip install rerun-sdk=={RERUN_VERSION}`, then open the file with `rerun FILE.rrd`"
-    )
+/// What a binary built without the `rerun` feature says of `what` (`oclab replay`,
+/// `oclab run --rerun`), and the one command that gives a binary with it.
+pub fn not_built(what: &str) -> Failure {
+    Failure::input(format!(
+        "{what}: this oclab was built without rerun recordings (the `rerun` cargo feature, \
+         left out of the default build because the rerun SDK is ~400 crates). Build it in: \
+         `cargo run --release --features rerun -- {}` (or `cargo build --release --features rerun`)",
+        what.trim_start_matches("oclab ")
+    ))
 }
 
-/// Opens `rrd` in the rerun viewer, detached.
-fn spawn_viewer(rrd: &Path) -> Result<(), Failure> {
-    match std::process::Command::new("rerun")
-        .arg(rrd)
-        .stdin(std::process::Stdio::null())
-        .spawn()
-    {
-        Ok(_) => {
-            println!("opened {} in the rerun viewer", rrd.display());
-            Ok(())
-        }
-        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Err(Failure::input(not_installed())),
-        Err(e) => Err(Failure::input(format!("cannot start `rerun`: {e}"))),
-    }
+#[cfg(not(feature = "rerun"))]
+pub fn replay(_args: ReplayArgs) -> Result<(), Failure> {
+    Err(not_built("oclab replay"))
 }
 
-/// Registers `rrd` (under `results`) as an artifact of run `key`.
-fn add_artifact(store: &Store, results: &Path, key: &str, rrd: &Path) {
-    let Ok(rel) = rrd.strip_prefix(results) else {
-        return;
-    };
-    if let Ok((sha, bytes)) = sha256_file(rrd) {
-        let _ = store.add_artifact(key, "rerun", &rel.to_string_lossy(), &sha, bytes);
-    }
-}
+#[cfg(all(test, not(feature = "rerun")))]
+mod tests {
+    use crate::run;
 
-pub fn replay(args: ReplayArgs) -> Result<(), Failure> {
-    let registry = registry();
-    if let Some(dir) = &args.blueprints {
-        std::fs::create_dir_all(dir)
-            .map_err(|e| Failure::input(format!("cannot create {}: {e}", dir.display())))?;
-        let mut names = Vec::new();
-        for env in registry.envs() {
-            let path = dir.join(format!("{}.rbl", env.name()));
-            write_blueprint(env.name(), &path).map_err(Failure::runs)?;
-            names.push(path.display().to_string());
-        }
-        println!("wrote {} blueprint(s): {}", names.len(), names.join(", "));
-        return Ok(());
-    }
-    let target = args.run.clone().unwrap_or_default();
-    let as_path = PathBuf::from(&target);
-    let (mcap, store, key) =
-        if as_path.extension().is_some_and(|e| e == "mcap") && as_path.is_file() {
-            // A file: use the store of the results folder it sits in, if any.
-            let store = as_path
-                .parent()
-                .and_then(Path::parent)
-                .and_then(Path::parent)
-                .map(|r| r.join("oclab.db"))
-                .filter(|db| db.is_file())
-                .and_then(|db| Store::open_read_only(&db).ok());
-            (as_path.clone(), store, None)
-        } else {
-            let store = open_store(&args.results)?;
-            let run = store.find_run(&target).map_err(Failure::input)?;
-            let mcap = args
-                .results
-                .join("runs")
-                .join(run_id(&run.key))
-                .join("trajectories.mcap");
-            if !mcap.is_file() {
-                return Err(Failure::input(format!(
-                    "run {} has no trajectory log at {} (status {}): nothing to replay",
-                    run_id(&run.key),
-                    mcap.display(),
-                    run.status
-                )));
-            }
-            (mcap, Some(store), Some(run.key))
-        };
-    let out = args
-        .out
-        .clone()
-        .unwrap_or_else(|| mcap.with_file_name("run.rrd"));
-    let opts = ReplayOptions {
-        iterations: args.iterations.clone(),
-    };
-    let summary =
-        write_recording(&mcap, &out, store.as_ref(), &registry, &opts).map_err(Failure::input)?;
-    for note in &summary.notes {
-        eprintln!("note: {note}");
-    }
-    let (d, i, f) = summary.trajectories;
-    println!(
-        "wrote {} ({} demonstration(s), {} iterate(s), {} final trajectorie(s), {} metric series, {} entities)",
-        out.display(),
-        d,
-        i,
-        f,
-        summary.metrics,
-        summary.entities.len()
-    );
-    if let (Some(store), Some(key)) = (&store, &key) {
-        if args.out.is_none() && !store.is_read_only() {
-            add_artifact(store, &args.results, key, &out);
-        }
-    }
-    if args.spawn {
-        spawn_viewer(&out)?;
-    } else {
-        println!(
-            "view it: rerun {}   (viewer: pip install rerun-sdk=={RERUN_VERSION})",
-            out.display()
+    /// Without the feature: both commands refuse with the command that builds them in, and
+    /// `run --rerun` refuses before running anything.
+    #[test]
+    fn without_rerun_the_commands_say_how_to_build_it_in() {
+        let dir = tempfile::tempdir().unwrap();
+        let results = dir.path().join("results");
+        let manifest = concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../../experiments/quickstart.toml"
+        );
+        let results_arg = results.to_str().unwrap();
+        let code = run([
+            "oclab",
+            "run",
+            manifest,
+            "--results",
+            results_arg,
+            "--rerun",
+        ]);
+        assert_eq!(code, 2);
+        assert!(!results.join("oclab.db").exists(), "nothing ran");
+        assert_eq!(
+            run(["oclab", "replay", "37f0", "--results", results_arg]),
+            2
+        );
+        let message = super::not_built("oclab replay").message;
+        assert!(
+            message.contains("cargo run --release --features rerun -- replay"),
+            "{message}"
         );
     }
-    Ok(())
-}
-
-/// `oclab run --rerun`: writes `runs/<run-id>/run.rrd` for every run of the manifest that has
-/// a trajectory log and no recording newer than it. Returns how many were written; problems
-/// are reported on stderr and do not fail the run.
-pub fn after_run(manifest: &Manifest, registry: &Registry, results: &Path) -> usize {
-    let store = match Store::open(&results.join("oclab.db")) {
-        Ok(s) => Some(s),
-        Err(e) => {
-            eprintln!("rerun: {e}; recordings without metric series");
-            None
-        }
-    };
-    let mut written = 0;
-    for spec in &manifest.runs {
-        let key = spec.key(CODE_VERSION);
-        let dir = results.join("runs").join(run_id(&key));
-        let mcap = dir.join("trajectories.mcap");
-        let rrd = dir.join("run.rrd");
-        if !mcap.is_file() {
-            continue;
-        }
-        if let Some(s) = &store {
-            if s.run_status(&key).ok().flatten() == Some(RunStatus::Running) {
-                continue;
-            }
-        }
-        let fresh = match (rrd.metadata(), mcap.metadata()) {
-            (Ok(r), Ok(m)) => match (r.modified(), m.modified()) {
-                (Ok(r), Ok(m)) => r >= m,
-                _ => false,
-            },
-            _ => false,
-        };
-        if fresh {
-            continue;
-        }
-        match write_recording(
-            &mcap,
-            &rrd,
-            store.as_ref(),
-            registry,
-            &ReplayOptions::default(),
-        ) {
-            Ok(_) => {
-                written += 1;
-                if let Some(s) = &store {
-                    add_artifact(s, results, &key, &rrd);
-                }
-            }
-            Err(e) => eprintln!("rerun: run {}: {e}", run_id(&key)),
-        }
-    }
-    written
 }

@@ -25,12 +25,17 @@ pub struct RunArgs {
     /// No progress bars.
     #[arg(long, short)]
     quiet: bool,
-    /// Also write each run's rerun recording, results/runs/<run-id>/run.rrd (see `oclab replay`).
+    /// Also write each run's rerun recording, results/runs/<run-id>/run.rrd (see `oclab replay`;
+    /// needs a binary built with `--features rerun`).
     #[arg(long)]
     rerun: bool,
 }
 
 pub fn run(args: RunArgs) -> Result<(), Failure> {
+    // Refused before anything runs, not after the runs.
+    if args.rerun && !cfg!(feature = "rerun") {
+        return Err(crate::replay::not_built("oclab run --rerun"));
+    }
     let registry = registry();
     let manifest = manifest::load(&args.manifest, &registry).map_err(Failure::input)?;
     let cancel = Arc::new(AtomicBool::new(false));
@@ -73,6 +78,7 @@ pub fn run(args: RunArgs) -> Result<(), Failure> {
     for (id, env, method, seed, error) in &report.failed {
         println!("  failed {id} {env} × {method} seed {seed}: {error}");
     }
+    #[cfg(feature = "rerun")]
     if args.rerun {
         let n = crate::replay::after_run(&manifest, &registry, &args.results);
         println!(
