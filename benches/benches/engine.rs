@@ -5,7 +5,7 @@
 //! reverse pass of the baselines' networks at GAIL's sizes. That the Riccati loops
 //! allocate nothing is a test (`platform/oc/src/alloc_tests.rs`), not a benchmark.
 //!
-//! Run: `cargo bench -p oclab-tests --bench engine`.
+//! Run: `cargo bench -p oclab-benches`.
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
 use nalgebra::DVector;
@@ -190,6 +190,10 @@ fn derivatives(c: &mut Criterion) {
     });
     group.bench_function("jacobian", |b| {
         b.iter(|| black_box(model.stage_jacobian(&disc, &x, &u, &p, &[])))
+    });
+    // SysID's per-stage work (`rollout_sensitivity`): the Jacobians with all 7 θ columns.
+    group.bench_function("jacobian_theta7", |b| {
+        b.iter(|| black_box(model.stage_jacobian(&disc, &x, &u, &p, &all)))
     });
     group.bench_function("hessian_xu", |b| {
         b.iter(|| black_box(model.stage_derivs(&disc, &x, &u, &p, &lam, &[])))
