@@ -5,13 +5,14 @@ use crate::paths::{self, part};
 use oclab_core::scene::{Axis, Body, Role, SceneObject, Shape};
 use oclab_core::store::MetricRow;
 use oclab_core::trajlog::{Channel, TrajMeta, TrajectoryRecord};
-use rerun::archetypes::{
+use re_sdk_types::archetypes::{
     Arrows3D, Boxes3D, Capsules3D, Clear, Cylinders3D, Ellipsoids3D, LineStrips3D, Points3D,
     Scalars, SeriesLines, TextDocument, ViewCoordinates,
 };
-use rerun::components::{FillMode, MediaType, Radius};
-use rerun::datatypes::Quaternion;
-use rerun::{AsComponents, RecordingStream, TimeColumn};
+use re_sdk_types::components::{FillMode, MediaType, Radius};
+use re_sdk_types::datatypes::Quaternion;
+use rerun::log::TimeColumn;
+use rerun::{AsComponents, RecordingStream};
 use std::collections::{BTreeMap, BTreeSet};
 
 type Rgba = [u8; 4];
