@@ -45,7 +45,7 @@ pub fn not_built(what: &str) -> Failure {
     Failure::input(format!(
         "{what}: this oclab was built without rerun recordings (the `rerun` cargo feature, \
          left out of the default build because the rerun SDK is ~400 crates). Build it in: \
-         `cargo run --release --features rerun -- {}` (or `cargo build --release --features rerun`)",
+         `cargo run --release --features rerun -- {} …` (or `cargo build --release --features rerun`)",
         what.trim_start_matches("oclab ")
     ))
 }

@@ -417,27 +417,17 @@ impl<M: Model> DynModel for M {
     ) {
         let Some(first) = out.first() else { return };
         let nm = first.fx.nrows() + first.fu.ncols();
-        if dynamics_hessians {
-            let kernel = Expand {
-                model: self,
-                disc,
-                x,
-                u,
-                p,
-                out,
-            };
-            dispatch::<M::Directions, _>(nm, "n + m", kernel)
-        } else {
-            let kernel = ExpandGaussNewton {
-                model: self,
-                disc,
-                x,
-                u,
-                p,
-                out,
-            };
-            dispatch::<M::Directions, _>(nm, "n + m", kernel)
-        }
+        let exact = dynamics_hessians;
+        let kernel = Expand {
+            model: self,
+            disc,
+            x,
+            u,
+            p,
+            exact,
+            out,
+        };
+        dispatch::<M::Directions, _>(nm, "n + m", kernel)
     }
     fn param_blocks(
         &self,
@@ -485,18 +475,12 @@ macro_rules! kernel {
     };
 }
 
-kernel!(Expand => expand_stages -> () {
+kernel!(Expand => expand -> () {
     disc: &'a Discretization,
     x: &'a [DVector<f64>],
     u: &'a [DVector<f64>],
     p: &'a [f64],
-    out: &'a mut [StageExpansion],
-});
-kernel!(ExpandGaussNewton => expand_stages_gn -> () {
-    disc: &'a Discretization,
-    x: &'a [DVector<f64>],
-    u: &'a [DVector<f64>],
-    p: &'a [f64],
+    exact: bool,
     out: &'a mut [StageExpansion],
 });
 kernel!(Params => param_stages -> () {
@@ -539,6 +523,23 @@ fn copy_hessian<const K: usize>(
             }
         }
         None => dst[..nm * nm].fill(0.0),
+    }
+}
+
+/// [`expand_stages`] (`exact`) or [`expand_stages_gn`].
+fn expand<M: Model, const K: usize>(
+    model: &M,
+    disc: &Discretization,
+    xs: &[DVector<f64>],
+    us: &[DVector<f64>],
+    p: &[f64],
+    exact: bool,
+    out: &mut [StageExpansion],
+) {
+    if exact {
+        expand_stages::<M, K>(model, disc, xs, us, p, out)
+    } else {
+        expand_stages_gn::<M, K>(model, disc, xs, us, p, out)
     }
 }
 
