@@ -2,8 +2,6 @@
 //! over a num-dual scalar.
 
 use crate::directions::Directions;
-#[cfg(doc)]
-use crate::directions::Fixed;
 use num_dual::DualNum;
 
 /// A number a model can be evaluated with: `f64` for plain evaluation, num-dual's static-size
@@ -66,7 +64,7 @@ impl ModelInfo {
 /// learning method changes θ without rebuilding the model. Use [`crate::DynModel`] (implemented
 /// for every `Model`) where an object-safe interface is needed.
 pub trait Model: Send + Sync {
-    /// The sizes `n + m` the engine differentiates the model with: [`Fixed`]`<K>` with
+    /// The sizes `n + m` the engine differentiates the model with: [`Fixed`](crate::Fixed)`<K>` with
     /// `K = n + m` for a model of fixed dimensions; a tuple of sizes, smallest first, for one
     /// whose dimensions are read at run time (e.g. `(Fixed<6>, Fixed<12>)`). The model's
     /// dual-number code is compiled for these sizes only.
