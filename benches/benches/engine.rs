@@ -184,22 +184,23 @@ fn derivatives(c: &mut Criterion) {
     let (x, u, lam) = ([0.1, 0.5, -0.2, 0.3], [1.5], [0.3, -0.2, 0.5, 0.1]);
     let p = CartPole::DEFAULTS;
     let all: Vec<usize> = (0..7).collect();
+    let s = disc.stage(0);
     let mut group = c.benchmark_group("cartpole_stage");
     group.bench_function("step", |b| {
-        b.iter(|| black_box(DynModel::step(&model, &disc, &x, &u, &p)))
+        b.iter(|| black_box(DynModel::step(&model, &disc, s, &x, &u, &p)))
     });
     group.bench_function("jacobian", |b| {
-        b.iter(|| black_box(model.stage_jacobian(&disc, &x, &u, &p, &[])))
+        b.iter(|| black_box(model.stage_jacobian(&disc, s, &x, &u, &p, &[])))
     });
     // SysID's per-stage work (`rollout_sensitivity`): the Jacobians with all 7 θ columns.
     group.bench_function("jacobian_theta7", |b| {
-        b.iter(|| black_box(model.stage_jacobian(&disc, &x, &u, &p, &all)))
+        b.iter(|| black_box(model.stage_jacobian(&disc, s, &x, &u, &p, &all)))
     });
     group.bench_function("hessian_xu", |b| {
-        b.iter(|| black_box(model.stage_derivs(&disc, &x, &u, &p, &lam, &[])))
+        b.iter(|| black_box(model.stage_derivs(&disc, s, &x, &u, &p, &lam, &[])))
     });
     group.bench_function("hessian_xu_theta7", |b| {
-        b.iter(|| black_box(model.stage_derivs(&disc, &x, &u, &p, &lam, &all)))
+        b.iter(|| black_box(model.stage_derivs(&disc, s, &x, &u, &p, &lam, &all)))
     });
     // The solver's per-iterate expansion, per stage (30 stages in one call).
     let xs = vec![DVector::from_column_slice(&x); 30];

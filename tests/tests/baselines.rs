@@ -15,7 +15,7 @@ use oclab_methods::baselines::policy_cloning::{pairs, supervised_loss};
 use oclab_methods::baselines::{dmdc, nn_sysid, transitions, Activation, Net};
 use oclab_oc::{
     costates, solve, DdpOptions, Discretization, DynModel, Fixed, Model, ModelInfo, Problem,
-    Scalar, Trajectory,
+    Scalar, Stage, Trajectory,
 };
 use std::sync::Arc;
 
@@ -33,11 +33,11 @@ impl Model for PointMass {
     fn info(&self) -> &ModelInfo {
         &self.info
     }
-    fn dynamics<D: Scalar>(&self, x: &[D], u: &[D], p: &[D], dxdt: &mut [D]) {
+    fn dynamics<D: Scalar>(&self, _s: Stage, x: &[D], u: &[D], p: &[D], dxdt: &mut [D]) {
         dxdt[0] = x[1];
         dxdt[1] = u[0] / p[0];
     }
-    fn stage_cost<D: Scalar>(&self, x: &[D], u: &[D], p: &[D]) -> D {
+    fn stage_cost<D: Scalar>(&self, _s: Stage, x: &[D], u: &[D], p: &[D]) -> D {
         Model::final_cost(self, x, p) + u[0] * u[0] * 0.1
     }
     fn final_cost<D: Scalar>(&self, x: &[D], _p: &[D]) -> D {
@@ -590,39 +590,38 @@ fn gps_guided_model_derivatives_match_finite_differences() {
         let lambda: Vec<DVector<f64>> = (0..5)
             .map(|t| DVector::from_element(1, 0.3 * t as f64 - 0.4))
             .collect();
-        let guided = Guided::new(&model, &net, &w, &lambda, 7.0, 0.05);
-        let (x, u) = ([0.3, 1.2, -0.4, 0.8, 3.0], [0.7]);
-        let lam = [0.2, -0.5, 1.1, 0.3, 0.9];
-        let d = guided.stage_derivs(&disc, &x, &u, &params, &lam, &[]);
-        let j = guided.stage_jacobian(&disc, &x, &u, &params, &[]);
-        // Gradient of the stage cost over (x, u) (the clock coordinate has none).
+        let guided = Guided::new(&model, &net, &w, &lambda, 7.0);
+        let s = disc.stage(3);
+        let (x, u) = ([0.3, 1.2, -0.4, 0.8], [0.7]);
+        let lam = [0.2, -0.5, 1.1, 0.3];
+        let d = guided.stage_derivs(&disc, s, &x, &u, &params, &lam, &[]);
+        let j = guided.stage_jacobian(&disc, s, &x, &u, &params, &[]);
+        // Gradient of the stage cost over (x, u).
         let z0: Vec<f64> = x.iter().chain(&u).copied().collect();
-        let cost = |z: &[f64]| guided.stage_cost(&z[..5], &z[5..], &params);
-        let fd: Vec<f64> = (0..6).map(|i| central(&cost, &z0, i, 1e-6)).collect();
+        let cost = |z: &[f64]| guided.stage_cost(s, &z[..4], &z[4..], &params);
+        let fd: Vec<f64> = (0..5).map(|i| central(&cost, &z0, i, 1e-6)).collect();
         let got: Vec<f64> = d.cx.iter().chain(d.cu.iter()).copied().collect();
-        assert_close("guided cost gradient", &got[..4], &fd[..4], 1e-7);
-        assert_eq!(got[4], 0.0);
-        assert_close("guided cost gradient (u)", &got[5..], &fd[5..], 1e-7);
+        assert_close("guided cost gradient", &got, &fd, 1e-7);
         let got_j: Vec<f64> = j.cx.iter().chain(j.cu.iter()).copied().collect();
         assert_close("stage_jacobian = stage_derivs", &got_j, &got, 1e-14);
         // Hessian of H = c + λ'f over (x, u): FD of its gradient c_z + f_zᵀλ.
         let grad_h = |z: &[f64], k: usize| -> f64 {
-            let s = guided.stage_jacobian(&disc, &z[..5], &z[5..], &params, &[]);
+            let j = guided.stage_jacobian(&disc, s, &z[..4], &z[4..], &params, &[]);
             let lam_v = DVector::from_column_slice(&lam);
-            let hx = &s.cx + s.fx.tr_mul(&lam_v);
-            let hu = &s.cu + s.fu.tr_mul(&lam_v);
-            if k < 5 {
+            let hx = &j.cx + j.fx.tr_mul(&lam_v);
+            let hu = &j.cu + j.fu.tr_mul(&lam_v);
+            if k < 4 {
                 hx[k]
             } else {
-                hu[k - 5]
+                hu[k - 4]
             }
         };
-        for row in [0, 1, 2, 3, 5] {
-            let fd: Vec<f64> = (0..6)
+        for row in 0..5 {
+            let fd: Vec<f64> = (0..5)
                 .map(|i| central(&|z: &[f64]| grad_h(z, row), &z0, i, 1e-5))
                 .collect();
-            let got: Vec<f64> = (0..6)
-                .map(|i| match (row < 5, i < 5) {
+            let got: Vec<f64> = (0..5)
+                .map(|i| match (row < 4, i < 4) {
                     (true, true) => d.hxx[(row, i)],
                     (true, false) => d.hxu[(row, 0)],
                     (false, true) => d.hxu[(i, 0)],
@@ -636,9 +635,15 @@ fn gps_guided_model_derivatives_match_finite_differences() {
                 1e-6,
             );
         }
-        // The clock: τ advances by one and the stage reads λ at round(τ).
-        assert_eq!(d.f[4], 4.0);
-        assert_eq!(d.fx[(4, 4)], 1.0);
+        // The penalty reads the multipliers of its stage: c_u differs from the model's by
+        // −λ_t − 2ρ(π − u), so stages 3 and 4 (λ 0.5 and 0.8) differ by exactly −0.3.
+        let next = guided.stage_jacobian(&disc, disc.stage(4), &x, &u, &params, &[]);
+        assert!(
+            (next.cu[0] - j.cu[0] + 0.3).abs() < 1e-12,
+            "{} vs {}",
+            next.cu[0],
+            j.cu[0]
+        );
         // The supervised objective's gradient.
         let tr = Trajectory {
             x: (0..=5)

@@ -2,7 +2,7 @@
 
 use oclab_envs::Pendulum;
 use oclab_oc::{
-    solve, DdpOptions, Discretization, Fixed, Model, ModelInfo, OcError, Problem, Scalar,
+    solve, DdpOptions, Discretization, Fixed, Model, ModelInfo, OcError, Problem, Scalar, Stage,
 };
 
 /// A pendulum whose dynamics blow up (division by zero) past |q| > 0.5.
@@ -15,7 +15,7 @@ impl Model for Exploding {
     fn info(&self) -> &ModelInfo {
         &self.info
     }
-    fn dynamics<D: Scalar>(&self, x: &[D], u: &[D], _p: &[D], dxdt: &mut [D]) {
+    fn dynamics<D: Scalar>(&self, _s: Stage, x: &[D], u: &[D], _p: &[D], dxdt: &mut [D]) {
         dxdt[0] = x[1];
         dxdt[1] = if x[0] > 0.5 {
             u[0] / (x[0] * 0.0)
@@ -23,7 +23,7 @@ impl Model for Exploding {
             u[0]
         };
     }
-    fn stage_cost<D: Scalar>(&self, x: &[D], u: &[D], _p: &[D]) -> D {
+    fn stage_cost<D: Scalar>(&self, _s: Stage, x: &[D], u: &[D], _p: &[D]) -> D {
         (x[0] - 3.0) * (x[0] - 3.0) + u[0] * u[0] * 0.01
     }
     fn final_cost<D: Scalar>(&self, x: &[D], _p: &[D]) -> D {

@@ -4,6 +4,7 @@ mod baselines;
 mod compare;
 mod engine_errors;
 mod environments;
+mod fixed_end;
 mod harness;
 mod pdp;
 mod platform;

@@ -199,8 +199,9 @@ settings = { lr = 1e-3, iterations = 300, init = "normal", init_width = 0.3 }
 }
 
 /// pdp.control with one control per step on the example point mass (a convex LQ problem)
-/// from x0 = [1, 0], by plain gradient descent at `lr` for `iterations`.
-fn point_mass_plan(lr: f64, iterations: usize) -> String {
+/// from x0 = [1, 0], by plain gradient descent at `lr` for `iterations`; `options` are the
+/// environment's.
+fn point_mass_plan(lr: f64, iterations: usize, options: &str) -> String {
     format!(
         r#"name = "pdp-control-test"
 seeds = [0]
@@ -209,6 +210,7 @@ name = "example.point_mass"
 horizon = 20
 dt = 0.1
 x0 = [1.0, 0.0]
+options = {{ {options} }}
 [[method]]
 name = "pdp.control"
 settings = {{ policy = "per_step", lr = {lr:e}, iterations = {iterations}, init_std = 1.0 }}
@@ -220,19 +222,27 @@ settings = {{ policy = "per_step", lr = {lr:e}, iterations = {iterations}, init_
 fn pdp_control_per_step_plan_reaches_the_ddp_optimum() {
     // One control per step is the OC problem itself; on a convex problem gradient descent
     // must end at the solver's optimum (logged by the method as oc_optimum).
-    let ran = run_with(&registry(), &point_mass_plan(0.3, 2000), false);
-    let (first, last) = ran.first_last("pdp.control", "loss");
-    let optimum = ran.series("pdp.control", "oc_optimum")[0].1;
-    let gap = ran.series("pdp.control", "optimality_gap")[0].1;
-    println!(
-        "pdp.control per_step: loss {first:.6} -> {last:.9}, optimum {optimum:.9}, gap {gap:e}"
-    );
-    assert!(
-        first > 2.0 * optimum,
-        "the start is far from optimal: {first} vs {optimum}"
-    );
-    assert!(gap >= -1e-12, "no plan beats the optimum: gap {gap:e}");
-    assert!(gap < 1e-9, "gap {gap:e}");
+    // With `switch = 10` the weight on x² changes at stage 10 (a stage-varying model): the
+    // optimum is another, and gradient descent through the stage-indexed derivatives reaches it.
+    let mut optima = vec![];
+    for options in ["", "switch = 10"] {
+        let ran = run_with(&registry(), &point_mass_plan(0.3, 2000, options), false);
+        let (first, last) = ran.first_last("pdp.control", "loss");
+        let optimum = ran.series("pdp.control", "oc_optimum")[0].1;
+        let gap = ran.series("pdp.control", "optimality_gap")[0].1;
+        println!(
+            "pdp.control per_step ({options}): loss {first:.6} -> {last:.9}, optimum {optimum:.9}, gap {gap:e}"
+        );
+        assert!(
+            first > 1.5 * optimum,
+            "the start is far from optimal: {first} vs {optimum}"
+        );
+        assert!(gap >= -1e-12, "no plan beats the optimum: gap {gap:e}");
+        assert!(gap < 1e-9, "gap {gap:e}");
+        optima.push(optimum);
+    }
+    // wx_late = 0.1 < wx = 1: the late stages cost less.
+    assert!(optima[1] < optima[0] - 0.01, "{optima:?}");
 }
 
 #[test]
@@ -355,7 +365,7 @@ settings = { init = "explicit", init_values = [12.0], iterations = 20, lr = 1.0,
 #[test]
 fn a_diverging_loss_fails_the_run_instead_of_logging_nan() {
     // Gradient descent at lr 1 on the point-mass plan is unstable: the loss blows up.
-    let ran = run_with(&registry(), &point_mass_plan(1.0, 2000), true);
+    let ran = run_with(&registry(), &point_mass_plan(1.0, 2000, ""), true);
     let k = failed_iteration(&ran, "pdp.control");
     let losses = ran.series("pdp.control", "loss");
     assert!(k > 1 && k < 2000, "{k}");

@@ -5,11 +5,111 @@ use nalgebra::DVector;
 use oclab_envs::quadrotor::quaternion_from_axis_angle;
 use oclab_envs::{ArmClosedForm, CartPole, Pendulum, Quadrotor, Rocket, UrdfArm};
 use oclab_oc::{
-    closed_loop_sensitivity, optimal_sensitivity, rollout_sensitivity, solve,
-    solve_for_sensitivity, AuxiliarySystem, DdpOptions, Discretization, DynModel, Hessian, Policy,
-    Problem, Scalar, Sensitivity, Trajectory,
+    closed_loop_sensitivity, finite_diff, optimal_sensitivity, rollout_sensitivity, solve,
+    solve_for_sensitivity, AuxiliarySystem, DdpOptions, Discretization, DynModel, Hessian, Model,
+    ModelInfo, Policy, Problem, Scalar, Sensitivity, Stage, Trajectory,
 };
 use std::f64::consts::FRAC_PI_2;
+
+/// The pendulum with cost weights that switch at stage `switch`: θ = (l, m, d, wq, wdq, wu, wq2,
+/// wdq2, g); stages from `switch` on, and the final cost, weigh with (wq2, wdq2).
+struct PhasedPendulum {
+    inner: Pendulum,
+    info: ModelInfo,
+    switch: usize,
+}
+
+impl PhasedPendulum {
+    const DEFAULTS: [f64; 9] = [1.0, 1.0, 0.05, 10.0, 1.0, 0.1, 2.0, 5.0, 10.0];
+
+    fn new(switch: usize) -> Self {
+        let inner = Pendulum::new();
+        let info = ModelInfo::new(
+            &["q", "dq"],
+            &["u"],
+            &["l", "m", "d", "wq", "wdq", "wu", "wq2", "wdq2", "g"],
+        );
+        Self {
+            inner,
+            info,
+            switch,
+        }
+    }
+
+    /// The pendulum's θ of phase 1 (`late = false`) or 2.
+    fn phase<D: Scalar>(p: &[D], late: bool) -> [D; 7] {
+        let (wq, wdq) = if late { (p[6], p[7]) } else { (p[3], p[4]) };
+        [p[0], p[1], p[2], wq, wdq, p[5], p[8]]
+    }
+}
+
+impl Model for PhasedPendulum {
+    type Directions = <Pendulum as Model>::Directions;
+    fn info(&self) -> &ModelInfo {
+        &self.info
+    }
+    fn dynamics<D: Scalar>(&self, s: Stage, x: &[D], u: &[D], p: &[D], dxdt: &mut [D]) {
+        Model::dynamics(&self.inner, s, x, u, &Self::phase(p, false), dxdt)
+    }
+    fn stage_cost<D: Scalar>(&self, s: Stage, x: &[D], u: &[D], p: &[D]) -> D {
+        let late = s.index >= self.switch;
+        Model::stage_cost(&self.inner, s, x, u, &Self::phase(p, late))
+    }
+    fn final_cost<D: Scalar>(&self, x: &[D], p: &[D]) -> D {
+        Model::final_cost(&self.inner, x, &Self::phase(p, true))
+    }
+}
+
+/// The pendulum re-timed by the warp `t = β1 τ + β2 τ²` (thesis eq. 4.12): `dx/dτ = v(τ) f(x, u)`
+/// and stage cost `v(τ) c(x, u)` with `v = β1 + 2 β2 τ`; θ = (l, m, d, wq, wdq, wu, β1, β2, g).
+struct WarpedPendulum {
+    inner: Pendulum,
+    info: ModelInfo,
+}
+
+impl WarpedPendulum {
+    const DEFAULTS: [f64; 9] = [1.0, 1.0, 0.05, 10.0, 1.0, 0.1, 1.0, 0.1, 10.0];
+
+    fn new() -> Self {
+        let info = ModelInfo::new(
+            &["q", "dq"],
+            &["u"],
+            &["l", "m", "d", "wq", "wdq", "wu", "b1", "b2", "g"],
+        );
+        Self {
+            inner: Pendulum::new(),
+            info,
+        }
+    }
+
+    fn pendulum<D: Scalar>(p: &[D]) -> [D; 7] {
+        [p[0], p[1], p[2], p[3], p[4], p[5], p[8]]
+    }
+
+    fn rate<D: Scalar>(s: Stage, p: &[D]) -> D {
+        p[6] + p[7] * (2.0 * s.time)
+    }
+}
+
+impl Model for WarpedPendulum {
+    type Directions = <Pendulum as Model>::Directions;
+    fn info(&self) -> &ModelInfo {
+        &self.info
+    }
+    fn dynamics<D: Scalar>(&self, s: Stage, x: &[D], u: &[D], p: &[D], dxdt: &mut [D]) {
+        Model::dynamics(&self.inner, s, x, u, &Self::pendulum(p), dxdt);
+        let v = Self::rate(s, p);
+        for d in dxdt.iter_mut() {
+            *d *= v;
+        }
+    }
+    fn stage_cost<D: Scalar>(&self, s: Stage, x: &[D], u: &[D], p: &[D]) -> D {
+        Self::rate(s, p) * Model::stage_cost(&self.inner, s, x, u, &Self::pendulum(p))
+    }
+    fn final_cost<D: Scalar>(&self, x: &[D], p: &[D]) -> D {
+        Model::final_cost(&self.inner, x, &Self::pendulum(p))
+    }
+}
 
 struct Case {
     model: Box<dyn DynModel>,
@@ -91,7 +191,71 @@ fn cases() -> Vec<(&'static str, Case)> {
                 ..case(Box::new(Rocket::new()), &Rocket::DEFAULTS, rocket_x0, 20)
             },
         ),
+        (
+            "pendulum, weights switching at stage 8",
+            case(
+                Box::new(PhasedPendulum::new(8)),
+                &PhasedPendulum::DEFAULTS,
+                vec![0.3, 0.0],
+                20,
+            ),
+        ),
+        (
+            "pendulum, time-warped",
+            case(
+                Box::new(WarpedPendulum::new()),
+                &WarpedPendulum::DEFAULTS,
+                vec![0.3, 0.0],
+                20,
+            ),
+        ),
     ]
+}
+
+#[test]
+fn stage_varying_models_have_exact_derivatives_at_every_stage() {
+    let phased = PhasedPendulum::new(8);
+    let warped = WarpedPendulum::new();
+    let models: [(&dyn DynModel, &[f64]); 2] = [
+        (&phased, &PhasedPendulum::DEFAULTS),
+        (&warped, &WarpedPendulum::DEFAULTS),
+    ];
+    let (x, u, lam) = ([0.7, -0.4], [0.9], [0.3, -1.2]);
+    for (model, p) in models {
+        for disc in [Discretization::euler(0.1), Discretization::rk4(0.1)] {
+            for t in [0, 7, 8, 19] {
+                let s = disc.stage(t);
+                for (block, err) in finite_diff::derivatives(model, &disc, s, &x, &u, p, &lam) {
+                    assert!(
+                        err < 1e-7,
+                        "{:?} stage {t} {block}: {err:e}",
+                        disc.integrator
+                    );
+                }
+            }
+        }
+    }
+    // The stage changes what is differentiated: the phased cost's c_x at stages 7 and 8 differ
+    // (weights 10 and 2 on q), the warped dynamics' F at stages 0 and 19 (rates 1 and 1.38).
+    let disc = Discretization::euler(0.1);
+    let at =
+        |m: &dyn DynModel, p: &[f64], t| m.stage_jacobian(&disc, disc.stage(t), &x, &u, p, &[]);
+    let (a, b) = (
+        at(&phased, &PhasedPendulum::DEFAULTS, 7),
+        at(&phased, &PhasedPendulum::DEFAULTS, 8),
+    );
+    assert!(
+        (a.cx[0] / b.cx[0] - 5.0).abs() < 1e-12,
+        "{} {}",
+        a.cx[0],
+        b.cx[0]
+    );
+    let (a, b) = (
+        at(&warped, &WarpedPendulum::DEFAULTS, 0),
+        at(&warped, &WarpedPendulum::DEFAULTS, 19),
+    );
+    let ratio = (b.fx[(0, 1)]) / (a.fx[(0, 1)]);
+    assert!((ratio - 1.38).abs() < 1e-12, "{ratio}");
 }
 
 /// The case's initial control guess for every step.

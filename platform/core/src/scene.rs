@@ -200,9 +200,10 @@ pub fn cross_check(
     };
     let mut x = x0.to_vec();
     let mut max_state_deviation = worst(&simulated[0], &x);
-    for (u, sim) in controls.iter().zip(&simulated[1..]) {
-        for _ in 0..substeps {
-            x = model.step(&disc, &x, u, params).as_slice().to_vec();
+    for (k, (u, sim)) in controls.iter().zip(&simulated[1..]).enumerate() {
+        for i in 0..substeps {
+            let s = disc.stage(k * substeps + i);
+            x = model.step(&disc, s, &x, u, params).as_slice().to_vec();
         }
         max_state_deviation = max_state_deviation.max(worst(sim, &x));
     }

@@ -6,7 +6,7 @@ use crate::aux::{AuxiliarySystem, RiccatiWorkspace};
 use crate::ddp::{self, DdpOptions, Hessian};
 use crate::directions::Fixed;
 use crate::discretize::Discretization;
-use crate::model::{Model, ModelInfo, Scalar};
+use crate::model::{Model, ModelInfo, Scalar, Stage};
 use crate::problem::Problem;
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
@@ -61,12 +61,12 @@ impl Model for Pendulum {
     fn info(&self) -> &ModelInfo {
         &self.info
     }
-    fn dynamics<D: Scalar>(&self, x: &[D], u: &[D], p: &[D], dxdt: &mut [D]) {
+    fn dynamics<D: Scalar>(&self, _s: Stage, x: &[D], u: &[D], p: &[D], dxdt: &mut [D]) {
         dxdt[0] = x[1];
         let second = u.get(1).map_or(D::from(0.0), |&v| v * 0.5);
         dxdt[1] = (u[0] + second - p[0] * 10.0 * x[0].sin() - p[1] * x[1]) / p[0];
     }
-    fn stage_cost<D: Scalar>(&self, x: &[D], u: &[D], p: &[D]) -> D {
+    fn stage_cost<D: Scalar>(&self, _s: Stage, x: &[D], u: &[D], p: &[D]) -> D {
         let effort = u.iter().fold(D::from(0.0), |acc, &v| acc + v * v);
         self.final_cost(x, p) + effort * 0.01
     }

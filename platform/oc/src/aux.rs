@@ -337,7 +337,14 @@ pub fn rollout_sensitivity(
     let mut dx = vec![DMatrix::zeros(n, wrt.len())];
     for (t, u) in controls.iter().enumerate() {
         check_len("control", u.len(), m)?;
-        let j = model.stage_jacobian(&problem.disc, x[t].as_slice(), u.as_slice(), p, wrt);
+        let j = model.stage_jacobian(
+            &problem.disc,
+            problem.disc.stage(t),
+            x[t].as_slice(),
+            u.as_slice(),
+            p,
+            wrt,
+        );
         if j.f.iter().any(|v| !v.is_finite()) {
             return Err(OcError::NonFinite {
                 what: "state".into(),
@@ -394,7 +401,14 @@ pub fn closed_loop_sensitivity(
         let pj = policy.jacobian(t, x[t].as_slice(), theta);
         // Bounds are not applied: clamping would make the loop non-differentiable.
         let ut = pj.u.clone();
-        let j = model.stage_jacobian(&problem.disc, x[t].as_slice(), ut.as_slice(), p, &[]);
+        let j = model.stage_jacobian(
+            &problem.disc,
+            problem.disc.stage(t),
+            x[t].as_slice(),
+            ut.as_slice(),
+            p,
+            &[],
+        );
         if !j.cost.is_finite() || j.f.iter().any(|v| !v.is_finite()) {
             return Err(OcError::NonFinite {
                 what: "closed-loop state".into(),

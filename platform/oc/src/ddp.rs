@@ -760,6 +760,7 @@ pub(crate) fn line_search(
             let next = &mut next[0];
             model.step_into(
                 &problem.disc,
+                problem.disc.stage(t),
                 done[t].as_slice(),
                 cand.u[t].as_slice(),
                 p,

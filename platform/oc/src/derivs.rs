@@ -15,7 +15,7 @@
 
 use crate::directions::{dispatch, Kernel};
 use crate::discretize::{step, step_into, Discretization};
-use crate::model::{Model, ModelInfo};
+use crate::model::{Model, ModelInfo, Stage};
 use nalgebra::{
     Const, DMatrix, DVector, DVectorView, DVectorViewMut, Dim, IsContiguous, Matrix, RawStorage,
     RawStorageMut, U1,
@@ -179,16 +179,25 @@ impl ParamBlocks {
 pub trait DynModel: Send + Sync {
     /// Variable names and dimensions.
     fn info(&self) -> &ModelInfo;
-    /// Continuous-time dynamics `ẋ = f_c(x, u, θ)`.
-    fn dynamics(&self, x: &[f64], u: &[f64], p: &[f64]) -> DVector<f64>;
-    /// Discrete step `x⁺ = f(x, u, θ)`.
-    fn step(&self, disc: &Discretization, x: &[f64], u: &[f64], p: &[f64]) -> DVector<f64>;
+    /// Continuous-time dynamics `ẋ = f_c(s, x, u, θ)` at stage `s`.
+    fn dynamics(&self, s: Stage, x: &[f64], u: &[f64], p: &[f64]) -> DVector<f64>;
+    /// Discrete step `x⁺ = f(s, x, u, θ)` of stage `s` (made by [`Discretization::stage`]).
+    fn step(
+        &self,
+        disc: &Discretization,
+        s: Stage,
+        x: &[f64],
+        u: &[f64],
+        p: &[f64],
+    ) -> DVector<f64>;
     /// [`DynModel::step`] into `out` (length n); `scratch` holds at least `4n` values (used by
     /// RK4). Allocation-free for every [`Model`]; the default (for hand-written `DynModel`s)
     /// calls [`DynModel::step`].
+    #[allow(clippy::too_many_arguments)]
     fn step_into(
         &self,
         disc: &Discretization,
+        s: Stage,
         x: &[f64],
         u: &[f64],
         p: &[f64],
@@ -196,17 +205,18 @@ pub trait DynModel: Send + Sync {
         scratch: &mut [f64],
     ) {
         let _ = scratch;
-        out.copy_from_slice(self.step(disc, x, u, p).as_slice());
+        out.copy_from_slice(self.step(disc, s, x, u, p).as_slice());
     }
-    /// Stage cost `c(x, u, θ)`.
-    fn stage_cost(&self, x: &[f64], u: &[f64], p: &[f64]) -> f64;
+    /// Stage cost `c(s, x, u, θ)`.
+    fn stage_cost(&self, s: Stage, x: &[f64], u: &[f64], p: &[f64]) -> f64;
     /// Final cost `h(x, θ)`.
     fn final_cost(&self, x: &[f64], p: &[f64]) -> f64;
-    /// Step Jacobians, cost gradient and Hamiltonian Hessian blocks of one stage.
+    /// Step Jacobians, cost gradient and Hamiltonian Hessian blocks of stage `s`.
     #[allow(clippy::too_many_arguments)]
     fn stage_derivs(
         &self,
         disc: &Discretization,
+        s: Stage,
         x: &[f64],
         u: &[f64],
         p: &[f64],
@@ -215,16 +225,19 @@ pub trait DynModel: Send + Sync {
     ) -> StageDerivs;
     /// Final-cost gradient and Hessian blocks.
     fn final_derivs(&self, x: &[f64], p: &[f64], wrt: &[usize]) -> FinalDerivs;
-    /// Step Jacobians and cost gradient only (first-order duals: cheaper).
+    /// Step Jacobians and cost gradient of stage `s` only (first-order duals: cheaper).
+    #[allow(clippy::too_many_arguments)]
     fn stage_jacobian(
         &self,
         disc: &Discretization,
+        s: Stage,
         x: &[f64],
         u: &[f64],
         p: &[f64],
         wrt: &[usize],
     ) -> StageJacobian;
-    /// Second-order expansions of stages `t = 0..out.len()` at `(x[t], u[t])`, written into
+    /// Second-order expansions of stages `t = 0..out.len()` (at [`Discretization::stage`]`(t)`)
+    /// at `(x[t], u[t])`, written into
     /// `out` (entries made by [`StageExpansion::zeros`]). One pass, no θ directions. With
     /// `dynamics_hessians = false` (Gauss–Newton) the dynamics are differentiated to first order
     /// only — much cheaper — and `fzz` is left as it was.
@@ -252,14 +265,15 @@ pub trait DynModel: Send + Sync {
                 h
             };
             let mut lam = vec![0.0; n];
-            let d0 = self.stage_derivs(disc, xt, ut, p, &lam, &[]);
+            let s = disc.stage(t);
+            let d0 = self.stage_derivs(disc, s, xt, ut, p, &lam, &[]);
             let h0 = hessian(&d0);
             e.czz.copy_from_slice(h0.as_slice());
             if dynamics_hessians {
                 let len = (n + m) * (n + m);
                 for i in 0..n {
                     lam[i] = 1.0;
-                    let hi = hessian(&self.stage_derivs(disc, xt, ut, p, &lam, &[])) - &h0;
+                    let hi = hessian(&self.stage_derivs(disc, s, xt, ut, p, &lam, &[])) - &h0;
                     lam[i] = 0.0;
                     e.fzz.as_mut_slice()[i * len..(i + 1) * len].copy_from_slice(hi.as_slice());
                 }
@@ -289,7 +303,7 @@ pub trait DynModel: Send + Sync {
         // Default for hand-written `DynModel`s: one `stage_derivs` call per stage.
         for (t, b) in out.iter_mut().enumerate() {
             let (xt, ut, lt) = (x[t].as_slice(), u[t].as_slice(), lam_next[t].as_slice());
-            let d = self.stage_derivs(disc, xt, ut, p, lt, wrt);
+            let d = self.stage_derivs(disc, disc.stage(t), xt, ut, p, lt, wrt);
             b.fp.copy_from(&d.fp);
             b.hxp.copy_from(&d.hxp);
             b.hup.copy_from(&d.hup);
@@ -301,27 +315,35 @@ impl<M: Model> DynModel for M {
     fn info(&self) -> &ModelInfo {
         Model::info(self)
     }
-    fn dynamics(&self, x: &[f64], u: &[f64], p: &[f64]) -> DVector<f64> {
+    fn dynamics(&self, s: Stage, x: &[f64], u: &[f64], p: &[f64]) -> DVector<f64> {
         let mut dx = vec![0.0; x.len()];
-        Model::dynamics(self, x, u, p, &mut dx);
+        Model::dynamics(self, s, x, u, p, &mut dx);
         DVector::from_vec(dx)
     }
-    fn step(&self, disc: &Discretization, x: &[f64], u: &[f64], p: &[f64]) -> DVector<f64> {
-        DVector::from_vec(step(self, disc, x, u, p))
+    fn step(
+        &self,
+        disc: &Discretization,
+        s: Stage,
+        x: &[f64],
+        u: &[f64],
+        p: &[f64],
+    ) -> DVector<f64> {
+        DVector::from_vec(step(self, disc, s, x, u, p))
     }
     fn step_into(
         &self,
         disc: &Discretization,
+        s: Stage,
         x: &[f64],
         u: &[f64],
         p: &[f64],
         out: &mut [f64],
         scratch: &mut [f64],
     ) {
-        step_into(self, disc, x, u, p, out, scratch)
+        step_into(self, disc, s, x, u, p, out, scratch)
     }
-    fn stage_cost(&self, x: &[f64], u: &[f64], p: &[f64]) -> f64 {
-        Model::stage_cost(self, x, u, p)
+    fn stage_cost(&self, s: Stage, x: &[f64], u: &[f64], p: &[f64]) -> f64 {
+        Model::stage_cost(self, s, x, u, p)
     }
     fn final_cost(&self, x: &[f64], p: &[f64]) -> f64 {
         Model::final_cost(self, x, p)
@@ -329,6 +351,7 @@ impl<M: Model> DynModel for M {
     fn stage_derivs(
         &self,
         disc: &Discretization,
+        s: Stage,
         x: &[f64],
         u: &[f64],
         p: &[f64],
@@ -340,12 +363,10 @@ impl<M: Model> DynModel for M {
         let us = [DVector::from_column_slice(u)];
         let lam = [DVector::from_column_slice(lam_next)];
         let mut e = [StageExpansion::zeros(n, m)];
-        self.stage_expansions(disc, &xs, &us, p, true, &mut e);
+        expansions(self, disc, s, &xs, &us, p, true, &mut e);
         let [e] = e;
         let mut pb = [ParamBlocks::zeros(n, m, r)];
-        if r > 0 {
-            self.param_blocks(disc, &xs, &us, p, &lam, wrt, &mut pb);
-        }
+        blocks(self, disc, s, &xs, &us, p, &lam, wrt, &mut pb);
         let [pb] = pb;
         let mut h = DMatrix::zeros(n + m, n + m);
         e.hamiltonian_hessian_into(Some(&lam[0]), &mut h);
@@ -386,6 +407,7 @@ impl<M: Model> DynModel for M {
     fn stage_jacobian(
         &self,
         disc: &Discretization,
+        s: Stage,
         x: &[f64],
         u: &[f64],
         p: &[f64],
@@ -395,6 +417,7 @@ impl<M: Model> DynModel for M {
         let kernel = StageFirst {
             model: self,
             disc,
+            s,
             x,
             u,
             p,
@@ -402,7 +425,7 @@ impl<M: Model> DynModel for M {
         let mut out = dispatch::<M::Directions, _>(nm, "n + m", kernel);
         out.fp = DMatrix::zeros(x.len(), wrt.len());
         for (i, cols) in wrt.chunks(PARAM_CHUNK).enumerate() {
-            step_param_jacobian(self, disc, x, u, p, cols, i * PARAM_CHUNK, &mut out.fp);
+            step_param_jacobian(self, disc, s, x, u, p, cols, i * PARAM_CHUNK, &mut out.fp);
         }
         out
     }
@@ -415,19 +438,7 @@ impl<M: Model> DynModel for M {
         dynamics_hessians: bool,
         out: &mut [StageExpansion],
     ) {
-        let Some(first) = out.first() else { return };
-        let nm = first.fx.nrows() + first.fu.ncols();
-        let exact = dynamics_hessians;
-        let kernel = Expand {
-            model: self,
-            disc,
-            x,
-            u,
-            p,
-            exact,
-            out,
-        };
-        dispatch::<M::Directions, _>(nm, "n + m", kernel)
+        expansions(self, disc, disc.stage(0), x, u, p, dynamics_hessians, out)
     }
     fn param_blocks(
         &self,
@@ -439,23 +450,67 @@ impl<M: Model> DynModel for M {
         wrt: &[usize],
         out: &mut [ParamBlocks],
     ) {
-        let Some(first) = out.first() else { return };
-        let nm = first.fp.nrows() + first.hup.nrows();
-        for (i, cols) in wrt.chunks(PARAM_CHUNK).enumerate() {
-            let (lam, c0, out) = (lam_next, i * PARAM_CHUNK, &mut *out);
-            let kernel = Params {
-                model: self,
-                disc,
-                x,
-                u,
-                p,
-                lam,
-                cols,
-                c0,
-                out,
-            };
-            dispatch::<M::Directions, _>(nm, "n + m", kernel);
-        }
+        blocks(self, disc, disc.stage(0), x, u, p, lam_next, wrt, out)
+    }
+}
+
+/// [`DynModel::stage_expansions`] of the stages from `first` on.
+#[allow(clippy::too_many_arguments)]
+fn expansions<M: Model>(
+    model: &M,
+    disc: &Discretization,
+    first: Stage,
+    x: &[DVector<f64>],
+    u: &[DVector<f64>],
+    p: &[f64],
+    exact: bool,
+    out: &mut [StageExpansion],
+) {
+    let Some(e) = out.first() else { return };
+    let nm = e.fx.nrows() + e.fu.ncols();
+    let kernel = Expand {
+        model,
+        disc,
+        first,
+        x,
+        u,
+        p,
+        exact,
+        out,
+    };
+    dispatch::<M::Directions, _>(nm, "n + m", kernel)
+}
+
+/// [`DynModel::param_blocks`] of the stages from `first` on.
+#[allow(clippy::too_many_arguments)]
+fn blocks<M: Model>(
+    model: &M,
+    disc: &Discretization,
+    first: Stage,
+    x: &[DVector<f64>],
+    u: &[DVector<f64>],
+    p: &[f64],
+    lam: &[DVector<f64>],
+    wrt: &[usize],
+    out: &mut [ParamBlocks],
+) {
+    let Some(b) = out.first() else { return };
+    let nm = b.fp.nrows() + b.hup.nrows();
+    for (i, cols) in wrt.chunks(PARAM_CHUNK).enumerate() {
+        let (c0, out) = (i * PARAM_CHUNK, &mut *out);
+        let kernel = Params {
+            model,
+            disc,
+            first,
+            x,
+            u,
+            p,
+            lam,
+            cols,
+            c0,
+            out,
+        };
+        dispatch::<M::Directions, _>(nm, "n + m", kernel);
     }
 }
 
@@ -477,6 +532,7 @@ macro_rules! kernel {
 
 kernel!(Expand => expand -> () {
     disc: &'a Discretization,
+    first: Stage,
     x: &'a [DVector<f64>],
     u: &'a [DVector<f64>],
     p: &'a [f64],
@@ -485,6 +541,7 @@ kernel!(Expand => expand -> () {
 });
 kernel!(Params => param_stages -> () {
     disc: &'a Discretization,
+    first: Stage,
     x: &'a [DVector<f64>],
     u: &'a [DVector<f64>],
     p: &'a [f64],
@@ -503,6 +560,7 @@ kernel!(FinalMixed => final_mixed -> () {
 });
 kernel!(StageFirst => stage_first -> StageJacobian {
     disc: &'a Discretization,
+    s: Stage,
     x: &'a [f64],
     u: &'a [f64],
     p: &'a [f64],
@@ -527,9 +585,11 @@ fn copy_hessian<const K: usize>(
 }
 
 /// [`expand_stages`] (`exact`) or [`expand_stages_gn`].
+#[allow(clippy::too_many_arguments)]
 fn expand<M: Model, const K: usize>(
     model: &M,
     disc: &Discretization,
+    first: Stage,
     xs: &[DVector<f64>],
     us: &[DVector<f64>],
     p: &[f64],
@@ -537,15 +597,16 @@ fn expand<M: Model, const K: usize>(
     out: &mut [StageExpansion],
 ) {
     if exact {
-        expand_stages::<M, K>(model, disc, xs, us, p, out)
+        expand_stages::<M, K>(model, disc, first, xs, us, p, out)
     } else {
-        expand_stages_gn::<M, K>(model, disc, xs, us, p, out)
+        expand_stages_gn::<M, K>(model, disc, first, xs, us, p, out)
     }
 }
 
 fn expand_stages<M: Model, const K: usize>(
     model: &M,
     disc: &Discretization,
+    first: Stage,
     xs: &[DVector<f64>],
     us: &[DVector<f64>],
     p: &[f64],
@@ -560,6 +621,7 @@ fn expand_stages<M: Model, const K: usize>(
     let mut f = [zero; K];
     let mut scratch = [[zero; K]; 4];
     for (t, e) in out.iter_mut().enumerate() {
+        let s = first.after(t, disc.dt);
         for i in 0..n {
             z[i] = D::<K>::from_re(xs[t][i]).derivative(i);
         }
@@ -570,13 +632,14 @@ fn expand_stages<M: Model, const K: usize>(
         step_into(
             model,
             disc,
+            s,
             x,
             u,
             &pd,
             &mut f[..n],
             scratch.as_flattened_mut(),
         );
-        let c = model.stage_cost(x, u, &pd);
+        let c = model.stage_cost(s, x, u, &pd);
         e.cost = c.re;
         match &c.v1.0 {
             Some(g) => {
@@ -620,6 +683,7 @@ fn expand_stages<M: Model, const K: usize>(
 fn expand_stages_gn<M: Model, const K: usize>(
     model: &M,
     disc: &Discretization,
+    first: Stage,
     xs: &[DVector<f64>],
     us: &[DVector<f64>],
     p: &[f64],
@@ -637,6 +701,7 @@ fn expand_stages_gn<M: Model, const K: usize>(
     let mut f = [zero1; K];
     let mut scratch = [[zero1; K]; 4];
     for (t, e) in out.iter_mut().enumerate() {
+        let s = first.after(t, disc.dt);
         for i in 0..nm {
             let v = if i < n { xs[t][i] } else { us[t][i - n] };
             z1[i] = D1::<K>::from_re(v).derivative(i);
@@ -646,6 +711,7 @@ fn expand_stages_gn<M: Model, const K: usize>(
         step_into(
             model,
             disc,
+            s,
             x,
             u,
             &pd1,
@@ -653,7 +719,7 @@ fn expand_stages_gn<M: Model, const K: usize>(
             scratch.as_flattened_mut(),
         );
         let (x2, u2) = z2[..nm].split_at(n);
-        let c = model.stage_cost(x2, u2, &pd2);
+        let c = model.stage_cost(s, x2, u2, &pd2);
         e.cost = c.re;
         for i in 0..n {
             e.cx[i] = c.v1.0.as_ref().map_or(0.0, |g| g[i]);
@@ -679,6 +745,7 @@ fn expand_stages_gn<M: Model, const K: usize>(
 fn param_stages<M: Model, const K: usize>(
     model: &M,
     disc: &Discretization,
+    first: Stage,
     xs: &[DVector<f64>],
     us: &[DVector<f64>],
     p: &[f64],
@@ -699,6 +766,7 @@ fn param_stages<M: Model, const K: usize>(
     let mut f = [zero; K];
     let mut scratch = [[zero; K]; 4];
     for (t, blk) in out.iter_mut().enumerate() {
+        let s = first.after(t, disc.dt);
         for i in 0..n {
             z[i] = D::<K>::from_re(xs[t][i]).derivative1(i);
         }
@@ -709,13 +777,14 @@ fn param_stages<M: Model, const K: usize>(
         step_into(
             model,
             disc,
+            s,
             x,
             u,
             &pd,
             &mut f[..n],
             scratch.as_flattened_mut(),
         );
-        let mut ham = model.stage_cost(x, u, &pd);
+        let mut ham = model.stage_cost(s, x, u, &pd);
         for (fi, &li) in f[..n].iter().zip(lam[t].iter()) {
             ham += *fi * li;
         }
@@ -789,6 +858,7 @@ fn final_mixed<M: Model, const K: usize>(
 fn stage_first<M: Model, const K: usize>(
     model: &M,
     disc: &Discretization,
+    s: Stage,
     x: &[f64],
     u: &[f64],
     p: &[f64],
@@ -811,13 +881,14 @@ fn stage_first<M: Model, const K: usize>(
     step_into(
         model,
         disc,
+        s,
         xd,
         ud,
         &pd,
         &mut f[..n],
         scratch.as_flattened_mut(),
     );
-    let c = model.stage_cost(xd, ud, &pd);
+    let c = model.stage_cost(s, xd, ud, &pd);
     let g = |d: &D<K>, j: usize| d.eps.0.as_ref().map_or(0.0, |v| v[j]);
     StageJacobian {
         f: DVector::from_fn(n, |i, _| f[i].re),
@@ -836,6 +907,7 @@ fn stage_first<M: Model, const K: usize>(
 fn step_param_jacobian<M: Model>(
     model: &M,
     disc: &Discretization,
+    s: Stage,
     x: &[f64],
     u: &[f64],
     p: &[f64],
@@ -853,7 +925,7 @@ fn step_param_jacobian<M: Model>(
     }
     let zero = D::from_re(0.0);
     let (mut f, mut scratch) = (vec![zero; n], vec![zero; 4 * n]);
-    step_into(model, disc, &xd, &ud, &pd, &mut f, &mut scratch);
+    step_into(model, disc, s, &xd, &ud, &pd, &mut f, &mut scratch);
     for (i, fi) in f.iter().enumerate() {
         for j in 0..cols.len() {
             fp[(i, c0 + j)] = fi.eps.0.as_ref().map_or(0.0, |g| g[j]);

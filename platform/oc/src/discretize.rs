@@ -1,6 +1,6 @@
 //! Turning continuous dynamics into the discrete map `x⁺ = f(x, u, θ)` the solvers work with.
 
-use crate::model::{Model, Scalar};
+use crate::model::{Model, Scalar, Stage};
 
 /// The integration rule of one time step.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
@@ -54,12 +54,18 @@ impl Discretization {
             integrator: Integrator::Rk4,
         }
     }
+    /// The start of stage `t`.
+    pub fn stage(&self, t: usize) -> Stage {
+        Stage::start(t, self.dt)
+    }
 }
 
-/// One discrete step of `model`, generic over the scalar so derivatives flow through it.
+/// One discrete step of `model` from stage `s`, generic over the scalar so derivatives flow
+/// through it.
 pub fn step<M: Model + ?Sized, D: Scalar>(
     model: &M,
     disc: &Discretization,
+    s: Stage,
     x: &[D],
     u: &[D],
     p: &[D],
@@ -71,15 +77,17 @@ pub fn step<M: Model + ?Sized, D: Scalar>(
         Integrator::Euler => Vec::new(),
         Integrator::Rk4 => vec![zero; 4 * n],
     };
-    step_into(model, disc, x, u, p, &mut out, &mut scratch);
+    step_into(model, disc, s, x, u, p, &mut out, &mut scratch);
     out
 }
 
 /// [`step`] without allocating: writes `x⁺` into `out` (length n). `scratch` must hold at least
 /// `4n` values for RK4 (Euler does not use it).
+#[allow(clippy::too_many_arguments)]
 pub fn step_into<M: Model + ?Sized, D: Scalar>(
     model: &M,
     disc: &Discretization,
+    s: Stage,
     x: &[D],
     u: &[D],
     p: &[D],
@@ -90,12 +98,12 @@ pub fn step_into<M: Model + ?Sized, D: Scalar>(
     let dt = D::from(disc.dt);
     let zero = D::from(0.0);
     out.fill(zero);
-    if model.discrete_step(x, u, p, out) {
+    if model.discrete_step(s, x, u, p, out) {
         return;
     }
     match disc.integrator {
         Integrator::Euler => {
-            model.dynamics(x, u, p, out);
+            model.dynamics(s, x, u, p, out);
             for (o, &xi) in out.iter_mut().zip(x) {
                 *o = xi + dt * *o;
             }
@@ -108,19 +116,27 @@ pub fn step_into<M: Model + ?Sized, D: Scalar>(
             for k in [&mut *k1, &mut *k2, &mut *k3] {
                 k.fill(zero);
             }
-            model.dynamics(x, u, p, k1);
+            let mid = Stage {
+                time: s.time + 0.5 * disc.dt,
+                ..s
+            };
+            let end = Stage {
+                time: s.time + disc.dt,
+                ..s
+            };
+            model.dynamics(s, x, u, p, k1);
             for i in 0..n {
                 tmp[i] = x[i] + half * k1[i];
             }
-            model.dynamics(tmp, u, p, k2);
+            model.dynamics(mid, tmp, u, p, k2);
             for i in 0..n {
                 tmp[i] = x[i] + half * k2[i];
             }
-            model.dynamics(tmp, u, p, k3);
+            model.dynamics(mid, tmp, u, p, k3);
             for i in 0..n {
                 tmp[i] = x[i] + dt * k3[i];
             }
-            model.dynamics(tmp, u, p, out);
+            model.dynamics(end, tmp, u, p, out);
             for i in 0..n {
                 out[i] = x[i] + dt / 6.0 * (k1[i] + k2[i] * 2.0 + k3[i] * 2.0 + out[i]);
             }

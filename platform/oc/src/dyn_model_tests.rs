@@ -6,7 +6,7 @@ use crate::derivs::{
     DynModel, FinalDerivs, ParamBlocks, StageDerivs, StageExpansion, StageJacobian,
 };
 use crate::discretize::Discretization;
-use crate::model::ModelInfo;
+use crate::model::{ModelInfo, Stage};
 use crate::{ddp, optimal_sensitivity, DdpOptions, Problem};
 use nalgebra::DVector;
 
@@ -17,14 +17,21 @@ impl DynModel for HandWritten {
     fn info(&self) -> &ModelInfo {
         DynModel::info(&self.0)
     }
-    fn dynamics(&self, x: &[f64], u: &[f64], p: &[f64]) -> DVector<f64> {
-        DynModel::dynamics(&self.0, x, u, p)
+    fn dynamics(&self, s: Stage, x: &[f64], u: &[f64], p: &[f64]) -> DVector<f64> {
+        DynModel::dynamics(&self.0, s, x, u, p)
     }
-    fn step(&self, disc: &Discretization, x: &[f64], u: &[f64], p: &[f64]) -> DVector<f64> {
-        DynModel::step(&self.0, disc, x, u, p)
+    fn step(
+        &self,
+        disc: &Discretization,
+        s: Stage,
+        x: &[f64],
+        u: &[f64],
+        p: &[f64],
+    ) -> DVector<f64> {
+        DynModel::step(&self.0, disc, s, x, u, p)
     }
-    fn stage_cost(&self, x: &[f64], u: &[f64], p: &[f64]) -> f64 {
-        DynModel::stage_cost(&self.0, x, u, p)
+    fn stage_cost(&self, s: Stage, x: &[f64], u: &[f64], p: &[f64]) -> f64 {
+        DynModel::stage_cost(&self.0, s, x, u, p)
     }
     fn final_cost(&self, x: &[f64], p: &[f64]) -> f64 {
         DynModel::final_cost(&self.0, x, p)
@@ -32,13 +39,14 @@ impl DynModel for HandWritten {
     fn stage_derivs(
         &self,
         disc: &Discretization,
+        s: Stage,
         x: &[f64],
         u: &[f64],
         p: &[f64],
         lam_next: &[f64],
         wrt: &[usize],
     ) -> StageDerivs {
-        self.0.stage_derivs(disc, x, u, p, lam_next, wrt)
+        self.0.stage_derivs(disc, s, x, u, p, lam_next, wrt)
     }
     fn final_derivs(&self, x: &[f64], p: &[f64], wrt: &[usize]) -> FinalDerivs {
         self.0.final_derivs(x, p, wrt)
@@ -46,12 +54,13 @@ impl DynModel for HandWritten {
     fn stage_jacobian(
         &self,
         disc: &Discretization,
+        s: Stage,
         x: &[f64],
         u: &[f64],
         p: &[f64],
         wrt: &[usize],
     ) -> StageJacobian {
-        self.0.stage_jacobian(disc, x, u, p, wrt)
+        self.0.stage_jacobian(disc, s, x, u, p, wrt)
     }
 }
 

@@ -70,6 +70,16 @@ pub enum OcError {
         /// The time step.
         step: usize,
     },
+    /// A fixed-end solve ran out of multiplier updates before meeting its terminal constraint.
+    #[error("terminal constraint not met after {updates} multiplier updates: ‖x_T − x*‖∞ = {residual:.3e} > tolerance {tolerance:.1e}; the target may be unreachable in T steps (a longer horizon, or check the target)")]
+    ConstraintLimit {
+        /// Multiplier updates done.
+        updates: usize,
+        /// The constraint residual reached.
+        residual: f64,
+        /// The tolerance asked for.
+        tolerance: f64,
+    },
     /// The auxiliary control system assumes no control bound is active.
     #[error("control bound active at step {step}: the auxiliary control system differentiates unconstrained optima only")]
     ActiveBound {

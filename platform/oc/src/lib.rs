@@ -15,6 +15,8 @@ pub mod discretize;
 #[cfg(test)]
 mod dyn_model_tests;
 pub mod error;
+pub mod finite_diff;
+pub mod fixed_end;
 pub mod kkt;
 pub mod model;
 pub mod observation;
@@ -33,7 +35,8 @@ pub use derivs::{DynModel, FinalDerivs, ParamBlocks, StageDerivs, StageExpansion
 pub use directions::{Directions, Fixed};
 pub use discretize::{Discretization, Integrator};
 pub use error::{OcError, OcResult};
-pub use model::{Model, ModelInfo, Scalar};
+pub use fixed_end::{solve_fixed_end, FixedEndOptions, FixedEndSolution};
+pub use model::{Model, ModelInfo, Scalar, Stage};
 pub use observation::{DynObservation, Observation, ObservationJacobian};
 pub use pmp::{costates, Costates};
 pub use policy::{DynPolicy, Policy, PolicyJacobian};

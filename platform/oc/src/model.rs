@@ -56,8 +56,39 @@ impl ModelInfo {
     }
 }
 
-/// A continuous-time optimal-control system `ẋ = f(x, u, θ)` with stage cost `c(x, u, θ)` and
-/// final cost `h(x, θ)`.
+/// Where along the horizon a model is evaluated: every dynamics and stage-cost call gets one,
+/// so a model may vary from stage to stage (cost weights that switch at a phase boundary,
+/// dynamics re-timed by a time warp, a penalty that differs per step). A time-invariant model
+/// ignores it; the engine's code for it is the same as without. `Stage::default()` is the
+/// start of stage 0.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Stage {
+    /// The stage index t of the step `x_t → x_{t+1}` (t = 0..T−1).
+    pub index: usize,
+    /// The continuous time of the evaluation point: `t·dt` at the start of the step (Euler,
+    /// the stage cost); RK4's inner evaluations are at `t·dt + dt/2` and `t·dt + dt`.
+    pub time: f64,
+}
+
+impl Stage {
+    /// The start of stage `index` for steps of `dt` seconds.
+    pub fn start(index: usize, dt: f64) -> Self {
+        Self {
+            index,
+            time: index as f64 * dt,
+        }
+    }
+    /// The stage `k` steps of `dt` seconds after this one.
+    pub fn after(self, k: usize, dt: f64) -> Self {
+        Self {
+            index: self.index + k,
+            time: self.time + k as f64 * dt,
+        }
+    }
+}
+
+/// A continuous-time optimal-control system `ẋ = f(s, x, u, θ)` with stage cost `c(s, x, u, θ)`
+/// and final cost `h(x, θ)`, where `s` is the [`Stage`] (ignored by time-invariant models).
 ///
 /// Each function is written once, generic over [`Scalar`]; the engine evaluates it with dual
 /// numbers to get exact Jacobians and Hessians. Parameters are passed on every call, so a
@@ -71,17 +102,24 @@ pub trait Model: Send + Sync {
     type Directions: Directions;
     /// Variable names and dimensions.
     fn info(&self) -> &ModelInfo;
-    /// Continuous-time dynamics: writes `ẋ` into `dxdt` (length n).
-    fn dynamics<D: Scalar>(&self, x: &[D], u: &[D], p: &[D], dxdt: &mut [D]);
-    /// Stage cost `c(x, u, θ)` (multiplied by nothing: the engine does not scale it by dt).
-    fn stage_cost<D: Scalar>(&self, x: &[D], u: &[D], p: &[D]) -> D;
+    /// Continuous-time dynamics at stage `s`: writes `ẋ` into `dxdt` (length n).
+    fn dynamics<D: Scalar>(&self, s: Stage, x: &[D], u: &[D], p: &[D], dxdt: &mut [D]);
+    /// Stage cost `c(s, x, u, θ)` (multiplied by nothing: the engine does not scale it by dt).
+    fn stage_cost<D: Scalar>(&self, s: Stage, x: &[D], u: &[D], p: &[D]) -> D;
     /// Final cost `h(x_T, θ)`.
     fn final_cost<D: Scalar>(&self, x: &[D], p: &[D]) -> D;
     /// A model defined in discrete time (a learned map `x⁺ = F(x, u, θ)`, e.g. a network)
     /// writes `x⁺` into `next` and returns `true`: every step then uses it, whatever the
     /// integrator, and [`Model::dynamics`] is not called. Continuous-time models keep this
     /// default, which returns `false`.
-    fn discrete_step<D: Scalar>(&self, _x: &[D], _u: &[D], _p: &[D], _next: &mut [D]) -> bool {
+    fn discrete_step<D: Scalar>(
+        &self,
+        _s: Stage,
+        _x: &[D],
+        _u: &[D],
+        _p: &[D],
+        _next: &mut [D],
+    ) -> bool {
         false
     }
 }

@@ -40,6 +40,7 @@ pub fn costates(problem: &Problem, traj: &Trajectory) -> OcResult<Costates> {
     for t in (0..horizon).rev() {
         let d = model.stage_jacobian(
             &problem.disc,
+            problem.disc.stage(t),
             traj.x[t].as_slice(),
             traj.u[t].as_slice(),
             p,

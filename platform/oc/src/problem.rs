@@ -111,9 +111,10 @@ impl<'a> Problem<'a> {
         x.push(self.x0.clone());
         for (t, u) in controls.iter().enumerate() {
             check_len("control", u.len(), m)?;
+            let s = self.disc.stage(t);
             let next = self
                 .model
-                .step(&self.disc, x[t].as_slice(), u.as_slice(), &self.params);
+                .step(&self.disc, s, x[t].as_slice(), u.as_slice(), &self.params);
             if next.iter().any(|v| !v.is_finite()) {
                 return Err(OcError::NonFinite {
                     what: "state".into(),
@@ -133,8 +134,9 @@ impl<'a> Problem<'a> {
         let p = &self.params;
         let running: f64 = (0..self.horizon)
             .map(|t| {
+                let s = self.disc.stage(t);
                 self.model
-                    .stage_cost(traj.x[t].as_slice(), traj.u[t].as_slice(), p)
+                    .stage_cost(s, traj.x[t].as_slice(), traj.u[t].as_slice(), p)
             })
             .sum();
         running + self.model.final_cost(traj.x[self.horizon].as_slice(), p)

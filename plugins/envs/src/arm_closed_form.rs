@@ -1,7 +1,7 @@
 //! The two-link arm in the closed form of the thesis's reference code: the oracle the
 //! URDF-driven arm is checked against.
 
-use oclab_oc::{Fixed, Model, ModelInfo, Scalar};
+use oclab_oc::{Fixed, Model, ModelInfo, Scalar, Stage};
 use std::f64::consts::FRAC_PI_2;
 
 /// Two uniform rods (centre of mass at half length, inertia `m l²/12`), joint torques.
@@ -47,7 +47,7 @@ impl Model for ArmClosedForm {
     fn info(&self) -> &ModelInfo {
         &self.info
     }
-    fn dynamics<D: Scalar>(&self, x: &[D], u: &[D], p: &[D], dxdt: &mut [D]) {
+    fn dynamics<D: Scalar>(&self, _s: Stage, x: &[D], u: &[D], p: &[D], dxdt: &mut [D]) {
         let (l1, m1, l2, m2, g) = (p[0], p[1], p[2], p[3], p[9]);
         let (q1, q2, dq1, dq2) = (x[0], x[1], x[2], x[3]);
         let (r1, r2) = (l1 * 0.5, l2 * 0.5);
@@ -69,7 +69,7 @@ impl Model for ArmClosedForm {
         dxdt[2] = (m22 * b1 - m12 * b2) / det;
         dxdt[3] = (m11 * b2 - m12 * b1) / det;
     }
-    fn stage_cost<D: Scalar>(&self, x: &[D], u: &[D], p: &[D]) -> D {
+    fn stage_cost<D: Scalar>(&self, _s: Stage, x: &[D], u: &[D], p: &[D]) -> D {
         arm_cost(x, p) + p[8] * (u[0] * u[0] + u[1] * u[1])
     }
     fn final_cost<D: Scalar>(&self, x: &[D], p: &[D]) -> D {

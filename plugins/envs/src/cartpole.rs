@@ -1,6 +1,6 @@
 //! The cart-pole of the thesis's reference code (pole angle 0 hanging down, goal upright).
 
-use oclab_oc::{Fixed, Model, ModelInfo, Scalar};
+use oclab_oc::{Fixed, Model, ModelInfo, Scalar, Stage};
 use std::f64::consts::PI;
 
 /// Cart on a rail with a pole on a pivot; force on the cart. Cost
@@ -34,7 +34,7 @@ impl Model for CartPole {
     fn info(&self) -> &ModelInfo {
         &self.info
     }
-    fn dynamics<D: Scalar>(&self, x: &[D], u: &[D], p: &[D], dxdt: &mut [D]) {
+    fn dynamics<D: Scalar>(&self, _s: Stage, x: &[D], u: &[D], p: &[D], dxdt: &mut [D]) {
         let (mc, mp, l, g) = (p[0], p[1], p[2], p[8]);
         let (q, dq) = (x[1], x[3]);
         let (s, c) = (q.sin(), q.cos());
@@ -44,7 +44,7 @@ impl Model for CartPole {
         dxdt[2] = (u[0] + mp * s * (l * dq * dq + g * c)) / den;
         dxdt[3] = (-u[0] * c - mp * l * dq * dq * c * s - (mc + mp) * g * s) / (l * den);
     }
-    fn stage_cost<D: Scalar>(&self, x: &[D], u: &[D], p: &[D]) -> D {
+    fn stage_cost<D: Scalar>(&self, _s: Stage, x: &[D], u: &[D], p: &[D]) -> D {
         self.final_cost(x, p) + p[7] * u[0] * u[0]
     }
     fn final_cost<D: Scalar>(&self, x: &[D], p: &[D]) -> D {
@@ -79,7 +79,10 @@ mod tests {
         let mut x = x0.to_vec();
         let mut worst = 0.0_f64;
         for _ in 0..steps {
-            x = model.step(&disc, &x, &[0.0], p).as_slice().to_vec();
+            x = model
+                .step(&disc, Stage::default(), &x, &[0.0], p)
+                .as_slice()
+                .to_vec();
             worst = worst.max((CartPole::energy(&x, p) - e0).abs());
         }
         worst / (p[1] * p[8] * p[2])
@@ -102,7 +105,7 @@ mod tests {
         // along the model's vector field).
         let u = 1.7;
         let mut f = [0.0; 4];
-        Model::dynamics(&CartPole::new(), &x0, &[u], &p, &mut f);
+        Model::dynamics(&CartPole::new(), Stage::default(), &x0, &[u], &p, &mut f);
         let h = 1e-6;
         let along = |s: f64| -> Vec<f64> { x0.iter().zip(&f).map(|(a, b)| a + s * b).collect() };
         let rate = (CartPole::energy(&along(h), &p) - CartPole::energy(&along(-h), &p)) / (2.0 * h);

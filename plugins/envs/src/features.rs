@@ -20,7 +20,7 @@
 
 use crate::quadrotor::dcm_body_from_inertial;
 use oclab_core::scene::{Body, Clearance, Geometry, PhysicsChecks, SceneObject};
-use oclab_oc::{Model, ModelInfo, Observation, Scalar};
+use oclab_oc::{Model, ModelInfo, Observation, Scalar, Stage};
 use std::f64::consts::{FRAC_PI_2, PI};
 use std::sync::Arc;
 
@@ -172,17 +172,24 @@ impl<M: Model, F: FeatureSet> Model for FeatureModel<M, F> {
     fn info(&self) -> &ModelInfo {
         &self.info
     }
-    fn dynamics<D: Scalar>(&self, x: &[D], u: &[D], p: &[D], dxdt: &mut [D]) {
-        self.base.dynamics(x, u, &self.map.base(p), dxdt)
+    fn dynamics<D: Scalar>(&self, s: Stage, x: &[D], u: &[D], p: &[D], dxdt: &mut [D]) {
+        self.base.dynamics(s, x, u, &self.map.base(p), dxdt)
     }
-    fn stage_cost<D: Scalar>(&self, x: &[D], u: &[D], p: &[D]) -> D {
+    fn stage_cost<D: Scalar>(&self, _s: Stage, x: &[D], u: &[D], p: &[D]) -> D {
         dot(self.weights(p).0, &self.features.stage(x, u))
     }
     fn final_cost<D: Scalar>(&self, x: &[D], p: &[D]) -> D {
         dot(self.weights(p).1, &self.features.terminal(x))
     }
-    fn discrete_step<D: Scalar>(&self, x: &[D], u: &[D], p: &[D], next: &mut [D]) -> bool {
-        self.base.discrete_step(x, u, &self.map.base(p), next)
+    fn discrete_step<D: Scalar>(
+        &self,
+        s: Stage,
+        x: &[D],
+        u: &[D],
+        p: &[D],
+        next: &mut [D],
+    ) -> bool {
+        self.base.discrete_step(s, x, u, &self.map.base(p), next)
     }
 }
 
@@ -591,8 +598,9 @@ impl FeatureSet for RocketFeatures {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::quadrotor::{check, quaternion_from_axis_angle};
+    use crate::quadrotor::quaternion_from_axis_angle;
     use crate::{CartPole, Pendulum, Quadrotor, Rocket, UrdfArm};
+    use oclab_oc::finite_diff;
     use oclab_oc::{solve, DdpOptions, Discretization, DynModel, Problem};
 
     /// Worst relative difference of the stage and final costs of `a` (θ `pa`) and `b` (θ `pb`)
@@ -609,9 +617,15 @@ mod tests {
         let mut worst = 0.0_f64;
         for x in xs {
             worst = worst
-                .max(rel(a.stage_cost(x, u, pa), b.stage_cost(x, u, pb)))
+                .max(rel(
+                    a.stage_cost(Stage::default(), x, u, pa),
+                    b.stage_cost(Stage::default(), x, u, pb),
+                ))
                 .max(rel(a.final_cost(x, pa), b.final_cost(x, pb)));
-            let (fa, fb) = (a.dynamics(x, u, pa), b.dynamics(x, u, pb));
+            let (fa, fb) = (
+                a.dynamics(Stage::default(), x, u, pa),
+                b.dynamics(Stage::default(), x, u, pb),
+            );
             assert_eq!(fa, fb, "the wrapper must not change the dynamics");
         }
         worst
@@ -886,9 +900,15 @@ mod tests {
         ));
         for (name, model, x, u, p) in &cases {
             for disc in [Discretization::euler(0.1), Discretization::rk4(0.1)] {
-                for (block, err) in
-                    check::derivatives(model.as_ref(), &disc, x, u, p, &lam(x.len()))
-                {
+                for (block, err) in finite_diff::derivatives(
+                    model.as_ref(),
+                    &disc,
+                    Stage::default(),
+                    x,
+                    u,
+                    p,
+                    &lam(x.len()),
+                ) {
                     assert!(err <= 1e-6, "{name} {:?} {block}: {err:e}", disc.integrator);
                 }
             }

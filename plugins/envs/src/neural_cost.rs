@@ -9,7 +9,7 @@
 //! (`init = "independent"`).
 
 use crate::features::ParamMap;
-use oclab_oc::{Model, ModelInfo, Scalar};
+use oclab_oc::{Model, ModelInfo, Scalar, Stage};
 
 /// The default control weight `w_u` (the thesis's 0.0001).
 pub const CONTROL_WEIGHT: f64 = 1e-4;
@@ -119,10 +119,10 @@ impl<M: Model> Model for NeuralCostModel<M> {
     fn info(&self) -> &ModelInfo {
         &self.info
     }
-    fn dynamics<D: Scalar>(&self, x: &[D], u: &[D], p: &[D], dxdt: &mut [D]) {
-        self.base.dynamics(x, u, &self.map.base(p), dxdt)
+    fn dynamics<D: Scalar>(&self, s: Stage, x: &[D], u: &[D], p: &[D], dxdt: &mut [D]) {
+        self.base.dynamics(s, x, u, &self.map.base(p), dxdt)
     }
-    fn stage_cost<D: Scalar>(&self, x: &[D], u: &[D], p: &[D]) -> D {
+    fn stage_cost<D: Scalar>(&self, _s: Stage, x: &[D], u: &[D], p: &[D]) -> D {
         let wu = p[p.len() - 1];
         let uu = u.iter().fold(D::from(0.0), |s, &v| s + v * v);
         self.value(x, p) + wu * uu
@@ -130,16 +130,23 @@ impl<M: Model> Model for NeuralCostModel<M> {
     fn final_cost<D: Scalar>(&self, x: &[D], p: &[D]) -> D {
         self.value(x, p)
     }
-    fn discrete_step<D: Scalar>(&self, x: &[D], u: &[D], p: &[D], next: &mut [D]) -> bool {
-        self.base.discrete_step(x, u, &self.map.base(p), next)
+    fn discrete_step<D: Scalar>(
+        &self,
+        s: Stage,
+        x: &[D],
+        u: &[D],
+        p: &[D],
+        next: &mut [D],
+    ) -> bool {
+        self.base.discrete_step(s, x, u, &self.map.base(p), next)
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::quadrotor::check;
     use crate::{Pendulum, UrdfArm};
+    use oclab_oc::finite_diff;
     use oclab_oc::{DdpOptions, Discretization, DynModel, Problem};
 
     /// Deterministic, not-too-small network weights.
@@ -172,13 +179,15 @@ mod tests {
             v += net[20 + i] * a.tanh();
         }
         let u = [0.5, -0.3];
-        let c = Model::stage_cost(&model, &x, &u, &theta);
+        let c = Model::stage_cost(&model, Stage::default(), &x, &u, &theta);
         assert!((c - v - CONTROL_WEIGHT * 0.34).abs() < 1e-14, "{c} vs {v}");
         assert!((Model::final_cost(&model, &x, &theta) - v).abs() < 1e-14);
         // Every derivative block (cost, dynamics, θ-blocks) against finite differences.
         let lam = [0.4, -0.2, 0.3, 0.1];
         for disc in [Discretization::euler(0.1), Discretization::rk4(0.1)] {
-            for (block, err) in check::derivatives(&model, &disc, &x, &u, &theta, &lam) {
+            for (block, err) in
+                finite_diff::derivatives(&model, &disc, Stage::default(), &x, &u, &theta, &lam)
+            {
                 assert!(err <= 1e-6, "{:?} {block}: {err:e}", disc.integrator);
             }
         }

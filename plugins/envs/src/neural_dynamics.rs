@@ -9,7 +9,7 @@
 //! defaults to zero (every trajectory collapses to the origin); learners start from random
 //! weights.
 
-use oclab_oc::{Model, ModelInfo, Scalar};
+use oclab_oc::{Model, ModelInfo, Scalar, Stage};
 
 /// A model whose step is a tanh network of `(x, u)`, with `base`'s cost.
 pub struct NeuralDynamicsModel<M> {
@@ -91,16 +91,23 @@ impl<M: Model> Model for NeuralDynamicsModel<M> {
     }
     /// A map in discrete time has no vector field: NaN, so that a caller of the continuous
     /// dynamics (none of the engine's steps) fails loudly instead of using the wrong model.
-    fn dynamics<D: Scalar>(&self, _x: &[D], _u: &[D], _p: &[D], dxdt: &mut [D]) {
+    fn dynamics<D: Scalar>(&self, _s: Stage, _x: &[D], _u: &[D], _p: &[D], dxdt: &mut [D]) {
         dxdt.fill(D::from(f64::NAN));
     }
-    fn stage_cost<D: Scalar>(&self, x: &[D], u: &[D], p: &[D]) -> D {
-        self.base.stage_cost(x, u, &p[..self.base_params])
+    fn stage_cost<D: Scalar>(&self, s: Stage, x: &[D], u: &[D], p: &[D]) -> D {
+        self.base.stage_cost(s, x, u, &p[..self.base_params])
     }
     fn final_cost<D: Scalar>(&self, x: &[D], p: &[D]) -> D {
         self.base.final_cost(x, &p[..self.base_params])
     }
-    fn discrete_step<D: Scalar>(&self, x: &[D], u: &[D], p: &[D], next: &mut [D]) -> bool {
+    fn discrete_step<D: Scalar>(
+        &self,
+        _s: Stage,
+        x: &[D],
+        u: &[D],
+        p: &[D],
+        next: &mut [D],
+    ) -> bool {
         let (n, k, h) = (x.len(), x.len() + u.len(), self.hidden);
         let net = &p[self.base_params..];
         let (w1, rest) = net.split_at(h * k);
@@ -130,8 +137,8 @@ impl<M: Model> Model for NeuralDynamicsModel<M> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::quadrotor::check;
     use crate::Pendulum;
+    use oclab_oc::finite_diff;
     use oclab_oc::Discretization;
 
     #[test]
@@ -154,7 +161,7 @@ mod tests {
             .map(|i| net[36 + i] + (0..6).map(|j| net[24 + i * 6 + j] * z[j]).sum::<f64>())
             .collect();
         for disc in [Discretization::euler(0.1), Discretization::rk4(0.05)] {
-            let next = oclab_oc::discretize::step(&model, &disc, &x, &u, &theta);
+            let next = oclab_oc::discretize::step(&model, &disc, Stage::default(), &x, &u, &theta);
             for i in 0..2 {
                 assert!(
                     (next[i] - expect[i]).abs() < 1e-14,
@@ -162,15 +169,23 @@ mod tests {
                 );
             }
             let lam = [0.3, -0.6];
-            for (block, err) in check::derivatives(&model, &disc, &x, &u, &theta, &lam) {
+            for (block, err) in
+                finite_diff::derivatives(&model, &disc, Stage::default(), &x, &u, &theta, &lam)
+            {
                 assert!(err <= 1e-6, "{block}: {err:e}");
             }
         }
         // The cost is the pendulum's.
-        let c = Model::stage_cost(&model, &x, &u, &theta);
+        let c = Model::stage_cost(&model, Stage::default(), &x, &u, &theta);
         assert_eq!(
             c,
-            Model::stage_cost(&Pendulum::new(), &x, &u, &Pendulum::DEFAULTS)
+            Model::stage_cost(
+                &Pendulum::new(),
+                Stage::default(),
+                &x,
+                &u,
+                &Pendulum::DEFAULTS
+            )
         );
         assert_eq!(model.network_specs().len(), 38);
         assert!(model.network_specs()[0]

@@ -1,6 +1,6 @@
 //! The inverted pendulum of the thesis's reference code: a rod on a pivot, torque input.
 
-use oclab_oc::{Fixed, Model, ModelInfo, Scalar};
+use oclab_oc::{Fixed, Model, ModelInfo, Scalar, Stage};
 use std::f64::consts::PI;
 
 /// `q̈ = (u − m g l sin q − d q̇) / (m l² / 3)`, q measured from hanging down; cost
@@ -34,13 +34,13 @@ impl Model for Pendulum {
     fn info(&self) -> &ModelInfo {
         &self.info
     }
-    fn dynamics<D: Scalar>(&self, x: &[D], u: &[D], p: &[D], dxdt: &mut [D]) {
+    fn dynamics<D: Scalar>(&self, _s: Stage, x: &[D], u: &[D], p: &[D], dxdt: &mut [D]) {
         let (l, m, d, g) = (p[0], p[1], p[2], p[6]);
         let inertia = m * l * l / 3.0;
         dxdt[0] = x[1];
         dxdt[1] = (u[0] - m * g * l * x[0].sin() - d * x[1]) / inertia;
     }
-    fn stage_cost<D: Scalar>(&self, x: &[D], u: &[D], p: &[D]) -> D {
+    fn stage_cost<D: Scalar>(&self, _s: Stage, x: &[D], u: &[D], p: &[D]) -> D {
         self.final_cost(x, p) + p[5] * u[0] * u[0]
     }
     fn final_cost<D: Scalar>(&self, x: &[D], p: &[D]) -> D {
@@ -72,7 +72,10 @@ mod tests {
         let mut x = x0.to_vec();
         let mut worst = 0.0_f64;
         for _ in 0..steps {
-            x = model.step(&disc, &x, &[0.0], p).as_slice().to_vec();
+            x = model
+                .step(&disc, Stage::default(), &x, &[0.0], p)
+                .as_slice()
+                .to_vec();
             worst = worst.max((Pendulum::energy(&x, p) - e0).abs());
         }
         worst / (p[1] * p[6] * p[0])
@@ -99,7 +102,14 @@ mod tests {
         let mut damped = p;
         damped[2] = 0.1;
         let mut dx = [0.0; 2];
-        Model::dynamics(&Pendulum::new(), &x0, &[0.0], &damped, &mut dx);
+        Model::dynamics(
+            &Pendulum::new(),
+            Stage::default(),
+            &x0,
+            &[0.0],
+            &damped,
+            &mut dx,
+        );
         let de = damped[1] * damped[0].powi(2) / 3.0 * x0[1] * dx[1]
             + damped[1] * damped[6] * damped[0] * x0[0].sin() * dx[0];
         assert!((de + damped[2] * x0[1] * x0[1]).abs() < 1e-12, "dE/dt {de}");

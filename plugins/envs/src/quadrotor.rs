@@ -5,7 +5,7 @@
 //! `C_{B/I}(q)` maps inertial vectors into the body frame and `C_{I/B} = C_{B/I}ᵀ`,
 //! `q̇ = ½ Ω(ω_B) q` with `ω_B` the body angular rate, `J = diag(Jx, Jy, Jz)`.
 
-use oclab_oc::{Fixed, Model, ModelInfo, Scalar};
+use oclab_oc::{Fixed, Model, ModelInfo, Scalar, Stage};
 
 /// The direction cosine matrix `C_{B/I}(q)` (inertial → body) of a scalar-first quaternion,
 /// exactly as in the reference; `m[i][j]` is row i, column j.
@@ -122,7 +122,7 @@ impl Model for Quadrotor {
     fn info(&self) -> &ModelInfo {
         &self.info
     }
-    fn dynamics<D: Scalar>(&self, x: &[D], u: &[D], p: &[D], dxdt: &mut [D]) {
+    fn dynamics<D: Scalar>(&self, _s: Stage, x: &[D], u: &[D], p: &[D], dxdt: &mut [D]) {
         let (mass, l, c, g) = (p[3], p[4], p[5], p[11]);
         let half_l = l * 0.5;
         let thrust = u[0] + u[1] + u[2] + u[3];
@@ -141,7 +141,7 @@ impl Model for Quadrotor {
         let (dq, dw) = dxdt[6..].split_at_mut(4);
         attitude_rates(&x[6..10], &x[10..13], [p[0], p[1], p[2]], torque, dq, dw);
     }
-    fn stage_cost<D: Scalar>(&self, x: &[D], u: &[D], p: &[D]) -> D {
+    fn stage_cost<D: Scalar>(&self, _s: Stage, x: &[D], u: &[D], p: &[D]) -> D {
         let thrust2 = u.iter().fold(D::from(0.0), |s, &t| s + t * t);
         self.final_cost(x, p) + p[10] * thrust2
     }
@@ -160,171 +160,10 @@ impl Model for Quadrotor {
     }
 }
 
-/// Finite-difference checks shared by the quadrotor and rocket tests.
-#[cfg(test)]
-pub(crate) mod check {
-    use oclab_oc::{Discretization, DynModel};
-
-    /// Richardson-extrapolated central difference: `(4 D(h/2) − D(h)) / 3` cancels the `h²`
-    /// error term, so a large `h` (little round-off) still gives ~1e-10 accuracy.
-    fn richardson(d: impl Fn(f64) -> f64, h: f64) -> f64 {
-        (4.0 * d(h / 2.0) - d(h)) / 3.0
-    }
-
-    /// `∂f_i/∂z_j` by central differences; rows are outputs.
-    pub fn jacobian(f: &dyn Fn(&[f64]) -> Vec<f64>, z: &[f64], h: f64) -> Vec<Vec<f64>> {
-        let nout = f(z).len();
-        let mut out = vec![vec![0.0; z.len()]; nout];
-        for j in 0..z.len() {
-            let at = |s: f64| {
-                let mut zz = z.to_vec();
-                zz[j] += s;
-                f(&zz)
-            };
-            for (i, row) in out.iter_mut().enumerate() {
-                row[j] = richardson(|h| (at(h)[i] - at(-h)[i]) / (2.0 * h), h);
-            }
-        }
-        out
-    }
-
-    /// `∂²f/∂z_i∂z_j` by the four-point central formula.
-    pub fn hessian(f: &dyn Fn(&[f64]) -> f64, z: &[f64], h: f64) -> Vec<Vec<f64>> {
-        let nz = z.len();
-        let at = |i: usize, si: f64, j: usize, sj: f64| {
-            let mut zz = z.to_vec();
-            zz[i] += si;
-            zz[j] += sj;
-            f(&zz)
-        };
-        let entry = |i: usize, j: usize| {
-            let d = |h: f64| {
-                (at(i, h, j, h) - at(i, h, j, -h) - at(i, -h, j, h) + at(i, -h, j, -h))
-                    / (4.0 * h * h)
-            };
-            richardson(d, h)
-        };
-        // Each pair once (the lower triangle), then mirrored.
-        let lower: Vec<Vec<f64>> = (0..nz)
-            .map(|i| (0..=i).map(|j| entry(i, j)).collect())
-            .collect();
-        (0..nz)
-            .map(|i| {
-                (0..nz)
-                    .map(|j| if j <= i { lower[i][j] } else { lower[j][i] })
-                    .collect()
-            })
-            .collect()
-    }
-
-    /// Worst entrywise error `|a(i, j) − b[rows_i][cols_j]| / max(1, |b|)` of an engine block
-    /// `a` against the matching block of a finite-difference matrix `b`.
-    pub fn rel_err(
-        a: &dyn Fn(usize, usize) -> f64,
-        b: &[Vec<f64>],
-        rows: std::ops::Range<usize>,
-        cols: std::ops::Range<usize>,
-    ) -> f64 {
-        let mut worst = 0.0_f64;
-        for (i, bi) in rows.enumerate() {
-            for (j, bj) in cols.clone().enumerate() {
-                worst = worst.max((a(i, j) - b[bi][bj]).abs() / b[bi][bj].abs().max(1.0));
-            }
-        }
-        worst
-    }
-
-    /// Checks `stage_jacobian`, `stage_derivs` (with costate `lam`) and `final_derivs` of
-    /// `model` against finite differences, for every parameter; returns the worst relative
-    /// error of each block, named.
-    pub fn derivatives(
-        model: &dyn DynModel,
-        disc: &Discretization,
-        x: &[f64],
-        u: &[f64],
-        p: &[f64],
-        lam: &[f64],
-    ) -> Vec<(&'static str, f64)> {
-        let (n, m, r) = (x.len(), u.len(), p.len());
-        let wrt: Vec<usize> = (0..r).collect();
-        let z: Vec<f64> = x.iter().chain(u).chain(p).copied().collect();
-        let split = |z: &[f64]| (z[..n].to_vec(), z[n..n + m].to_vec(), z[n + m..].to_vec());
-        let step = |z: &[f64]| {
-            let (x, u, p) = split(z);
-            model.step(disc, &x, &u, &p).as_slice().to_vec()
-        };
-        let cost = |z: &[f64]| {
-            let (x, u, p) = split(z);
-            vec![model.stage_cost(&x, &u, &p)]
-        };
-        let ham = |z: &[f64]| {
-            let (x, u, p) = split(z);
-            let f = model.step(disc, &x, &u, &p);
-            model.stage_cost(&x, &u, &p) + f.iter().zip(lam).map(|(a, b)| a * b).sum::<f64>()
-        };
-        let zf: Vec<f64> = x.iter().chain(p).copied().collect();
-        let fin_z = |zf: &[f64]| model.final_cost(&zf[..n], &zf[n..]);
-
-        let h = 1e-3;
-        let jf = jacobian(&step, &z, h);
-        let jc = jacobian(&cost, &z, h);
-        let hh = hessian(&ham, &z, h);
-        let hf = hessian(&fin_z, &zf, h);
-        let gf = jacobian(&|zf: &[f64]| vec![fin_z(zf)], &zf, h);
-
-        let sj = model.stage_jacobian(disc, x, u, p, &wrt);
-        let sd = model.stage_derivs(disc, x, u, p, lam, &wrt);
-        let fd = model.final_derivs(x, p, &wrt);
-        let (xs, us, ps) = (0..n, n..n + m, n + m..n + m + r);
-        vec![
-            ("F", rel_err(&|i, j| sj.fx[(i, j)], &jf, 0..n, xs.clone())),
-            ("G", rel_err(&|i, j| sj.fu[(i, j)], &jf, 0..n, us.clone())),
-            ("E", rel_err(&|i, j| sj.fp[(i, j)], &jf, 0..n, ps.clone())),
-            ("c_x", rel_err(&|_, j| sj.cx[j], &jc, 0..1, xs.clone())),
-            ("c_u", rel_err(&|_, j| sj.cu[j], &jc, 0..1, us.clone())),
-            (
-                "derivs F",
-                rel_err(&|i, j| sd.fx[(i, j)], &jf, 0..n, xs.clone()),
-            ),
-            (
-                "derivs G",
-                rel_err(&|i, j| sd.fu[(i, j)], &jf, 0..n, us.clone()),
-            ),
-            (
-                "derivs E",
-                rel_err(&|i, j| sd.fp[(i, j)], &jf, 0..n, ps.clone()),
-            ),
-            (
-                "H_xx",
-                rel_err(&|i, j| sd.hxx[(i, j)], &hh, xs.clone(), xs.clone()),
-            ),
-            (
-                "H_xu",
-                rel_err(&|i, j| sd.hxu[(i, j)], &hh, xs.clone(), us.clone()),
-            ),
-            (
-                "H_uu",
-                rel_err(&|i, j| sd.huu[(i, j)], &hh, us.clone(), us.clone()),
-            ),
-            (
-                "H_xθ",
-                rel_err(&|i, j| sd.hxp[(i, j)], &hh, xs.clone(), ps.clone()),
-            ),
-            (
-                "H_uθ",
-                rel_err(&|i, j| sd.hup[(i, j)], &hh, us.clone(), ps.clone()),
-            ),
-            ("h_x", rel_err(&|_, j| fd.hx[j], &gf, 0..1, 0..n)),
-            ("h_xx", rel_err(&|i, j| fd.hxx[(i, j)], &hf, 0..n, 0..n)),
-            ("h_xθ", rel_err(&|i, j| fd.hxp[(i, j)], &hf, 0..n, n..n + r)),
-        ]
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
-    use oclab_oc::{solve, DdpOptions, Discretization, DynModel, Problem};
+    use oclab_oc::{finite_diff, solve, DdpOptions, Discretization, DynModel, Problem};
 
     fn state(r: [f64; 3], v: [f64; 3], q: [f64; 4], w: [f64; 3]) -> Vec<f64> {
         r.iter().chain(&v).chain(&q).chain(&w).copied().collect()
@@ -341,7 +180,7 @@ mod tests {
         let mut xs = vec![x0.to_vec()];
         for _ in 0..steps {
             let next = model
-                .step(disc, xs.last().unwrap(), u, p)
+                .step(disc, Stage::default(), xs.last().unwrap(), u, p)
                 .as_slice()
                 .to_vec();
             xs.push(next);
@@ -403,7 +242,9 @@ mod tests {
         p[..3].copy_from_slice(&[1.2, 0.9, 1.5]);
         let lam: Vec<f64> = (0..13).map(|i| 0.5 * ((i + 1) as f64).sin()).collect();
         for disc in [Discretization::euler(0.1), Discretization::rk4(0.1)] {
-            for (block, err) in check::derivatives(&model, &disc, &x, &u, &p, &lam) {
+            for (block, err) in
+                finite_diff::derivatives(&model, &disc, Stage::default(), &x, &u, &p, &lam)
+            {
                 eprintln!("quadrotor {:?} {block}: {err:.1e}", disc.integrator);
                 assert!(
                     err <= 1e-6,
@@ -454,7 +295,14 @@ mod tests {
         // T4 > T2: rotor 4 sits on +y, so the torque is +x, ω_x grows, the body rotates
         // positively about x (q1 > 0) and its thrust axis tips toward −y.
         let mut dx = vec![0.0; 13];
-        Model::dynamics(&model, &x0, &[2.5, 2.0, 2.5, 3.0], &p, &mut dx);
+        Model::dynamics(
+            &model,
+            Stage::default(),
+            &x0,
+            &[2.5, 2.0, 2.5, 3.0],
+            &p,
+            &mut dx,
+        );
         assert!((dx[10] - 1.0 * p[4] / 2.0 / p[0]).abs() < 1e-15 && dx[11] == 0.0);
         let xs = simulate(
             &model,
@@ -472,7 +320,14 @@ mod tests {
             last[4]
         );
         // Rotors 1 and 3 spin the body about +z.
-        Model::dynamics(&model, &x0, &[3.0, 2.0, 3.0, 2.0], &p, &mut dx);
+        Model::dynamics(
+            &model,
+            Stage::default(),
+            &x0,
+            &[3.0, 2.0, 3.0, 2.0],
+            &p,
+            &mut dx,
+        );
         assert!(dx[12] > 0.0);
         // Zero thrust: free fall at −g along z (RK4 is exact for constant acceleration).
         let xs = simulate(&model, &Discretization::rk4(0.01), &x0, &[0.0; 4], &p, 100);

@@ -3,7 +3,7 @@
 //! Same rigid-body conventions as [`crate::quadrotor`]; the inertial x axis points up.
 
 use crate::quadrotor::{attitude_rates, dcm_body_from_inertial};
-use oclab_oc::{Fixed, Model, ModelInfo, Scalar};
+use oclab_oc::{Fixed, Model, ModelInfo, Scalar, Stage};
 
 /// Re-exported so rocket set-ups need not reach into the quadrotor module: the scalar-first
 /// quaternion of an axis-angle rotation.
@@ -62,7 +62,7 @@ impl Model for Rocket {
     fn info(&self) -> &ModelInfo {
         &self.info
     }
-    fn dynamics<D: Scalar>(&self, x: &[D], u: &[D], p: &[D], dxdt: &mut [D]) {
+    fn dynamics<D: Scalar>(&self, _s: Stage, x: &[D], u: &[D], p: &[D], dxdt: &mut [D]) {
         let (mass, l, g) = (p[3], p[4], p[11]);
         let cbi = dcm_body_from_inertial(&x[6..10]);
         for i in 0..3 {
@@ -77,7 +77,7 @@ impl Model for Rocket {
         let (dq, dw) = dxdt[6..].split_at_mut(4);
         attitude_rates(&x[6..10], &x[10..13], [p[0], p[1], p[2]], torque, dq, dw);
     }
-    fn stage_cost<D: Scalar>(&self, x: &[D], u: &[D], p: &[D]) -> D {
+    fn stage_cost<D: Scalar>(&self, _s: Stage, x: &[D], u: &[D], p: &[D]) -> D {
         self.final_cost(x, p) + p[8] * sq(&u[1..3]) + p[10] * sq(u)
     }
     fn final_cost<D: Scalar>(&self, x: &[D], p: &[D]) -> D {
@@ -91,7 +91,7 @@ impl Model for Rocket {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::quadrotor::check;
+    use oclab_oc::finite_diff;
     use oclab_oc::{solve, DdpOptions, Discretization, DynModel, Problem};
 
     fn state(r: [f64; 3], v: [f64; 3], q: [f64; 4], w: [f64; 3]) -> Vec<f64> {
@@ -109,7 +109,7 @@ mod tests {
         let mut xs = vec![x0.to_vec()];
         for _ in 0..steps {
             let next = model
-                .step(disc, xs.last().unwrap(), u, p)
+                .step(disc, Stage::default(), xs.last().unwrap(), u, p)
                 .as_slice()
                 .to_vec();
             xs.push(next);
@@ -163,7 +163,15 @@ mod tests {
         let u = [9.5, 0.8, -0.6];
         let lam: Vec<f64> = (0..13).map(|i| 0.5 * ((i + 2) as f64).cos()).collect();
         for disc in [Discretization::euler(0.1), Discretization::rk4(0.1)] {
-            for (block, err) in check::derivatives(&model, &disc, &x, &u, &Rocket::DEFAULTS, &lam) {
+            for (block, err) in finite_diff::derivatives(
+                &model,
+                &disc,
+                Stage::default(),
+                &x,
+                &u,
+                &Rocket::DEFAULTS,
+                &lam,
+            ) {
                 eprintln!("rocket {:?} {block}: {err:.1e}", disc.integrator);
                 assert!(
                     err <= 1e-6,
@@ -234,7 +242,14 @@ mod tests {
         // +y thrust at the tail (x = −l/2) pushes the tail toward +y: the nose turns toward −y,
         // a negative rotation about z of rate −(l/2)·Ty/Jz.
         let mut dx = vec![0.0; 13];
-        Model::dynamics(&model, &x0, &[10.0, 1.0, 0.0], &p, &mut dx);
+        Model::dynamics(
+            &model,
+            Stage::default(),
+            &x0,
+            &[10.0, 1.0, 0.0],
+            &p,
+            &mut dx,
+        );
         assert!((dx[12] + p[4] / 2.0 / p[2]).abs() < 1e-15 && dx[10] == 0.0 && dx[11] == 0.0);
         assert!((dx[4] - 1.0 / p[3]).abs() < 1e-15);
         let xs = simulate(&Discretization::rk4(0.01), &x0, &[10.0, 1.0, 0.0], &p, 50);

@@ -8,7 +8,7 @@
 //! around it.
 
 use crate::arm_closed_form::ArmClosedForm;
-use oclab_oc::{Fixed, Model, ModelInfo, Scalar};
+use oclab_oc::{Fixed, Model, ModelInfo, Scalar, Stage};
 use std::collections::{HashMap, HashSet};
 use std::f64::consts::FRAC_PI_2;
 use std::path::Path;
@@ -548,7 +548,7 @@ impl Model for UrdfArm {
     fn info(&self) -> &ModelInfo {
         &self.info
     }
-    fn dynamics<D: Scalar>(&self, x: &[D], u: &[D], p: &[D], dxdt: &mut [D]) {
+    fn dynamics<D: Scalar>(&self, _s: Stage, x: &[D], u: &[D], p: &[D], dxdt: &mut [D]) {
         let k = self.dof();
         let (q, dq) = x.split_at(k);
         let body = self.bodies(q, p);
@@ -559,7 +559,7 @@ impl Model for UrdfArm {
         dxdt[..k].copy_from_slice(dq);
         dxdt[k..].copy_from_slice(&rhs);
     }
-    fn stage_cost<D: Scalar>(&self, x: &[D], u: &[D], p: &[D]) -> D {
+    fn stage_cost<D: Scalar>(&self, _s: Stage, x: &[D], u: &[D], p: &[D]) -> D {
         let effort = u.iter().fold(D::from(0.0), |acc, &t| acc + t * t);
         self.state_cost(x, p) + p[self.wu()] * effort
     }
@@ -1244,13 +1244,13 @@ mod tests {
                         let mut x = rng.vec(2, -3.2, 3.2);
                         x.extend(rng.vec(2, -3.0, 3.0));
                         let u = rng.vec(2, -5.0, 5.0);
-                        let a = DynModel::dynamics(arm, &x, &u, &p);
-                        let b = DynModel::dynamics(&oracle, &x, &u, &p);
+                        let a = DynModel::dynamics(arm, Stage::default(), &x, &u, &p);
+                        let b = DynModel::dynamics(&oracle, Stage::default(), &x, &u, &p);
                         for i in 0..4 {
                             worst = worst.max((a[i] - b[i]).abs() / b[i].abs().max(1.0));
                         }
-                        let ca = DynModel::stage_cost(arm, &x, &u, &p);
-                        let cb = DynModel::stage_cost(&oracle, &x, &u, &p);
+                        let ca = DynModel::stage_cost(arm, Stage::default(), &x, &u, &p);
+                        let cb = DynModel::stage_cost(&oracle, Stage::default(), &x, &u, &p);
                         assert!((ca - cb).abs() <= 1e-14 * cb.abs().max(1.0));
                     }
                 }
@@ -1392,10 +1392,22 @@ mod tests {
             let u = rng.vec(k, -2.0, 2.0);
             let lam = rng.vec(n, -1.0, 1.0);
             let tag = format!("{label} trial {trial}");
-            let jac = arm.stage_jacobian(&disc, &x, &u, p, &wrt);
-            let step_x = |z: &[f64]| arm.step(&disc, z, &u, p).as_slice().to_vec();
-            let step_u = |z: &[f64]| arm.step(&disc, &x, z, p).as_slice().to_vec();
-            let step_p = |z: &[f64]| arm.step(&disc, &x, &u, z).as_slice().to_vec();
+            let jac = arm.stage_jacobian(&disc, Stage::default(), &x, &u, p, &wrt);
+            let step_x = |z: &[f64]| {
+                arm.step(&disc, Stage::default(), z, &u, p)
+                    .as_slice()
+                    .to_vec()
+            };
+            let step_u = |z: &[f64]| {
+                arm.step(&disc, Stage::default(), &x, z, p)
+                    .as_slice()
+                    .to_vec()
+            };
+            let step_p = |z: &[f64]| {
+                arm.step(&disc, Stage::default(), &x, &u, z)
+                    .as_slice()
+                    .to_vec()
+            };
             check_block!(
                 worst,
                 format!("{tag} F"),
@@ -1414,8 +1426,8 @@ mod tests {
                 jac.fp,
                 fd_columns(&step_p, p, 1e-6)
             );
-            let cost_x = |z: &[f64]| vec![DynModel::stage_cost(arm, z, &u, p)];
-            let cost_u = |z: &[f64]| vec![DynModel::stage_cost(arm, &x, z, p)];
+            let cost_x = |z: &[f64]| vec![DynModel::stage_cost(arm, Stage::default(), z, &u, p)];
+            let cost_u = |z: &[f64]| vec![DynModel::stage_cost(arm, Stage::default(), &x, z, p)];
             let cx = fd_columns(&cost_x, &x, 1e-6)
                 .into_iter()
                 .flatten()
@@ -1430,14 +1442,14 @@ mod tests {
             // ∂H/∂(x, u) = (c_x + Fᵀλ, c_u + Gᵀλ) from the exact first derivatives, then
             // differenced once more to check the second-order blocks.
             let grad = |x: &[f64], u: &[f64], p: &[f64]| -> Vec<f64> {
-                let d = arm.stage_jacobian(&disc, x, u, p, &[]);
+                let d = arm.stage_jacobian(&disc, Stage::default(), x, u, p, &[]);
                 let gx =
                     (0..n).map(|j| d.cx[j] + (0..n).map(|i| d.fx[(i, j)] * lam[i]).sum::<f64>());
                 let gu =
                     (0..k).map(|j| d.cu[j] + (0..n).map(|i| d.fu[(i, j)] * lam[i]).sum::<f64>());
                 gx.chain(gu).collect()
             };
-            let hess = arm.stage_derivs(&disc, &x, &u, p, &lam, &wrt);
+            let hess = arm.stage_derivs(&disc, Stage::default(), &x, &u, p, &lam, &wrt);
             let by_x = fd_columns(&|z: &[f64]| grad(z, &u, p), &x, 1e-5);
             let by_u = fd_columns(&|z: &[f64]| grad(&x, z, p), &u, 1e-5);
             let by_p = fd_columns(&|z: &[f64]| grad(&x, &u, z), p, 1e-5);
@@ -1515,7 +1527,10 @@ mod tests {
         let mut x = x0.to_vec();
         let mut worst = 0.0_f64;
         for _ in 0..2000 {
-            x = arm.step(&disc, &x, &u, p).as_slice().to_vec();
+            x = arm
+                .step(&disc, Stage::default(), &x, &u, p)
+                .as_slice()
+                .to_vec();
             worst = worst.max((arm.energy(&x, p) - e0).abs() / e0.abs());
         }
         (e0, worst)
@@ -1547,7 +1562,7 @@ mod tests {
         let m = three.mass_matrix(&q, &p);
         let mut rest = q.to_vec();
         rest.extend([0.0; 3]);
-        let acc = DynModel::dynamics(&three, &rest, &[0.0; 3], &p);
+        let acc = DynModel::dynamics(&three, Stage::default(), &rest, &[0.0; 3], &p);
         for i in 0..3 {
             let mut plus = rest.clone();
             let mut minus = rest.clone();
@@ -1582,7 +1597,7 @@ mod tests {
         let tau = arm.inverse_dynamics(&q, &dq, &ddq, &p);
         let mut x = q.clone();
         x.extend(&dq);
-        let dx = DynModel::dynamics(&arm, &x, &tau, &p);
+        let dx = DynModel::dynamics(&arm, Stage::default(), &x, &tau, &p);
         for i in 0..3 {
             assert!(
                 (dx[3 + i] - ddq[i]).abs() < 1e-12,
@@ -1623,8 +1638,8 @@ mod tests {
             let p = random_params(&mut rng, 2, 10.0);
             let x = rng.vec(4, -2.0, 2.0);
             let u = rng.vec(2, -2.0, 2.0);
-            let a = DynModel::dynamics(&merged, &x, &u, &p);
-            let b = DynModel::dynamics(&by_hand, &x, &u, &p);
+            let a = DynModel::dynamics(&merged, Stage::default(), &x, &u, &p);
+            let b = DynModel::dynamics(&by_hand, Stage::default(), &x, &u, &p);
             assert!((&a - &b).amax() < 1e-12, "{a} vs {b}");
         }
     }

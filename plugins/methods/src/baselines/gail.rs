@@ -214,7 +214,9 @@ fn sample_rollouts(
                     .zip(std)
                     .map(|(m, s)| m + s * rng.sample::<f64, _>(StandardNormal))
                     .collect();
-                let next = p.model.step(&p.disc, x.as_slice(), &u, &p.params);
+                let next = p
+                    .model
+                    .step(&p.disc, p.disc.stage(t), x.as_slice(), &u, &p.params);
                 if next.iter().chain(&u).any(|v| !v.is_finite()) {
                     return Err(MethodError::at(
                         k,

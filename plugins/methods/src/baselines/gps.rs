@@ -12,73 +12,65 @@ use oclab_core::trajlog::Channel;
 use oclab_core::{Method, MethodError, RunContext, SettingSpec, Settings, Task};
 use oclab_oc::{
     solve, DdpOptions, Discretization, DynModel, DynPolicy, FinalDerivs, ModelInfo, Problem,
-    Scalar, StageDerivs, StageJacobian, Trajectory,
+    Scalar, Stage, StageDerivs, StageJacobian, Trajectory,
 };
 use std::time::Instant;
 
-/// GPS step 1 as a model: the environment's model with a clock state τ appended
-/// (`τ_{t+1} = τ_t + 1`, τ_0 = 0, so the stage knows its t) and the stage cost
-/// `c(x, u) + λ_τᵀ(π_w(x) − u) + ρ‖π_w(x) − u‖²` with the policy parameters w fixed. Its
-/// derivatives are the environment's, padded for τ, plus the exact gradient and Hessian of the
-/// penalty (second-order dual numbers over (x, u)).
+/// GPS step 1 as a model: the environment's model with the stage cost
+/// `c(x, u) + λ_tᵀ(π_w(x) − u) + ρ‖π_w(x) − u‖²` at stage t, the policy parameters w fixed.
+/// Its derivatives are the environment's plus the exact gradient and Hessian of the penalty
+/// (second-order dual numbers over (x, u)).
 pub struct Guided<'a> {
     inner: &'a dyn DynModel,
-    info: ModelInfo,
     net: &'a Net,
     w: &'a [f64],
     lambda: &'a [DVector<f64>],
     rho: f64,
-    dt: f64,
 }
 
 impl<'a> Guided<'a> {
     /// The guided model of `inner` for policy `net` with parameters `w`, multipliers `lambda`
-    /// (one per step) and penalty weight `rho`; `dt` only sets the clock's rate in
-    /// [`DynModel::dynamics`].
+    /// (one per step) and penalty weight `rho`.
     pub fn new(
         inner: &'a dyn DynModel,
         net: &'a Net,
         w: &'a [f64],
         lambda: &'a [DVector<f64>],
         rho: f64,
-        dt: f64,
     ) -> Self {
-        let mut info = inner.info().clone();
-        info.states.push("gps_clock".into());
         Self {
             inner,
-            info,
             net,
             w,
             lambda,
             rho,
-            dt,
         }
     }
 
-    fn clock(&self, tau: f64) -> usize {
-        (tau.round().max(0.0) as usize).min(self.lambda.len().saturating_sub(1))
+    /// The multipliers of stage `s` (the last ones beyond the horizon they were made for).
+    fn multipliers(&self, s: Stage) -> &DVector<f64> {
+        &self.lambda[s.index.min(self.lambda.len().saturating_sub(1))]
     }
 
-    /// `λ_tᵀ(π_w(x) − u) + ρ‖π_w(x) − u‖²`.
-    pub fn penalty<D: Scalar>(&self, t: usize, x: &[D], u: &[D]) -> D {
+    /// `λ_tᵀ(π_w(x) − u) + ρ‖π_w(x) − u‖²` at stage `s`.
+    pub fn penalty<D: Scalar>(&self, s: Stage, x: &[D], u: &[D]) -> D {
         let w: Vec<D> = self.w.iter().map(|&v| D::from(v)).collect();
         let pi = self.net.forward(x, &w);
-        let lam = &self.lambda[t];
-        let mut s = D::from(0.0);
+        let lam = self.multipliers(s);
+        let mut sum = D::from(0.0);
         for k in 0..u.len() {
             let d = pi[k] - u[k];
-            s += d * lam[k] + d * d * self.rho;
+            sum += d * lam[k] + d * d * self.rho;
         }
-        s
+        sum
     }
 
     /// The penalty's value, gradient and Hessian over `z = (x, u)`.
-    fn penalty_derivs(&self, t: usize, x: &[f64], u: &[f64]) -> (f64, DVector<f64>, DMatrix<f64>) {
+    fn penalty_derivs(&self, s: Stage, x: &[f64], u: &[f64]) -> (f64, DVector<f64>, DMatrix<f64>) {
         let size = x.len() + u.len();
         macro_rules! go {
             ($($k:literal),*) => {{
-                $( if size <= $k { return self.penalty_second::<$k>(t, x, u); } )*
+                $( if size <= $k { return self.penalty_second::<$k>(s, x, u); } )*
                 panic!("n + m = {size} is beyond the GPS model's 64 directions")
             }};
         }
@@ -87,7 +79,7 @@ impl<'a> Guided<'a> {
 
     fn penalty_second<const K: usize>(
         &self,
-        t: usize,
+        s: Stage,
         x: &[f64],
         u: &[f64],
     ) -> (f64, DVector<f64>, DMatrix<f64>) {
@@ -98,7 +90,7 @@ impl<'a> Guided<'a> {
             .enumerate()
             .map(|(i, &v)| Dual2SVec64::<K>::from_re(v).derivative(i))
             .collect();
-        let e = self.penalty(t, &z[..x.len()], &z[x.len()..]);
+        let e = self.penalty(s, &z[..x.len()], &z[x.len()..]);
         let mut g = DVector::zeros(nm);
         if let Derivative(Some(v)) = &e.v1 {
             g.copy_from_slice(&v.as_slice()[..nm]);
@@ -113,103 +105,72 @@ impl<'a> Guided<'a> {
     }
 }
 
-/// `a` with a zero row appended.
-fn pad_row(a: &DMatrix<f64>) -> DMatrix<f64> {
-    a.clone().insert_row(a.nrows(), 0.0)
-}
-
-/// `a` (n×n) in the top-left corner of an (n+1)×(n+1) matrix whose last diagonal entry is `d`.
-fn pad_square(a: &DMatrix<f64>, d: f64) -> DMatrix<f64> {
-    let n = a.nrows();
-    let mut out = DMatrix::zeros(n + 1, n + 1);
-    out.view_mut((0, 0), (n, n)).copy_from(a);
-    out[(n, n)] = d;
-    out
-}
-
 impl DynModel for Guided<'_> {
     fn info(&self) -> &ModelInfo {
-        &self.info
+        self.inner.info()
     }
-    fn dynamics(&self, x: &[f64], u: &[f64], p: &[f64]) -> DVector<f64> {
-        let n = x.len() - 1;
-        self.inner
-            .dynamics(&x[..n], u, p)
-            .insert_row(n, 1.0 / self.dt)
+    fn dynamics(&self, s: Stage, x: &[f64], u: &[f64], p: &[f64]) -> DVector<f64> {
+        self.inner.dynamics(s, x, u, p)
     }
-    fn step(&self, disc: &Discretization, x: &[f64], u: &[f64], p: &[f64]) -> DVector<f64> {
-        let n = x.len() - 1;
-        self.inner
-            .step(disc, &x[..n], u, p)
-            .insert_row(n, x[n] + 1.0)
+    fn step(
+        &self,
+        disc: &Discretization,
+        s: Stage,
+        x: &[f64],
+        u: &[f64],
+        p: &[f64],
+    ) -> DVector<f64> {
+        self.inner.step(disc, s, x, u, p)
     }
-    fn stage_cost(&self, x: &[f64], u: &[f64], p: &[f64]) -> f64 {
-        let n = x.len() - 1;
-        self.inner.stage_cost(&x[..n], u, p) + self.penalty(self.clock(x[n]), &x[..n], u)
+    fn stage_cost(&self, s: Stage, x: &[f64], u: &[f64], p: &[f64]) -> f64 {
+        self.inner.stage_cost(s, x, u, p) + self.penalty(s, x, u)
     }
     fn final_cost(&self, x: &[f64], p: &[f64]) -> f64 {
-        self.inner.final_cost(&x[..x.len() - 1], p)
+        self.inner.final_cost(x, p)
     }
     fn stage_derivs(
         &self,
         disc: &Discretization,
+        s: Stage,
         x: &[f64],
         u: &[f64],
         p: &[f64],
         lam_next: &[f64],
         wrt: &[usize],
     ) -> StageDerivs {
-        let n = x.len() - 1;
-        let d = self
-            .inner
-            .stage_derivs(disc, &x[..n], u, p, &lam_next[..n], wrt);
-        let (e, g, h) = self.penalty_derivs(self.clock(x[n]), &x[..n], u);
-        let m = u.len();
+        let d = self.inner.stage_derivs(disc, s, x, u, p, lam_next, wrt);
+        let (e, g, h) = self.penalty_derivs(s, x, u);
+        let (n, m) = (x.len(), u.len());
         StageDerivs {
-            f: d.f.insert_row(n, x[n] + 1.0),
             cost: d.cost + e,
-            fx: pad_square(&d.fx, 1.0),
-            fu: pad_row(&d.fu),
-            fp: pad_row(&d.fp),
-            cx: (d.cx + g.rows(0, n)).insert_row(n, 0.0),
+            cx: d.cx + g.rows(0, n),
             cu: d.cu + g.rows(n, m),
-            hxx: pad_square(&(d.hxx + h.view((0, 0), (n, n))), 0.0),
-            hxu: pad_row(&(d.hxu + h.view((0, n), (n, m)))),
+            hxx: d.hxx + h.view((0, 0), (n, n)),
+            hxu: d.hxu + h.view((0, n), (n, m)),
             huu: d.huu + h.view((n, n), (m, m)),
-            hxp: pad_row(&d.hxp),
-            hup: d.hup,
+            ..d
         }
     }
     fn final_derivs(&self, x: &[f64], p: &[f64], wrt: &[usize]) -> FinalDerivs {
-        let n = x.len() - 1;
-        let d = self.inner.final_derivs(&x[..n], p, wrt);
-        FinalDerivs {
-            cost: d.cost,
-            hx: d.hx.insert_row(n, 0.0),
-            hxx: pad_square(&d.hxx, 0.0),
-            hxp: pad_row(&d.hxp),
-        }
+        self.inner.final_derivs(x, p, wrt)
     }
     fn stage_jacobian(
         &self,
         disc: &Discretization,
+        s: Stage,
         x: &[f64],
         u: &[f64],
         p: &[f64],
         wrt: &[usize],
     ) -> StageJacobian {
-        let n = x.len() - 1;
-        let d = self.inner.stage_jacobian(disc, &x[..n], u, p, wrt);
-        let (e, g, _) = self.penalty_derivs(self.clock(x[n]), &x[..n], u);
-        let m = u.len();
+        let d = self.inner.stage_jacobian(disc, s, x, u, p, wrt);
+        let (e, g, _) = self.penalty_derivs(s, x, u);
+        let (n, m) = (x.len(), u.len());
         StageJacobian {
-            f: d.f.insert_row(n, x[n] + 1.0),
             cost: d.cost + e,
-            cx: (d.cx + g.rows(0, n)).insert_row(n, 0.0),
+            cx: d.cx + g.rows(0, n),
             cu: d.cu + g.rows(n, m),
-            fx: pad_square(&d.fx, 1.0),
-            fu: pad_row(&d.fu),
-            fp: pad_row(&d.fp),
+            ..d
         }
     }
 }
@@ -335,8 +296,8 @@ impl Method for Gps {
     fn help(&self) -> &'static str {
         "Set-up (spec §8.7, §7.5; reference `ControlTools.GuidePS`), per iteration and for every initial state: \
          (1) trajectory optimization of Σ_t [c(x_t,u_t) + λ_tᵀ(π_w(x_t) − u_t) + ρ‖π_w(x_t) − u_t‖²] + h(x_T) \
-         with w fixed, solved by the engine's DDP on a wrapper model (the environment's model plus a clock state \
-         so the stage knows its λ_t; exact penalty gradient and Hessian by dual numbers), warm-started from the \
+         with w fixed, solved by the engine's DDP on a wrapper model (the environment's model plus the penalty, read at \
+         each stage's index; exact penalty gradient and Hessian by dual numbers), warm-started from the \
          previous iteration's controls (the first from the initial policy's rollout; the reference starts IPOPT \
          from zeros); (2) supervised policy fit min_w Σ_t [λ_tᵀ(π_w(x_t) − u_t) + ρ‖π_w(x_t) − u_t‖²] on that \
          trajectory, warm from the previous w: `policy_solver = \"gauss_newton\"` (default) runs up to \
@@ -465,27 +426,17 @@ impl Method for Gps {
             let (mut traj_cost, mut objective, mut solver_iterations) = (0.0, 0.0, 0.0);
             let mut trajs = Vec::with_capacity(problems.len());
             for (i, p) in problems.iter().enumerate() {
-                let guided = Guided::new(task.model(), &net, &w, &lambdas[i], rho, task.disc.dt);
-                let mut x0: Vec<f64> = p.x0.iter().copied().collect();
-                x0.push(0.0);
+                let guided = Guided::new(task.model(), &net, &w, &lambdas[i], rho);
+                let x0: Vec<f64> = p.x0.iter().copied().collect();
                 let gp = Problem::new(&guided, task.disc, task.params.clone(), x0, horizon)?;
                 let sol = solve(&gp, Some(&warm[i]), &opts).map_err(|e| {
                     MethodError::at(k, format!("trajectory optimization from x0 {i}: {e}"))
                 })?;
-                let traj = Trajectory {
-                    x: sol
-                        .traj
-                        .x
-                        .iter()
-                        .map(|x| x.rows(0, n).into_owned())
-                        .collect(),
-                    u: sol.traj.u.clone(),
-                };
-                traj_cost += p.cost(&traj);
+                traj_cost += p.cost(&sol.traj);
                 objective += sol.cost;
                 solver_iterations += sol.iterations as f64;
-                warm[i] = sol.traj.u;
-                trajs.push(traj);
+                warm[i] = sol.traj.u.clone();
+                trajs.push(sol.traj);
             }
             // (2) Supervised policy fit on those trajectories.
             if gradient_solver {

@@ -51,6 +51,7 @@ pub fn kkt_residual(
             // λ_{t+1} = lam[t]; λ_t = lam[t − 1].
             let s = model.stage_derivs(
                 disc,
+                disc.stage(t),
                 demo.x[t].as_slice(),
                 demo.u[t].as_slice(),
                 params,

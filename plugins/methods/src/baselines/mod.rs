@@ -309,8 +309,9 @@ pub fn policy_rollout(
     let mut cost = 0.0;
     for t in 0..problem.horizon {
         let ut = DVector::from_vec(net.forward(x[t].as_slice(), theta));
-        cost += model.stage_cost(x[t].as_slice(), ut.as_slice(), p);
-        let next = model.step(&problem.disc, x[t].as_slice(), ut.as_slice(), p);
+        let s = problem.disc.stage(t);
+        cost += model.stage_cost(s, x[t].as_slice(), ut.as_slice(), p);
+        let next = model.step(&problem.disc, s, x[t].as_slice(), ut.as_slice(), p);
         if next.iter().chain(ut.iter()).any(|v| !v.is_finite()) {
             return Err(OcError::NonFinite {
                 what: "closed-loop state".into(),
