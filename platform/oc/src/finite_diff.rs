@@ -29,6 +29,8 @@ pub fn jacobian(f: &dyn Fn(&[f64]) -> Vec<f64>, z: &[f64], h: f64) -> Vec<Vec<f6
 /// Rows `0..rows` of the Hessian `∂²f/∂z_i∂z_j` (every column) by the four-point central
 /// formula: the blocks a model's derivatives are checked on (`∂²H/∂z²`, `∂²H/∂z∂θ`) without
 /// the `∂²H/∂θ²` block, which a network's many parameters would make quadratic in their count.
+// Indices, not iterators: each entry is also written mirrored, `out[j][i]`.
+#[allow(clippy::needless_range_loop)]
 pub fn hessian(f: &dyn Fn(&[f64]) -> f64, z: &[f64], rows: usize, h: f64) -> Vec<Vec<f64>> {
     let at = |i: usize, si: f64, j: usize, sj: f64| {
         let mut zz = z.to_vec();
