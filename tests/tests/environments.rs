@@ -5,9 +5,11 @@
 use oclab_core::manifest::{self, Manifest, ManifestError};
 use oclab_core::runner::{open_results, run_manifest, RunOptions, CODE_VERSION};
 use oclab_core::scene::{Role, Shape};
+use oclab_core::settings::{SettingKind, SettingSpec, SettingValue};
 use oclab_core::trajlog::{read_trajectories, Channel};
 use oclab_core::{BuiltEnv, Environment, ParamSpec, Registry, Settings};
 use oclab_envs::Pendulum;
+use oclab_oc::{finite_diff, Discretization};
 use std::path::Path;
 use std::sync::atomic::AtomicBool;
 use std::sync::Arc;
@@ -414,4 +416,75 @@ fn the_example_obstacles_manifest_runs_and_the_arm_hits_the_block() {
         let expect_hit = run.env.label == "arm";
         assert_eq!(get("collision/collides"), f64::from(u8::from(expect_hit)));
     }
+}
+
+/// Every combination of an environment's choice options (other options at their defaults).
+fn option_combinations(specs: &[SettingSpec]) -> Vec<Settings> {
+    let mut all = vec![Settings::defaults(specs)];
+    for spec in specs {
+        if let SettingKind::Choice(words) = spec.kind {
+            all = all
+                .into_iter()
+                .flat_map(|s| {
+                    words.iter().map(move |w| {
+                        let mut s = s.clone();
+                        s.0.insert(spec.name.to_string(), SettingValue::Text(w.to_string()));
+                        s
+                    })
+                })
+                .collect();
+        }
+    }
+    all
+}
+
+#[test]
+fn every_registered_environment_has_exact_derivatives_with_every_option() {
+    // A new environment (or option) is checked here without a test of its own: its stage
+    // Jacobians, Hamiltonian Hessians and θ-blocks against finite differences, at a stage
+    // away from 0, with both integrators, at a state, control and θ off the reference ones.
+    let registry = oclab_cli::registry();
+    let wiggle = |i: usize, scale: f64| scale * ((i as f64) * 1.7 + 0.3).sin();
+    let mut checked = std::collections::BTreeSet::new();
+    for env in registry.envs() {
+        for settings in option_combinations(&env.options()) {
+            let what = format!("{} {settings:?}", env.name());
+            let built = env
+                .build(&settings)
+                .unwrap_or_else(|e| panic!("{what}: {e}"));
+            let info = built.model.info();
+            // Options that do not apply (a feature set without cost = "features") build the
+            // same model again: one check per parameter list.
+            if !checked.insert((env.name(), info.params.clone())) {
+                continue;
+            }
+            let p: Vec<f64> = built
+                .params
+                .iter()
+                .enumerate()
+                .map(|(i, s)| s.default * (1.0 + wiggle(i, 0.05)) + wiggle(i + 7, 0.05))
+                .collect();
+            let x: Vec<f64> = (0..info.n())
+                .map(|i| built.x0[i] + wiggle(i, 0.3))
+                .collect();
+            let guess = built.cold_start(&p, 1).map(|u| u[0].as_slice().to_vec());
+            let u: Vec<f64> = (0..info.m())
+                .map(|j| guess.as_ref().map_or(0.0, |g| g[j]) + wiggle(j + 3, 0.5))
+                .collect();
+            let lam: Vec<f64> = (0..info.n()).map(|i| wiggle(i + 11, 1.0)).collect();
+            for disc in [
+                Discretization::euler(built.dt),
+                Discretization::rk4(built.dt),
+            ] {
+                let s = disc.stage(3);
+                let model = built.model.as_ref();
+                for (block, err) in finite_diff::derivatives(model, &disc, s, &x, &u, &p, &lam) {
+                    assert!(err <= 1e-6, "{what} {:?} {block}: {err:e}", disc.integrator);
+                }
+            }
+        }
+    }
+    let count = checked.len();
+    println!("{count} environment configurations checked against finite differences");
+    assert!(count >= 5 * 2 * 4, "{count}");
 }

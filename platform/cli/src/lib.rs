@@ -88,6 +88,7 @@ enum Command {
 }
 
 /// A failure to report: message and exit code.
+#[derive(Debug)]
 pub struct Failure {
     code: u8,
     message: String,

@@ -2,7 +2,9 @@
 
 use crate::{registry, Failure};
 use oclab_core::Settings;
-use oclab_oc::{solve as ddp, DdpOptions, Discretization, Hessian, Integrator, Problem};
+use oclab_oc::{
+    solve as ddp, DdpOptions, Discretization, Hessian, Integrator, ModelInfo, Problem, Solution,
+};
 use std::time::Instant;
 
 /// Arguments of `oclab solve`.
@@ -28,6 +30,10 @@ pub struct SolveArgs {
     /// Use iLQR (Gauss–Newton) instead of DDP.
     #[arg(long)]
     ilqr: bool,
+    /// Initial control guess: the environment's cold start, as `oclab run` uses (e.g. hover
+    /// thrust for the quadrotor and the rocket), or zeros.
+    #[arg(long, value_enum, default_value_t = Init::Cold)]
+    init: Init,
     /// Stop when the scaled PMP residual is at most this.
     #[arg(long, default_value_t = 1e-9)]
     tolerance: f64,
@@ -39,7 +45,66 @@ pub struct SolveArgs {
     json: bool,
 }
 
+/// Where the solver starts.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum Init {
+    /// The environment's cold-start guess (zeros where it has none).
+    Cold,
+    /// Zero controls.
+    Zero,
+}
+
+/// A solve's answer with what names it.
+struct Solved {
+    info: ModelInfo,
+    solution: Solution,
+    millis: f64,
+}
+
 pub fn solve(args: SolveArgs) -> Result<(), Failure> {
+    let Solved {
+        info,
+        solution: sol,
+        millis,
+    } = solved(&args)?;
+    let rows = |v: &[nalgebra::DVector<f64>]| {
+        v.iter()
+            .map(|r| r.iter().copied().collect::<Vec<f64>>())
+            .collect::<Vec<_>>()
+    };
+    if args.json {
+        let out = serde_json::json!({
+            "env": args.env,
+            "cost": sol.cost,
+            "iterations": sol.iterations,
+            "pmp_residual": sol.pmp_residual,
+            "solve_ms": millis,
+            "states": info.states,
+            "controls": info.controls,
+            "x": rows(&sol.traj.x),
+            "u": rows(&sol.traj.u),
+            "costate": rows(&sol.costate),
+        });
+        println!("{out}");
+    } else {
+        println!(
+            "{}: cost {:.6}, {} iterations, PMP residual {:.2e}, {:.2} ms",
+            args.env, sol.cost, sol.iterations, sol.pmp_residual, millis
+        );
+        let last = sol.traj.x.last().expect("T+1 states");
+        let fmt: Vec<String> = info
+            .states
+            .iter()
+            .zip(last.iter())
+            .map(|(n, v)| format!("{n} = {v:.4}"))
+            .collect();
+        println!("final state: {}", fmt.join(", "));
+    }
+    Ok(())
+}
+
+/// The solve `args` ask for.
+fn solved(args: &SolveArgs) -> Result<Solved, Failure> {
     let registry = registry();
     let plugin = registry
         .env(&args.env)
@@ -97,44 +162,69 @@ pub fn solve(args: SolveArgs) -> Result<(), Failure> {
         } else {
             Hessian::Exact
         },
+        tolerance: args.tolerance,
+        max_iterations: args.max_iterations,
         ..DdpOptions::default()
     };
-    let started = Instant::now();
-    let sol =
-        ddp(&problem, None, &opts).map_err(|e| Failure::runs(format!("{}: {e}", args.env)))?;
-    let millis = started.elapsed().as_secs_f64() * 1e3;
-    let rows = |v: &[nalgebra::DVector<f64>]| {
-        v.iter()
-            .map(|r| r.iter().copied().collect::<Vec<f64>>())
-            .collect::<Vec<_>>()
+    let warm = match args.init {
+        Init::Cold => built.cold_start(&problem.params, horizon),
+        Init::Zero => None,
     };
-    if args.json {
-        let out = serde_json::json!({
-            "env": args.env,
-            "cost": sol.cost,
-            "iterations": sol.iterations,
-            "pmp_residual": sol.pmp_residual,
-            "solve_ms": millis,
-            "states": info.states,
-            "controls": info.controls,
-            "x": rows(&sol.traj.x),
-            "u": rows(&sol.traj.u),
-            "costate": rows(&sol.costate),
-        });
-        println!("{out}");
-    } else {
-        println!(
-            "{}: cost {:.6}, {} iterations, PMP residual {:.2e}, {:.2} ms",
-            args.env, sol.cost, sol.iterations, sol.pmp_residual, millis
-        );
-        let last = sol.traj.x.last().expect("T+1 states");
-        let fmt: Vec<String> = info
-            .states
-            .iter()
-            .zip(last.iter())
-            .map(|(n, v)| format!("{n} = {v:.4}"))
-            .collect();
-        println!("final state: {}", fmt.join(", "));
+    let started = Instant::now();
+    let solution = ddp(&problem, warm.as_deref(), &opts)
+        .map_err(|e| Failure::runs(format!("{}: {e}", args.env)))?;
+    Ok(Solved {
+        info,
+        solution,
+        millis: started.elapsed().as_secs_f64() * 1e3,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::Parser;
+    use oclab_envs::quadrotor::quaternion_from_axis_angle;
+
+    #[derive(Parser)]
+    struct Command {
+        #[command(flatten)]
+        args: SolveArgs,
     }
-    Ok(())
+
+    fn solve_with(args: &[&str]) -> Result<Solved, Failure> {
+        let command = Command::parse_from(std::iter::once("solve").chain(args.iter().copied()));
+        solved(&command.args)
+    }
+
+    #[test]
+    fn solve_starts_where_runs_start_unless_told_otherwise() {
+        // The thesis's landing problem (results/REPRODUCTION.md): from hover thrust DDP finds
+        // 4578.2787; from zero thrust, the worse local optimum 5233.2965.
+        let q = quaternion_from_axis_angle(1.0, [0.0, 1.0, -1.0]);
+        let mut x0 = vec![10.0, -8.0, 5.0, -0.5, 0.0, 0.0];
+        x0.extend(q);
+        x0.extend([0.0; 3]);
+        let x0: Vec<String> = x0.iter().map(f64::to_string).collect();
+        let x0 = x0.join(",");
+        let base = ["rocket", "--horizon", "40", "--x0", x0.as_str()];
+        let cost = |extra: &[&str]| {
+            let args: Vec<&str> = base.iter().chain(extra).copied().collect();
+            solve_with(&args).unwrap().solution.cost
+        };
+        let (cold, zero) = (cost(&[]), cost(&["--init", "zero"]));
+        assert!((cold - 4578.2787).abs() < 1e-3, "{cold}");
+        assert!((zero - 5233.2965).abs() < 1e-3, "{zero}");
+    }
+
+    #[test]
+    fn solve_keeps_the_iteration_cap_and_tolerance_it_is_given() {
+        let capped = solve_with(&["pendulum", "--max-iterations", "2"]);
+        let err = capped.err().expect("2 iterations do not converge").message;
+        assert!(err.contains("not converged after 2 iterations"), "{err}");
+        let loose = solve_with(&["pendulum", "--tolerance", "1e-3"]).unwrap();
+        let tight = solve_with(&["pendulum"]).unwrap();
+        assert!(loose.solution.pmp_residual <= 1e-3);
+        assert!(loose.solution.iterations < tight.solution.iterations);
+    }
 }
