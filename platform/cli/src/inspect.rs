@@ -147,6 +147,14 @@ pub fn show(args: ShowArgs) -> Result<(), Failure> {
             .as_ref()
             .map_or(String::new(), |e| format!(": {e}"))
     );
+    if let Some(reason) = &run.stop_reason {
+        println!("  stopped: {reason}");
+    }
+    let settings: serde_json::Value = serde_json::from_str(&run.settings_json).unwrap_or_default();
+    if let Some(overrides) = settings["overrides"].as_array() {
+        let list: Vec<&str> = overrides.iter().filter_map(|o| o.as_str()).collect();
+        println!("  overridden on the command line: {}", list.join(", "));
+    }
     println!(
         "  wall {}  code {}  host {}",
         run.wall_s.map_or("-".into(), |w| format!("{w:.3} s")),
@@ -246,6 +254,7 @@ pub fn export(args: ExportArgs) -> Result<(), Failure> {
                 all.push(serde_json::json!({
                     "run": run_id(&r.key), "key": r.key, "experiment": r.experiment, "env": r.env,
                     "method": r.method, "seed": r.seed, "status": r.status.as_str(), "error": r.error,
+                    "stop_reason": r.stop_reason,
                     "metrics": metrics,
                 }));
             }

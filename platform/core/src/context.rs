@@ -114,6 +114,13 @@ impl<'a> RunContext<'a> {
             .map_err(|e| MethodError::Log(e.to_string()))
     }
 
+    /// Records how the run's learning loop ended (shown by `oclab show`).
+    pub fn stopped(&mut self, reason: &str) -> Result<(), MethodError> {
+        self.store
+            .set_stop_reason(&self.key, reason)
+            .map_err(|e| MethodError::Log(e.to_string()))
+    }
+
     /// Whether iterate `iteration` should go to the trajectory log (every k-th, and the last).
     pub fn log_iterate(&self, iteration: usize, last: bool) -> bool {
         last || iteration.is_multiple_of(self.iterate_every)

@@ -238,6 +238,10 @@ impl Task {
         }
         theta
     }
+    /// True values θ*_i of the learned parameters.
+    pub fn learned_truth(&self) -> Vec<f64> {
+        self.learn.iter().map(|&i| self.params[i]).collect()
+    }
     /// Names of the learned parameters.
     pub fn learned_names(&self) -> Vec<String> {
         self.learn

@@ -5,7 +5,8 @@
 //! control system; these plugins only run the outer loop.
 
 use crate::learning::{
-    init_settings, initial_params, relative_error, run_loop, settings, timed, Evaluation,
+    init_settings, initial_params, learn, learned_plan, settings, timed, Evaluation, Iteration,
+    Optimizer, Plan,
 };
 use crate::policies::{Lagrange, Mlp, PerStep};
 use nalgebra::DVector;
@@ -212,8 +213,10 @@ impl Method for PdpIoc {
             .collect();
         let mut warm: Vec<Option<WarmStart>> = cold.iter().map(|_| None).collect();
         let mut last: Vec<Solution> = Vec::new();
-        let names = task.learned_names();
-        let learned = run_loop(ctx, settings, &names, start, |theta, k, ctx| {
+        let plan = learned_plan(task, iterations);
+        let mut optimizer = Optimizer::new(settings, start.len());
+        let evaluate = |theta: &[f64], it: Iteration, ctx: &mut RunContext| {
+            let k = it.index;
             let params = task.with_learned(theta);
             let (mut forward_ms, mut backward_ms, mut loss) = (0.0, 0.0, 0.0);
             let mut restarts = 0;
@@ -252,10 +255,10 @@ impl Method for PdpIoc {
                 backward_ms += ms + ms2;
                 loss += l;
                 grads.push(g);
-                if i == 0 && ctx.log_iterate(k, k == iterations) {
+                if i == 0 && it.logs_iterate(ctx) {
                     ctx.trajectory(
                         Channel::Iterate,
-                        k as u64,
+                        it.step(),
                         &sol.traj,
                         Some(&sol.costate),
                         Some(sol.cost),
@@ -269,19 +272,16 @@ impl Method for PdpIoc {
                 });
                 last.push(sol);
             }
-            ctx.metric("theta_error", k as u64, relative_error(task, theta))?;
-            ctx.metric("forward_restarts", k as u64, restarts as f64)?;
             if let Some(e) = prediction_error {
-                ctx.metric("forward_prediction_error", k as u64, e)?;
+                ctx.metric("forward_prediction_error", it.step(), e)?;
             }
             let n = task.data.len() as f64;
-            Ok(Evaluation {
-                loss: loss / n,
-                gradient: combine(grads, &convention),
-                forward_ms,
-                backward_ms,
-            })
-        })?;
+            Ok(Evaluation::ranked(loss / n, combine(grads, &convention))
+                .metric("forward_restarts", restarts as f64)
+                .metric("time/forward_ms", forward_ms)
+                .metric("time/backward_ms", backward_ms))
+        };
+        learn(ctx, &plan, start, evaluate, &mut optimizer)?;
         for (i, sol) in last.iter().enumerate() {
             ctx.trajectory(
                 Channel::Final,
@@ -292,7 +292,7 @@ impl Method for PdpIoc {
                 None,
             )?;
         }
-        ctx.metric("final/theta_error", 0, relative_error(task, &learned))
+        Ok(())
     }
 }
 
@@ -332,9 +332,11 @@ impl Method for PdpSysId {
         let iterations = settings.count("iterations");
         let start = initial_params(&task.params, &task.learn, settings, ctx)?;
         let start: Vec<f64> = task.learn.iter().map(|&i| start[i]).collect();
-        let names = task.learned_names();
+        let plan = learned_plan(task, iterations);
+        let mut optimizer = Optimizer::new(settings, start.len());
         let mut last = Vec::new();
-        let learned = run_loop(ctx, settings, &names, start, |theta, k, ctx| {
+        let evaluate = |theta: &[f64], it: Iteration, ctx: &mut RunContext| {
+            let k = it.index;
             let params = task.with_learned(theta);
             let (mut forward_ms, mut backward_ms, mut loss) = (0.0, 0.0, 0.0);
             let mut grads = Vec::with_capacity(task.data.len());
@@ -352,23 +354,22 @@ impl Method for PdpSysId {
                 backward_ms += ms;
                 loss += l;
                 grads.push(g);
-                if i == 0 && ctx.log_iterate(k, k == iterations) {
-                    ctx.trajectory(Channel::Iterate, k as u64, &traj, None, None, Some(l))?;
+                if i == 0 && it.logs_iterate(ctx) {
+                    ctx.trajectory(Channel::Iterate, it.step(), &traj, None, None, Some(l))?;
                 }
                 last.push(traj);
             }
-            ctx.metric("theta_error", k as u64, relative_error(task, theta))?;
-            Ok(Evaluation {
-                loss: loss / task.data.len() as f64,
-                gradient: combine(grads, &convention),
-                forward_ms,
-                backward_ms,
-            })
-        })?;
+            Ok(
+                Evaluation::ranked(loss / task.data.len() as f64, combine(grads, &convention))
+                    .metric("time/forward_ms", forward_ms)
+                    .metric("time/backward_ms", backward_ms),
+            )
+        };
+        learn(ctx, &plan, start, evaluate, &mut optimizer)?;
         for (i, traj) in last.iter().enumerate() {
             ctx.trajectory(Channel::Final, i as u64, traj, None, None, None)?;
         }
-        ctx.metric("final/theta_error", 0, relative_error(task, &learned))
+        Ok(())
     }
 }
 
@@ -490,10 +491,11 @@ impl Method for PdpControl {
         for v in &mut start {
             *v += normal.sample(&mut rng);
         }
-        let names: Vec<String> = (0..start.len()).map(|i| format!("p{i}")).collect();
-        let iterations = settings.count("iterations");
+        let plan = Plan::numbered(settings.count("iterations"), start.len());
+        let mut optimizer = Optimizer::new(settings, start.len());
         let mut finals = Vec::new();
-        run_loop(ctx, settings, &names, start, |theta, k, ctx| {
+        let evaluate = |theta: &[f64], it: Iteration, ctx: &mut RunContext| {
+            let k = it.index;
             let (mut loss, mut grad) = (0.0, DVector::zeros(theta.len()));
             finals.clear();
             let started = std::time::Instant::now();
@@ -504,10 +506,10 @@ impl Method for PdpControl {
                     })?;
                 loss += roll.cost;
                 grad += &roll.gradient;
-                if i == 0 && ctx.log_iterate(k, k == iterations) {
+                if i == 0 && it.logs_iterate(ctx) {
                     ctx.trajectory(
                         Channel::Iterate,
-                        k as u64,
+                        it.step(),
                         &roll.traj,
                         None,
                         Some(roll.cost),
@@ -519,13 +521,13 @@ impl Method for PdpControl {
             let count = problems.len() as f64;
             // The rollout and its sensitivity are one pass here.
             let both = started.elapsed().as_secs_f64() * 1e3;
-            Ok(Evaluation {
-                loss: loss / count,
-                gradient: (grad / count).iter().copied().collect(),
-                forward_ms: both,
-                backward_ms: 0.0,
-            })
-        })?;
+            Ok(
+                Evaluation::ranked(loss / count, (grad / count).iter().copied().collect())
+                    .metric("time/forward_ms", both)
+                    .metric("time/backward_ms", 0.0),
+            )
+        };
+        learn(ctx, &plan, start, evaluate, &mut optimizer)?;
         let (mut optimum, mut achieved) = (0.0, 0.0);
         for (i, (traj, cost)) in finals.iter().enumerate() {
             ctx.trajectory(

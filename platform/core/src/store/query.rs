@@ -11,7 +11,7 @@ use super::{
 const MAX_CANDIDATES: usize = 10;
 
 const RUN_COLUMNS: &str = "key, experiment, env, method, seed, settings_json, status, error,
-     started_at, ended_at, wall_s, code_version, host, pid";
+     started_at, ended_at, wall_s, code_version, host, pid, stop_reason";
 
 fn run_row(r: &Row<'_>) -> rusqlite::Result<RunRow> {
     Ok(RunRow {
@@ -29,6 +29,7 @@ fn run_row(r: &Row<'_>) -> rusqlite::Result<RunRow> {
         code_version: r.get(11)?,
         host: r.get(12)?,
         pid: r.get(13)?,
+        stop_reason: r.get(14)?,
     })
 }
 

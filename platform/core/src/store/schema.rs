@@ -8,7 +8,7 @@ use super::error::StoreError;
 
 /// Migration scripts, oldest first; script `i` takes the schema from version `i` to `i + 1`.
 /// Never edit a released script: append a new one (stores in the field were made by the old ones).
-pub(super) const MIGRATIONS: &[&str] = &[V1];
+pub(super) const MIGRATIONS: &[&str] = &[V1, V2];
 
 /// The schema version this build writes and reads.
 pub const SCHEMA_VERSION: i64 = MIGRATIONS.len() as i64;
@@ -72,6 +72,9 @@ CREATE TABLE artifacts (
     PRIMARY KEY (run_key, rel_path)
 );
 ";
+
+/// How a finished run's learning loop ended (e.g. "iteration limit (1000 updates)").
+const V2: &str = "ALTER TABLE runs ADD COLUMN stop_reason TEXT;";
 
 /// Reads the schema version. This is the first statement run on a file, so a
 /// file that is not a database is recognised here, before anything writes.

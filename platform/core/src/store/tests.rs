@@ -118,33 +118,49 @@ fn creates_schema_and_reopens() {
 fn migrations_apply_in_order_and_record_the_version() {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("oclab.db");
-    drop(Store::open(&path).unwrap());
+    // A store of the first schema, with a run, upgrades and keeps it.
+    {
+        let v1 = Store::open_with(&path, &schema::MIGRATIONS[..1]).unwrap();
+        v1.upsert_experiment("exp", "", "a.toml", "a").unwrap();
+        v1.begin_run(&new_run("old", 3)).unwrap();
+    }
+    let store = Store::open(&path).unwrap();
+    let old = store.find_run("old").unwrap();
+    assert_eq!((old.seed, old.stop_reason), (3, None));
+    store.set_stop_reason("old", "iteration limit (3 updates)").unwrap();
+    assert_eq!(
+        store.find_run("old").unwrap().stop_reason.as_deref(),
+        Some("iteration limit (3 updates)")
+    );
+    drop(store);
 
-    let v2 = "ALTER TABLE runs ADD COLUMN note TEXT";
-    let store = Store::open_with(&path, &[schema::MIGRATIONS[0], v2]).unwrap();
+    let next = SCHEMA_VERSION + 1;
+    let mut migrations = schema::MIGRATIONS.to_vec();
+    migrations.push("ALTER TABLE runs ADD COLUMN note TEXT");
+    let store = Store::open_with(&path, &migrations).unwrap();
     let version: i64 = store
         .conn()
         .pragma_query_value(None, "user_version", |r| r.get(0))
         .unwrap();
-    assert_eq!(version, 2);
+    assert_eq!(version, next);
     store
         .conn()
         .execute_batch("SELECT note FROM runs")
-        .expect("v2 column exists");
+        .expect("the new column exists");
     drop(store);
 
     // A failing step is rolled back as a whole and the version stays put.
-    let bad = "CREATE TABLE half_done (x); SELECT * FROM no_such_table";
-    let err = Store::open_with(&path, &[schema::MIGRATIONS[0], v2, bad]).unwrap_err();
+    migrations.push("CREATE TABLE half_done (x); SELECT * FROM no_such_table");
+    let err = Store::open_with(&path, &migrations).unwrap_err();
     assert!(
-        matches!(err, StoreError::Migration { from: 2, to: 3, .. }),
+        matches!(err, StoreError::Migration { from, to, .. } if from == next && to == next + 1),
         "{err}"
     );
     let conn = Connection::open(&path).unwrap();
     let version: i64 = conn
         .pragma_query_value(None, "user_version", |r| r.get(0))
         .unwrap();
-    assert_eq!(version, 2);
+    assert_eq!(version, next);
     assert!(conn.execute_batch("SELECT * FROM half_done").is_err());
 }
 
@@ -178,8 +194,11 @@ fn newer_schema_is_refused_and_left_untouched() {
     let path = dir.path().join("oclab.db");
     {
         let conn = Connection::open(&path).unwrap();
-        conn.execute_batch("CREATE TABLE future (x); PRAGMA user_version = 3;")
-            .unwrap();
+        conn.execute_batch(&format!(
+            "CREATE TABLE future (x); PRAGMA user_version = {};",
+            SCHEMA_VERSION + 1
+        ))
+        .unwrap();
     }
     let bytes = std::fs::read(&path).unwrap();
 
@@ -188,18 +207,19 @@ fn newer_schema_is_refused_and_left_untouched() {
         matches!(
             err,
             StoreError::NewerSchema {
-                found: 3,
+                found,
                 supported: SCHEMA_VERSION,
                 ..
-            }
+            } if found == SCHEMA_VERSION + 1
         ),
         "{err}"
     );
     let msg = err.to_string();
-    assert!(
-        msg.contains("was written by a newer oclab (schema v3, this build knows v1)"),
-        "{msg}"
+    let says = format!(
+        "was written by a newer oclab (schema v{}, this build knows v{SCHEMA_VERSION})",
+        SCHEMA_VERSION + 1
     );
+    assert!(msg.contains(&says), "{msg}");
     assert!(msg.contains(&path.display().to_string()), "{msg}");
     let err = Store::open_read_only(&path).unwrap_err();
     assert!(matches!(err, StoreError::NewerSchema { .. }), "{err}");

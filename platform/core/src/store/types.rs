@@ -187,6 +187,9 @@ pub struct RunRow {
     pub host: String,
     /// Process id that ran it.
     pub pid: u32,
+    /// How its learning loop ended, when the method reports it (e.g. "iteration limit
+    /// (1000 updates)", or the reason a step gave for being done).
+    pub stop_reason: Option<String>,
 }
 
 /// One logged metric value.

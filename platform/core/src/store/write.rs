@@ -254,6 +254,22 @@ impl Store {
         Ok(())
     }
 
+    /// Records how run `key`'s learning loop ended (see [`super::RunRow::stop_reason`]).
+    pub fn set_stop_reason(&self, key: &str, reason: &str) -> Result<(), StoreError> {
+        self.writable("record why a run stopped")?;
+        let changed = self
+            .conn()
+            .execute(
+                "UPDATE runs SET stop_reason = ?2 WHERE key = ?1",
+                params![key, reason],
+            )
+            .map_err(self.sql_err("recording why the run stopped"))?;
+        if changed == 0 {
+            return Err(self.unknown_run(key, "record why it stopped"));
+        }
+        Ok(())
+    }
+
     /// Deletes a run with its params, metrics and artifact records (not the
     /// artifact files). Returns whether the run existed.
     pub fn delete_run(&self, key: &str) -> Result<bool, StoreError> {

@@ -3,15 +3,13 @@
 //! gradient descent (the curve against iteration) and in closed form (least squares).
 
 use super::{
-    ensure_finite, failed, init_normal, log_sysid_finals, log_sysid_iterate, state_distance,
-    transitions, Transition,
+    failed, init_normal, log_sysid_finals, log_sysid_iterate, state_distance, transitions,
+    Transition,
 };
-use crate::learning::{settings, timed, Optimizer};
+use crate::learning::{learn, settings, timed, Evaluation, Iteration, Optimizer, Plan};
 use nalgebra::{DMatrix, DVector};
-use oclab_core::store::ParamKind;
 use oclab_core::{Method, MethodError, RunContext, SettingSpec, Settings, Task};
 use oclab_oc::Trajectory;
-use std::time::Instant;
 
 /// `Σ_pairs ‖[A B][x; u] − x⁺‖² / count` and its gradient with respect to `[A B]`
 /// (n × (n+m)); `count` is the number of trajectories in the reference (`SysID_DMD`).
@@ -149,7 +147,7 @@ impl Method for Dmdc {
         let info = task.model().info();
         let (n, m) = (info.n(), info.m());
         let count = trajs.len() as f64;
-        let mut ab = match settings.text("init") {
+        let ab = match settings.text("init") {
             "zeros" => DMatrix::zeros(n, n + m),
             "normal" => DMatrix::from_vec(
                 n,
@@ -162,11 +160,6 @@ impl Method for Dmdc {
                 ab
             }
         };
-        let names = param_names(n, m);
-        let named = |ab: &DMatrix<f64>| -> Vec<(String, f64)> {
-            names.iter().cloned().zip(ab.iter().copied()).collect()
-        };
-        ctx.params(ParamKind::Initial, &named(&ab))?;
 
         let (ls, ls_ms) = timed(|| least_squares(&data));
         let ls = ls.map_err(|e| failed(format!("least squares: {e}")))?;
@@ -183,41 +176,23 @@ impl Method for Dmdc {
         )?;
         let ls_norm = ls.norm().max(1e-300);
 
-        let iterations = settings.count("iterations");
-        let mut opt = Optimizer::new(settings, n * (n + m));
+        // θ is [A B] column by column (the order of `param_names`).
+        let plan = Plan::new(settings.count("iterations"), param_names(n, m));
+        let mut optimizer = Optimizer::new(settings, n * (n + m));
         let mut last = Vec::new();
-        for k in 0..=iterations {
-            ctx.check_cancel()?;
-            let step = k as u64;
-            let started = Instant::now();
+        let evaluate = |theta: &[f64], it: Iteration, ctx: &mut RunContext| {
+            let ab = DMatrix::from_column_slice(n, n + m, theta);
             let (one, grad) = one_step_loss(&ab, &data, count);
-            let grad_norm = grad.norm();
-            ensure_finite(k, "the one-step loss", one, "; try a smaller lr")?;
-            ensure_finite(k, "its gradient", grad_norm, "; try a smaller lr")?;
-            let (loss, rolls) = rollout_loss(&ab, &trajs).map_err(|e| MethodError::at(k, e))?;
+            let (loss, rolls) =
+                rollout_loss(&ab, &trajs).map_err(|e| MethodError::at(it.index, e))?;
             let distance = (&ab - &ls).norm() / ls_norm;
-            if k < iterations {
-                let mut flat: Vec<f64> = ab.as_slice().to_vec();
-                opt.step(&mut flat, grad.as_slice());
-                ab = DMatrix::from_vec(n, n + m, flat);
-            }
-            let iteration_ms = started.elapsed().as_secs_f64() * 1e3;
-            ensure_finite(k, "the rollout loss", loss, "")?;
-            ctx.metrics(
-                step,
-                &[
-                    ("loss", loss),
-                    ("one_step_loss", one),
-                    ("grad_norm", grad_norm),
-                    ("lstsq/distance", distance),
-                    ("time/iteration_ms", iteration_ms),
-                ],
-            )?;
-            log_sysid_iterate(ctx, k, k == iterations, &rolls, &trajs)?;
+            log_sysid_iterate(ctx, it, &rolls, &trajs)?;
             last = rolls;
-            ctx.progress(step, iterations as u64, loss);
-        }
-        log_sysid_finals(ctx, &last, &trajs)?;
-        ctx.params(ParamKind::Final, &named(&ab))
+            Ok(Evaluation::ranked(loss, grad.as_slice().to_vec())
+                .metric("one_step_loss", one)
+                .metric("lstsq/distance", distance))
+        };
+        learn(ctx, &plan, ab.as_slice().to_vec(), evaluate, &mut optimizer)?;
+        log_sysid_finals(ctx, &last, &trajs)
     }
 }

@@ -8,15 +8,14 @@ use super::{
     demonstration_problems, ensure_finite, failed, imitation_rollouts, init_pytorch,
     log_imitation_finals, log_imitation_iterate, Activation, Net,
 };
-use crate::learning::{timed, Optimizer};
-use oclab_core::store::ParamKind;
+use crate::learning::{learn, timed, Evaluation, Iteration, Optimizer, OptimizerKind, Plan};
+use crate::learning::{optimizer::norm, Stepped};
 use oclab_core::{
     Method, MethodError, RunContext, SettingKind, SettingSpec, SettingValue, Settings, Task,
 };
 use oclab_oc::{Problem, Trajectory};
 use rand::Rng;
 use rand_distr::StandardNormal;
-use std::time::Instant;
 
 /// `softplus(z) = log(1 + eᶻ)`, without overflow.
 fn softplus(z: f64) -> f64 {
@@ -388,9 +387,11 @@ impl Method for Gail {
             Activation::Tanh,
         );
         let mut rng = ctx.rng(13);
-        let mut theta = init_pytorch(&mut rng, policy.sizes());
+        // θ = [policy weights; log σ].
+        let mut start = init_pytorch(&mut rng, policy.sizes());
         let mut phi = init_pytorch(&mut rng, disc.sizes());
-        let mut log_std = vec![action_std.ln(); m];
+        let weights = start.len();
+        start.extend(std::iter::repeat_n(action_std.ln(), m));
         let demos: Vec<Trajectory> = task.data.iter().map(|d| d.traj.clone()).collect();
         let raw: Vec<Vec<f64>> = pairs(&demos)
             .iter()
@@ -399,32 +400,34 @@ impl Method for Gail {
         let inputs = Standardize::fit(&raw);
         let expert: Vec<Vec<f64>> = raw.iter().map(|p| inputs.pair(&p[..n], &p[n..])).collect();
         let problems = demonstration_problems(task, &demos)?;
-        let iterations = settings.count("iterations");
+        let names = (0..weights)
+            .map(|i| format!("p{i}"))
+            .chain((0..m).map(|j| format!("log_std{j}")))
+            .collect();
+        let plan = Plan::new(settings.count("iterations"), names);
         let eval_every = settings.count("eval_every").max(1);
         let max_kl = settings.float("max_kl");
-        let mut policy_opt = Optimizer::new(settings, theta.len() + m);
-        let mut disc_opt = Optimizer::with("adam", settings.float("disc_lr"), phi.len());
+        let mut policy_opt = Optimizer::new(settings, start.len());
+        let mut disc_opt =
+            Optimizer::with(OptimizerKind::Adam, settings.float("disc_lr"), phi.len());
         let mut last = Vec::new();
-        let mut loss = f64::NAN;
-        for k in 0..=iterations {
-            ctx.check_cancel()?;
-            let step = k as u64;
-            if k % eval_every == 0 || k == iterations {
-                let (out, eval_ms) =
-                    timed(|| imitation_rollouts(&problems, &demos, &policy, &theta, k));
-                let rolls;
-                (loss, rolls) = out?;
-                ctx.metrics(step, &[("loss", loss), ("time/eval_ms", eval_ms)])?;
-                log_imitation_iterate(ctx, k, k == iterations, &rolls)?;
-                last = rolls;
+        let evaluate = |params: &[f64], it: Iteration, ctx: &mut RunContext| {
+            if !(it.index.is_multiple_of(eval_every) || it.last) {
+                return Ok(Evaluation::unranked(()));
             }
-            if k == iterations {
-                break;
-            }
-            let started = Instant::now();
+            let theta = &params[..weights];
+            let (out, eval_ms) =
+                timed(|| imitation_rollouts(&problems, &demos, &policy, theta, it.index));
+            let (loss, rolls) = out?;
+            log_imitation_iterate(ctx, it, &rolls)?;
+            last = rolls;
+            Ok(Evaluation::ranked(loss, ()).metric("time/eval_ms", eval_ms))
+        };
+        let mut step = |params: &mut [f64], (): (), k: usize| -> Result<Stepped, MethodError> {
+            let (theta, log_std) = params.split_at(weights);
             let std: Vec<f64> = log_std.iter().map(|l| l.exp()).collect();
             let mut batch =
-                sample_rollouts(&problems, &policy, &theta, &std, per_demo, &mut rng, k)?;
+                sample_rollouts(&problems, &policy, theta, &std, per_demo, &mut rng, k)?;
             let generated: Vec<Vec<f64>> = batch
                 .iter()
                 .flat_map(|(_, s)| s.iter().map(|s| inputs.pair(&s.x, &s.u)))
@@ -434,59 +437,42 @@ impl Method for Gail {
                 let (l, g) = discriminator_loss(&disc, &phi, &expert, &generated);
                 ensure_finite(k, "the discriminator loss", l, "; try a smaller disc_lr")?;
                 disc_loss = l;
-                disc_opt.step(&mut phi, &g);
+                disc_opt.update(&mut phi, &g);
             }
             let reward = advantages(&mut batch, &disc, &phi, &inputs, problems.len());
             let samples: Vec<Sample> = batch.into_iter().flat_map(|(_, s)| s).collect();
-            let (_, g_theta, g_std) = policy_surrogate(&policy, &theta, &log_std, &samples);
-            let old: Vec<f64> = theta.iter().chain(&log_std).copied().collect();
+            let (_, g_theta, g_std) = policy_surrogate(&policy, theta, log_std, &samples);
+            let old = params.to_vec();
             let grad: Vec<f64> = g_theta.into_iter().chain(g_std).collect();
-            let grad_norm = grad.iter().map(|g| g * g).sum::<f64>().sqrt();
+            let grad_norm = norm(&grad);
             ensure_finite(k, "the policy gradient", grad_norm, "; try a smaller lr")?;
-            let mut params = old.clone();
-            policy_opt.step(&mut params, &grad);
+            policy_opt.update(params, &grad);
             // The trust region: halve the step until the policy moves by at most max_kl.
             let states: Vec<&[f64]> = samples.iter().map(|s| s.x.as_slice()).collect();
-            let (mut kl, mut fraction) = (mean_kl(&policy, &old, &params, m, &states), 1.0);
+            let (mut kl, mut fraction) = (mean_kl(&policy, &old, params, m, &states), 1.0);
             while kl > max_kl && fraction > 1e-3 {
                 fraction *= 0.5;
                 params
                     .iter_mut()
                     .zip(&old)
                     .for_each(|(p, o)| *p = o + 0.5 * (*p - o));
-                kl = mean_kl(&policy, &old, &params, m, &states);
+                kl = mean_kl(&policy, &old, params, m, &states);
             }
-            log_std = params.split_off(theta.len());
-            theta = params;
-            let policy_std = log_std.iter().map(|l| l.exp()).sum::<f64>() / m as f64;
-            let iteration_ms = started.elapsed().as_secs_f64() * 1e3;
-            ctx.metrics(
-                step,
-                &[
+            let policy_std = params[weights..].iter().map(|l| l.exp()).sum::<f64>() / m as f64;
+            Ok(Stepped {
+                metrics: vec![
                     ("disc_loss", disc_loss),
                     ("reward", reward),
                     ("policy_std", policy_std),
                     ("policy_kl", kl),
                     ("step_fraction", fraction),
                     ("grad_norm", grad_norm),
-                    ("time/iteration_ms", iteration_ms),
                 ],
-            )?;
-            ctx.progress(step, iterations as u64, loss);
-        }
-        log_imitation_finals(ctx, &last)?;
-        let named: Vec<(String, f64)> = theta
-            .iter()
-            .enumerate()
-            .map(|(i, v)| (format!("p{i}"), *v))
-            .chain(
-                log_std
-                    .iter()
-                    .enumerate()
-                    .map(|(j, v)| (format!("log_std{j}"), *v)),
-            )
-            .collect();
-        ctx.params(ParamKind::Final, &named)
+                done: None,
+            })
+        };
+        learn(ctx, &plan, start, evaluate, &mut step)?;
+        log_imitation_finals(ctx, &last)
     }
 }
 

@@ -2,12 +2,13 @@
 //! search. Each iteration optimizes a trajectory under a penalty that pulls it to the policy,
 //! fits the policy to that trajectory, and raises the multipliers of `π_w(x_t) = u_t`.
 
-use super::{ensure_finite, failed, init_normal, init_uniform, layer_sizes, policy_rollout};
+use super::{failed, init_normal, init_uniform, layer_sizes, policy_rollout};
 use super::{Activation, Net};
-use crate::learning::{settings as learning_settings, timed, Optimizer};
+use crate::learning::{
+    learn, settings as learning_settings, Evaluation, Iteration, Optimizer, Plan, Stepped,
+};
 use nalgebra::{DMatrix, DVector};
 use num_dual::{Derivative, Dual2SVec64};
-use oclab_core::store::ParamKind;
 use oclab_core::trajlog::Channel;
 use oclab_core::{Method, MethodError, RunContext, SettingSpec, Settings, Task};
 use oclab_oc::{
@@ -265,17 +266,16 @@ fn fit_gauss_newton(
 /// Writes the policy's rollout from x0 0 as iterate `k` (when the log stride says so).
 fn log_rollout(
     ctx: &mut RunContext,
-    k: usize,
-    last: bool,
+    it: Iteration,
     rolls: &[(Trajectory, f64)],
 ) -> Result<(), MethodError> {
-    if !ctx.log_iterate(k, last) {
+    if !it.logs_iterate(ctx) {
         return Ok(());
     }
     let (traj, cost) = &rolls[0];
     ctx.trajectory(
         Channel::Iterate,
-        k as u64,
+        it.step(),
         traj,
         None,
         Some(*cost),
@@ -362,7 +362,7 @@ impl Method for Gps {
         };
         let net = Net::new(sizes, activation);
         let mut rng = ctx.rng(15);
-        let mut w = match settings.text("init") {
+        let start = match settings.text("init") {
             "normal" => init_normal(&mut rng, net.param_count(), settings.float("init_std"))?,
             _ => init_uniform(&mut rng, net.param_count(), 0.0, 1.0),
         };
@@ -387,46 +387,39 @@ impl Method for Gps {
                 vec![DVector::from_element(m, settings.float("lambda_init")); horizon];
                 problems.len()
             ];
-        let names: Vec<String> = (0..w.len()).map(|i| format!("p{i}")).collect();
-        let named = |w: &[f64]| -> Vec<(String, f64)> {
-            names.iter().cloned().zip(w.iter().copied()).collect()
-        };
-        ctx.params(ParamKind::Initial, &named(&w))?;
-        let mut opt = Optimizer::new(settings, w.len());
+        let plan = Plan::numbered(iterations, start.len());
+        let mut opt = Optimizer::new(settings, start.len());
 
-        // (4) as a function: the policy's rollouts and their mean cost.
-        let evaluate =
-            |w: &[f64], k: usize| -> Result<(f64, Vec<(Trajectory, f64)>), MethodError> {
-                let mut rolls = Vec::with_capacity(problems.len());
-                let mut total = 0.0;
-                for (i, p) in problems.iter().enumerate() {
-                    let (traj, cost) = policy_rollout(p, &net, w).map_err(|e| {
-                        MethodError::at(k, format!("rollout of the policy from x0 {i}: {e}"))
-                    })?;
-                    total += cost;
-                    rolls.push((traj, cost));
-                }
-                let loss = total / count;
-                ensure_finite(k, "the policy's control cost", loss, "")?;
-                Ok((loss, rolls))
-            };
-        let ((loss, mut rolls), eval_ms) = {
-            let (out, ms) = timed(|| evaluate(&w, 0));
-            (out?, ms)
-        };
-        ctx.metrics(0, &[("loss", loss), ("time/eval_ms", eval_ms)])?;
-        log_rollout(ctx, 0, iterations == 0, &rolls)?;
-        ctx.progress(0, iterations as u64, loss);
-        let mut warm: Vec<Vec<DVector<f64>>> = rolls.iter().map(|(t, _)| t.u.clone()).collect();
-
-        for k in 1..=iterations {
-            ctx.check_cancel()?;
+        // (4) The evaluation: the policy's rollouts and their mean control cost; their controls
+        // are the signal, from which the first trajectory optimizations start.
+        let mut rolls: Vec<(Trajectory, f64)> = Vec::new();
+        let evaluate = |w: &[f64], it: Iteration, ctx: &mut RunContext| {
             let started = Instant::now();
+            rolls.clear();
+            let mut total = 0.0;
+            for (i, p) in problems.iter().enumerate() {
+                let (traj, cost) = policy_rollout(p, &net, w).map_err(|e| {
+                    MethodError::at(it.index, format!("rollout of the policy from x0 {i}: {e}"))
+                })?;
+                total += cost;
+                rolls.push((traj, cost));
+            }
+            log_rollout(ctx, it, &rolls)?;
+            let controls: Vec<Vec<DVector<f64>>> = rolls.iter().map(|(t, _)| t.u.clone()).collect();
+            let eval_ms = started.elapsed().as_secs_f64() * 1e3;
+            Ok(Evaluation::ranked(total / count, controls).metric("time/eval_ms", eval_ms))
+        };
+        // Steps (1)–(3).
+        let mut warm: Vec<Vec<DVector<f64>>> = Vec::new();
+        let mut step = |w: &mut [f64], rollout_controls: Vec<Vec<DVector<f64>>>, k: usize| {
+            if warm.is_empty() {
+                warm = rollout_controls;
+            }
             // (1) Trajectory optimization against the current policy and multipliers.
             let (mut traj_cost, mut objective, mut solver_iterations) = (0.0, 0.0, 0.0);
             let mut trajs = Vec::with_capacity(problems.len());
             for (i, p) in problems.iter().enumerate() {
-                let guided = Guided::new(task.model(), &net, &w, &lambdas[i], rho);
+                let guided = Guided::new(task.model(), &net, w, &lambdas[i], rho);
                 let x0: Vec<f64> = p.x0.iter().copied().collect();
                 let gp = Problem::new(&guided, task.disc, task.params.clone(), x0, horizon)?;
                 let sol = solve(&gp, Some(&warm[i]), &opts).map_err(|e| {
@@ -441,53 +434,37 @@ impl Method for Gps {
             // (2) Supervised policy fit on those trajectories.
             if gradient_solver {
                 for _ in 0..policy_steps {
-                    let (_, g) = policy_objective(&net, &w, &trajs, &lambdas, rho);
-                    opt.step(&mut w, &g);
+                    let (_, g) = policy_objective(&net, w, &trajs, &lambdas, rho);
+                    opt.update(w, &g);
                 }
             } else {
-                fit_gauss_newton(&net, &mut w, &trajs, &lambdas, rho, policy_steps);
+                fit_gauss_newton(&net, w, &trajs, &lambdas, rho, policy_steps);
             }
-            let (policy_value, _) = policy_objective(&net, &w, &trajs, &lambdas, rho);
-            ensure_finite(
-                k,
-                "the supervised policy objective",
-                policy_value,
-                "; try a smaller lr",
-            )?;
+            let (policy_value, _) = policy_objective(&net, w, &trajs, &lambdas, rho);
             // (3) Dual ascent on the multipliers of π_w(x_t) = u_t.
             let (mut violation, mut lam_sq, mut pairs) = (0.0, 0.0, 0.0);
             for (tr, lam) in trajs.iter().zip(lambdas.iter_mut()) {
                 for (t, u) in tr.u.iter().enumerate() {
-                    let d = DVector::from_vec(net.forward(tr.x[t].as_slice(), &w)) - u;
+                    let d = DVector::from_vec(net.forward(tr.x[t].as_slice(), w)) - u;
                     violation += d.norm_squared();
                     lam[t] += &d * dual_lr;
                     lam_sq += lam[t].norm_squared();
                     pairs += 1.0;
                 }
             }
-            let iteration_ms = started.elapsed().as_secs_f64() * 1e3;
-            // (4) The control cost of the policy.
-            let (out, eval_ms) = timed(|| evaluate(&w, k));
-            let (loss, new_rolls) = out?;
-            rolls = new_rolls;
-            ctx.metrics(
-                k as u64,
-                &[
-                    ("loss", loss),
+            Ok(Stepped {
+                metrics: vec![
                     ("traj_cost", traj_cost / count),
                     ("gps_objective", objective / count),
                     ("policy_objective", policy_value / count),
                     ("constraint_violation", (violation / pairs).sqrt()),
                     ("lambda_rms", (lam_sq / (pairs * m as f64)).sqrt()),
                     ("solver_iterations", solver_iterations),
-                    ("time/iteration_ms", iteration_ms),
-                    ("time/eval_ms", eval_ms),
                 ],
-            )?;
-            log_rollout(ctx, k, k == iterations, &rolls)?;
-            ctx.progress(k as u64, iterations as u64, loss);
-        }
-        ctx.params(ParamKind::Final, &named(&w))?;
+                done: None,
+            })
+        };
+        learn(ctx, &plan, start, evaluate, &mut step)?;
         let (mut optimum, mut achieved) = (0.0, 0.0);
         for (i, ((traj, cost), p)) in rolls.iter().zip(&problems).enumerate() {
             ctx.trajectory(

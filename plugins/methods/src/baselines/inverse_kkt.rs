@@ -1,16 +1,16 @@
 //! `baseline.inverse_kkt` (spec §8.1, thesis eq. 3.31): learn θ and the costates of every
 //! demonstration by gradient descent on the squared PMP (KKT) residual of the demonstrations.
 
-use super::{ensure_finite, failed, trajectory_distance};
-use crate::learning::relative_error;
-use crate::learning::{init_settings, initial_params, settings, timed, Optimizer};
+use super::{failed, trajectory_distance};
+use crate::learning::{
+    init_settings, initial_params, learn, learned_plan, settings, timed, Evaluation, Iteration,
+    Optimizer,
+};
 use nalgebra::DVector;
-use oclab_core::store::ParamKind;
 use oclab_core::trajlog::Channel;
 use oclab_core::{Method, MethodError, RunContext, SettingSpec, Settings, Task};
 use oclab_oc::{costates, solve, DdpOptions, Discretization, DynModel, Solution, Trajectory};
 use rand_distr::{Distribution, StandardNormal};
-use std::time::Instant;
 
 /// The KKT residual of a set of demonstrations and its exact gradient.
 #[derive(Clone, Debug)]
@@ -162,7 +162,6 @@ impl Method for InverseKkt {
             ..DdpOptions::default()
         };
         let r = task.learn.len();
-        let names = task.learned_names();
 
         // Initial θ (learned entries) and costates.
         let truth: Vec<f64> = task.learn.iter().map(|&i| task.params[i]).collect();
@@ -207,20 +206,15 @@ impl Method for InverseKkt {
                 })
                 .collect()
         };
-        let named = |theta: &[f64]| -> Vec<(String, f64)> {
-            names.iter().cloned().zip(theta.iter().copied()).collect()
-        };
-        ctx.params(ParamKind::Initial, &named(&z[..r]))?;
-
-        let mut opt = Optimizer::new(settings, z.len());
+        // z = [θ; λ]: the plan names the learned θ; the costates are stepped with it.
+        let plan = learned_plan(task, iterations);
+        let mut optimizer = Optimizer::new(settings, z.len());
         let mut warm: Vec<Option<Vec<DVector<f64>>>> = vec![None; demos.len()];
         let mut last: Vec<Solution> = Vec::new();
-        for k in 0..=iterations {
-            ctx.check_cancel()?;
-            let step = k as u64;
-            let started = Instant::now();
+        let evaluate = |z: &[f64], it: Iteration, ctx: &mut RunContext| {
+            let k = it.index;
             let params = task.with_learned(&z[..r]);
-            let lambdas = unpack(&z);
+            let lambdas = unpack(z);
             let res = kkt_residual(
                 task.model(),
                 &task.disc,
@@ -234,55 +228,34 @@ impl Method for InverseKkt {
             for g in res.d_lambda.iter().flatten() {
                 grad.extend(g.iter());
             }
-            let grad_norm = grad.iter().map(|g| g * g).sum::<f64>().sqrt();
-            ensure_finite(k, "the KKT residual", res.value, "; try a smaller lr")?;
-            ensure_finite(
-                k,
-                "the residual's gradient",
-                grad_norm,
-                "; try a smaller lr",
-            )?;
-            let theta = z[..r].to_vec();
-            if k < iterations {
-                opt.step(&mut z, &grad);
+            let e = Evaluation::unranked(grad).metric("kkt_residual", res.value);
+            if !(k.is_multiple_of(eval_every) || it.last) {
+                return Ok(e);
             }
-            let iteration_ms = started.elapsed().as_secs_f64() * 1e3;
-            ctx.metrics(
-                step,
-                &[
-                    ("kkt_residual", res.value),
-                    ("grad_norm", grad_norm),
-                    ("theta_error", relative_error(task, &theta)),
-                    ("time/iteration_ms", iteration_ms),
-                ],
-            )?;
-            for (name, v) in names.iter().zip(&theta) {
-                ctx.metric(&format!("theta/{name}"), step, *v)?;
+            let (out, eval_ms) = timed(|| imitation(task, &params, &demos, &warm, &opts, k));
+            let (loss, sols) = out?;
+            if it.logs_iterate(ctx) {
+                let s = &sols[0];
+                let l = trajectory_distance(&s.traj, &demos[0]);
+                ctx.trajectory(
+                    Channel::Iterate,
+                    it.step(),
+                    &s.traj,
+                    Some(&s.costate),
+                    Some(s.cost),
+                    Some(l),
+                )?;
             }
-            if k % eval_every == 0 || k == iterations {
-                let (out, eval_ms) = timed(|| imitation(task, &params, &demos, &warm, &opts, k));
-                let (loss, sols) = out?;
-                ensure_finite(k, "the imitation loss", loss, "")?;
-                ctx.metrics(step, &[("loss", loss), ("time/eval_ms", eval_ms)])?;
-                if ctx.log_iterate(k, k == iterations) {
-                    let s = &sols[0];
-                    let l = trajectory_distance(&s.traj, &demos[0]);
-                    ctx.trajectory(
-                        Channel::Iterate,
-                        step,
-                        &s.traj,
-                        Some(&s.costate),
-                        Some(s.cost),
-                        Some(l),
-                    )?;
-                }
-                for (w, s) in warm.iter_mut().zip(&sols) {
-                    *w = Some(s.traj.u.clone());
-                }
-                last = sols;
+            for (w, s) in warm.iter_mut().zip(&sols) {
+                *w = Some(s.traj.u.clone());
             }
-            ctx.progress(step, iterations as u64, res.value);
-        }
+            last = sols;
+            Ok(Evaluation {
+                loss: Some(loss),
+                ..e.metric("time/eval_ms", eval_ms)
+            })
+        };
+        learn(ctx, &plan, z, evaluate, &mut optimizer)?;
         for (i, s) in last.iter().enumerate() {
             let l = trajectory_distance(&s.traj, &demos[i]);
             ctx.trajectory(
@@ -294,9 +267,7 @@ impl Method for InverseKkt {
                 Some(l),
             )?;
         }
-        // `z` was not stepped after the last iteration: its θ is the last one evaluated.
-        ctx.params(ParamKind::Final, &named(&z[..r]))?;
-        ctx.metric("final/theta_error", 0, relative_error(task, &z[..r]))
+        Ok(())
     }
 }
 

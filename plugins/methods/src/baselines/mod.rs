@@ -28,6 +28,7 @@ pub use inverse_kkt::InverseKkt;
 pub use nn_sysid::NnSysId;
 pub use policy_cloning::PolicyCloning;
 
+use crate::learning::Iteration;
 use nalgebra::{DMatrixView, DMatrixViewMut, DVector, DVectorView};
 use oclab_core::trajlog::Channel;
 use oclab_core::{MethodError, RunContext, Task};
@@ -375,18 +376,17 @@ pub fn imitation_rollouts(
     Ok((loss, rolls))
 }
 
-/// Logs rollout 0 as the iterate of iteration `k` (when the run logs iterates there).
+/// Logs rollout 0 as the iterate of iteration `it` (when the run logs iterates there).
 pub fn log_imitation_iterate(
     ctx: &mut RunContext,
-    k: usize,
-    last: bool,
+    it: Iteration,
     rolls: &[Imitation],
 ) -> Result<(), MethodError> {
-    if ctx.log_iterate(k, last) {
+    if it.logs_iterate(ctx) {
         let r = &rolls[0];
         ctx.trajectory(
             Channel::Iterate,
-            k as u64,
+            it.step(),
             &r.traj,
             None,
             Some(r.cost),
@@ -436,18 +436,17 @@ pub fn transitions<'a>(trajs: impl IntoIterator<Item = &'a Trajectory>) -> Vec<T
         .collect()
 }
 
-/// Logs a SysID baseline's rollouts: rollout 0 as the iterate of iteration `k` (when the run
+/// Logs a SysID baseline's rollouts: rollout 0 as the iterate of iteration `it` (when the run
 /// logs iterates there), labelled with its state distance to the recorded trajectory.
 pub fn log_sysid_iterate(
     ctx: &mut RunContext,
-    k: usize,
-    last: bool,
+    it: Iteration,
     rolls: &[Trajectory],
     recorded: &[Trajectory],
 ) -> Result<(), MethodError> {
-    if ctx.log_iterate(k, last) {
+    if it.logs_iterate(ctx) {
         let l = state_distance(&rolls[0].x, &recorded[0].x);
-        ctx.trajectory(Channel::Iterate, k as u64, &rolls[0], None, None, Some(l))?;
+        ctx.trajectory(Channel::Iterate, it.step(), &rolls[0], None, None, Some(l))?;
     }
     Ok(())
 }

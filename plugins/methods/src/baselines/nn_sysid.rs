@@ -3,15 +3,13 @@
 //! backpropagation through time) and judged by its rollout under the recorded inputs.
 
 use super::{
-    ensure_finite, failed, init_normal, layer_sizes, log_sysid_finals, log_sysid_iterate,
-    state_distance, transitions, Activation, Net, Transition,
+    failed, init_normal, layer_sizes, log_sysid_finals, log_sysid_iterate, state_distance,
+    transitions, Activation, Net, Transition,
 };
-use crate::learning::{settings, Optimizer};
+use crate::learning::{learn, settings, Evaluation, Iteration, Optimizer, Plan};
 use nalgebra::DVector;
-use oclab_core::store::ParamKind;
 use oclab_core::{Method, MethodError, RunContext, SettingSpec, Settings, Task};
 use oclab_oc::Trajectory;
-use std::time::Instant;
 
 fn input(x: &DVector<f64>, u: &DVector<f64>) -> Vec<f64> {
     x.iter().chain(u.iter()).copied().collect()
@@ -165,57 +163,33 @@ impl Method for NnSysId {
             n,
         );
         let net = Net::new(sizes, Activation::Tanh);
-        let mut theta = init_normal(
+        let start = init_normal(
             &mut ctx.rng(14),
             net.param_count(),
             settings.float("init_std"),
         )?;
-        let names: Vec<String> = (0..theta.len()).map(|i| format!("p{i}")).collect();
-        let named = |th: &[f64]| -> Vec<(String, f64)> {
-            names.iter().cloned().zip(th.iter().copied()).collect()
-        };
-        ctx.params(ParamKind::Initial, &named(&theta))?;
         let rollout = settings.text("objective") == "rollout";
         let count = used as f64;
-        let iterations = settings.count("iterations");
-        let mut opt = Optimizer::new(settings, theta.len());
+        let plan = Plan::numbered(settings.count("iterations"), start.len());
+        let mut optimizer = Optimizer::new(settings, start.len());
         let mut last = Vec::new();
-        for k in 0..=iterations {
-            ctx.check_cancel()?;
-            let step = k as u64;
-            let started = Instant::now();
-            let (one, one_grad) = one_step_loss(&net, &theta, &data, count);
+        let evaluate = |theta: &[f64], it: Iteration, ctx: &mut RunContext| {
+            let k = it.index;
+            let (one, one_grad) = one_step_loss(&net, theta, &data, count);
             let grad = if rollout {
-                rollout_loss(&net, &theta, train, true)
+                rollout_loss(&net, theta, train, true)
                     .map_err(|e| MethodError::at(k, e))?
                     .2
             } else {
                 one_grad
             };
-            let grad_norm = grad.iter().map(|g| g * g).sum::<f64>().sqrt();
             let (loss, rolls, _) =
-                rollout_loss(&net, &theta, &trajs, false).map_err(|e| MethodError::at(k, e))?;
-            ensure_finite(k, "the one-step loss", one, "; try a smaller lr")?;
-            ensure_finite(k, "the rollout loss", loss, "; try a smaller lr")?;
-            ensure_finite(k, "the gradient", grad_norm, "; try a smaller lr")?;
-            if k < iterations {
-                opt.step(&mut theta, &grad);
-            }
-            let iteration_ms = started.elapsed().as_secs_f64() * 1e3;
-            ctx.metrics(
-                step,
-                &[
-                    ("loss", loss),
-                    ("one_step_loss", one),
-                    ("grad_norm", grad_norm),
-                    ("time/iteration_ms", iteration_ms),
-                ],
-            )?;
-            log_sysid_iterate(ctx, k, k == iterations, &rolls, &trajs)?;
+                rollout_loss(&net, theta, &trajs, false).map_err(|e| MethodError::at(k, e))?;
+            log_sysid_iterate(ctx, it, &rolls, &trajs)?;
             last = rolls;
-            ctx.progress(step, iterations as u64, loss);
-        }
-        log_sysid_finals(ctx, &last, &trajs)?;
-        ctx.params(ParamKind::Final, &named(&theta))
+            Ok(Evaluation::ranked(loss, grad).metric("one_step_loss", one))
+        };
+        learn(ctx, &plan, start, evaluate, &mut optimizer)?;
+        log_sysid_finals(ctx, &last, &trajs)
     }
 }

@@ -3,15 +3,13 @@
 //! by rolling the cloned policy out through the true dynamics.
 
 use super::{
-    demonstration_problems, ensure_finite, imitation_rollouts, init_normal, init_pytorch,
-    layer_sizes, log_imitation_finals, log_imitation_iterate, Activation, Net,
+    demonstration_problems, imitation_rollouts, init_normal, init_pytorch, layer_sizes,
+    log_imitation_finals, log_imitation_iterate, Activation, Net,
 };
-use crate::learning::{timed, Optimizer};
+use crate::learning::{learn, timed, Evaluation, Iteration, Optimizer, Plan};
 use nalgebra::DVector;
-use oclab_core::store::ParamKind;
 use oclab_core::{Method, MethodError, RunContext, SettingSpec, Settings, Task};
 use oclab_oc::Trajectory;
-use std::time::Instant;
 
 /// A supervised pair `(x, u)`.
 #[derive(Clone, Debug)]
@@ -122,7 +120,7 @@ impl Method for PolicyCloning {
         );
         let net = Net::new(sizes, Activation::Tanh);
         let mut rng = ctx.rng(12);
-        let mut theta = match settings.text("init") {
+        let start = match settings.text("init") {
             "normal" => init_normal(&mut rng, net.param_count(), settings.float("init_std"))?,
             _ => init_pytorch(&mut rng, net.sizes()),
         };
@@ -130,46 +128,27 @@ impl Method for PolicyCloning {
         let data = pairs(&demos);
         let mean = settings.text("reduction") == "mean";
         let problems = demonstration_problems(task, &demos)?;
-        let iterations = settings.count("iterations");
+        let plan = Plan::numbered(settings.count("iterations"), start.len());
         let eval_every = settings.count("eval_every").max(1);
-        let names: Vec<String> = (0..theta.len()).map(|i| format!("p{i}")).collect();
-        let named = |th: &[f64]| -> Vec<(String, f64)> {
-            names.iter().cloned().zip(th.iter().copied()).collect()
-        };
-        ctx.params(ParamKind::Initial, &named(&theta))?;
-        let mut opt = Optimizer::new(settings, theta.len());
+        let mut optimizer = Optimizer::new(settings, start.len());
         let mut last = Vec::new();
-        for k in 0..=iterations {
-            ctx.check_cancel()?;
-            let step = k as u64;
-            if k % eval_every == 0 || k == iterations {
-                let (out, eval_ms) =
-                    timed(|| imitation_rollouts(&problems, &demos, &net, &theta, k));
-                let (loss, rolls) = out?;
-                ctx.metrics(step, &[("loss", loss), ("time/eval_ms", eval_ms)])?;
-                log_imitation_iterate(ctx, k, k == iterations, &rolls)?;
-                last = rolls;
+        let evaluate = |theta: &[f64], it: Iteration, ctx: &mut RunContext| {
+            let (sup, grad) = supervised_loss(&net, theta, &data, mean);
+            let e = Evaluation::unranked(grad).metric("supervised_loss", sup);
+            if !(it.index.is_multiple_of(eval_every) || it.last) {
+                return Ok(e);
             }
-            let started = Instant::now();
-            let (sup, grad) = supervised_loss(&net, &theta, &data, mean);
-            let grad_norm = grad.iter().map(|g| g * g).sum::<f64>().sqrt();
-            ensure_finite(k, "the supervised loss", sup, "; try a smaller lr")?;
-            ensure_finite(k, "its gradient", grad_norm, "; try a smaller lr")?;
-            if k < iterations {
-                opt.step(&mut theta, &grad);
-            }
-            let iteration_ms = started.elapsed().as_secs_f64() * 1e3;
-            ctx.metrics(
-                step,
-                &[
-                    ("supervised_loss", sup),
-                    ("grad_norm", grad_norm),
-                    ("time/iteration_ms", iteration_ms),
-                ],
-            )?;
-            ctx.progress(step, iterations as u64, sup);
-        }
-        log_imitation_finals(ctx, &last)?;
-        ctx.params(ParamKind::Final, &named(&theta))
+            let (out, eval_ms) =
+                timed(|| imitation_rollouts(&problems, &demos, &net, theta, it.index));
+            let (loss, rolls) = out?;
+            log_imitation_iterate(ctx, it, &rolls)?;
+            last = rolls;
+            Ok(Evaluation {
+                loss: Some(loss),
+                ..e.metric("time/eval_ms", eval_ms)
+            })
+        };
+        learn(ctx, &plan, start, evaluate, &mut optimizer)?;
+        log_imitation_finals(ctx, &last)
     }
 }
