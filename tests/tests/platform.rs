@@ -795,6 +795,116 @@ name = "oc.ddp"
 settings = { tolerance = 1e-9 }
 "#;
 
+fn parse_overridden(text: &str, overrides: &[&str]) -> Result<Manifest, Vec<ManifestError>> {
+    let overrides: Vec<manifest::Override> = overrides.iter().map(|o| o.parse().unwrap()).collect();
+    manifest::parse_with(Path::new(FILE), text, &registry(), &overrides).map_err(|e| e.0)
+}
+
+#[test]
+fn manifest_overrides_from_the_command_line_are_applied_validated_and_recorded() {
+    let text = r#"name = "overrides"
+
+[[env]]
+name = "pendulum"
+learn = ["wq"]
+
+[env.data]
+source = "optimal"
+
+[[method]]
+name = "pdp.ioc"
+
+[[method]]
+name = "pdp.ioc"
+label = "pdp.ioc.adam"
+settings = { optimizer = "adam" }
+
+[[sweep]]
+target = "pdp.ioc"
+setting = "iterations"
+values = [10, 20]
+"#;
+    let plain = parse_ok(text);
+    let m = parse_overridden(
+        text,
+        &[
+            "pendulum.params.wq=5",
+            "pendulum.x0=[1.0, 0.0]",
+            "pdp.ioc.adam.lr=1e-3",
+            "pdp.ioc.adam.optimizer=nesterov",
+        ],
+    )
+    .unwrap_or_else(|e| panic!("{e:#?}"));
+    assert_eq!(m.runs.len(), plain.runs.len());
+    for (run, before) in m.runs.iter().zip(&plain.runs) {
+        assert_eq!(run.env.params["wq"], 5.0);
+        assert_eq!(run.env.x0, vec![vec![1.0, 0.0]]);
+        assert_ne!(run.key(CODE_VERSION), before.key(CODE_VERSION));
+        let adam = run.method.label == "pdp.ioc.adam";
+        // The longest label wins: `pdp.ioc.adam.lr` is not `pdp.ioc`'s setting `adam.lr`.
+        let lr = if adam { 1e-3 } else { 1e-4 };
+        assert_eq!(
+            run.method.settings.0["lr"],
+            SettingValue::Float(lr),
+            "{}",
+            run.method.label
+        );
+        let optimizer = if adam { "nesterov" } else { "gd" };
+        assert_eq!(
+            run.method.settings.0["optimizer"],
+            SettingValue::Text(optimizer.into())
+        );
+        assert!(
+            run.overrides
+                .contains(&"pendulum.params.wq = 5".to_string()),
+            "{:?}",
+            run.overrides
+        );
+        assert_eq!(
+            run.overrides.len(),
+            if adam { 4 } else { 2 },
+            "{:?}",
+            run.overrides
+        );
+        assert!(run.settings_json().contains("\"overrides\":"));
+        assert_eq!(run.sweep, before.sweep, "overrides are not sweep points");
+    }
+    // Without overrides the settings do not mention them (so earlier run keys stay valid).
+    assert!(!plain.runs[0].settings_json().contains("\"overrides\":"));
+
+    // Errors name the override and no line of the file.
+    let refused = |overrides: &[&str]| match parse_overridden(text, overrides) {
+        Ok(_) => panic!("{overrides:?} should be refused"),
+        Err(e) => e,
+    };
+    let e = refused(&["pendulm.params.wq=5"]);
+    assert_eq!(e.len(), 1, "{e:#?}");
+    assert_eq!(
+        (e[0].field.as_str(), e[0].line),
+        ("--set pendulm.params.wq", 0)
+    );
+    assert!(
+        e[0].reason
+            .contains("labels: pendulum, pdp.ioc, pdp.ioc.adam"),
+        "{e:?}"
+    );
+    let e = refused(&["pendulum.param.wq=5"]);
+    assert_eq!(e[0].field, "--set pendulum.param.wq", "{e:?}");
+    let e = refused(&["pdp.ioc.lr=fast"]);
+    assert_eq!(
+        (e[0].field.as_str(), e[0].line),
+        ("method[0].settings.lr", 0),
+        "{e:?}"
+    );
+    let e = refused(&["pdp.ioc.iterations=5"]);
+    assert!(e[0].reason.contains("swept by the manifest"), "{e:?}");
+    let e = refused(&["pendulum.params.wqq=5"]);
+    assert!(e[0].reason.contains("did you mean `wq`?"), "{e:?}");
+    for bad in ["pdp.ioc.lr", "=1", "pdp.ioc.lr="] {
+        assert!(bad.parse::<manifest::Override>().is_err(), "{bad}");
+    }
+}
+
 fn single_key(text: &str) -> String {
     let m = parse_ok(text);
     assert_eq!(m.runs.len(), 1);

@@ -29,6 +29,13 @@ pub struct RunArgs {
     /// needs a binary built with `--features rerun`).
     #[arg(long)]
     rerun: bool,
+    /// Override one setting for this invocation, with the setting paths of `[[sweep]]`:
+    /// `LABEL.params.NAME`, `LABEL.options.NAME`, `LABEL.horizon`, `LABEL.dt`, `LABEL.x0`,
+    /// `LABEL.integrator` for an env, `LABEL.SETTING` for a method (repeatable; e.g.
+    /// `--set pendulum.params.wq=5 --set pdp.ioc.lr=1e-3`). Validated like the manifest and
+    /// recorded in each run's settings, so overridden runs get their own keys.
+    #[arg(long = "set", value_name = "LABEL.SETTING=VALUE")]
+    set: Vec<manifest::Override>,
 }
 
 pub fn run(args: RunArgs) -> Result<(), Failure> {
@@ -37,7 +44,8 @@ pub fn run(args: RunArgs) -> Result<(), Failure> {
         return Err(crate::replay::not_built("oclab run --rerun"));
     }
     let registry = registry();
-    let manifest = manifest::load(&args.manifest, &registry).map_err(Failure::input)?;
+    let manifest =
+        manifest::load_with(&args.manifest, &registry, &args.set).map_err(Failure::input)?;
     let cancel = Arc::new(AtomicBool::new(false));
     let flag = cancel.clone();
     // First Ctrl-C: stop cleanly, keeping what was logged; second: leave at once.

@@ -53,6 +53,49 @@ struct RawSweep {
     target: Spanned<String>,
     setting: Spanned<String>,
     values: Spanned<Vec<toml::Value>>,
+    /// A `--set` override from the command line (a one-value sweep not in the file).
+    #[serde(skip)]
+    overrides: bool,
+}
+
+/// The span given to values from the command line: past the end of any manifest, so their
+/// errors name the field but no line of the file.
+const COMMAND_LINE: Range<usize> = usize::MAX..usize::MAX;
+
+/// One `--set LABEL.SETTING=VALUE` override of `oclab run`: the setting paths of `[[sweep]]`
+/// (`pendulum.params.wq`, `pendulum.horizon`, `pdp.ioc.lr`), applied to every run of the
+/// labelled env or method and recorded in the runs' settings.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Override {
+    /// `LABEL.SETTING`.
+    pub path: String,
+    /// The value, read as TOML (`5`, `1e-3`, `[0.0, 1.0]`, `"rk4"`); a bare word is a string.
+    pub value: toml::Value,
+}
+
+impl std::str::FromStr for Override {
+    type Err = String;
+    fn from_str(text: &str) -> Result<Self, String> {
+        let Some((path, value)) = text.split_once('=') else {
+            return Err(format!(
+                "`{text}` is not LABEL.SETTING=VALUE (e.g. `pendulum.params.wq=5` or `pdp.ioc.lr=1e-3`)"
+            ));
+        };
+        let (path, value) = (path.trim(), value.trim());
+        if path.is_empty() || value.is_empty() {
+            return Err(format!(
+                "`{text}` is not LABEL.SETTING=VALUE: both sides are needed"
+            ));
+        }
+        let value = toml::from_str::<toml::Table>(&format!("v = {value}"))
+            .ok()
+            .and_then(|mut t| t.remove("v"))
+            .unwrap_or_else(|| toml::Value::String(value.to_string()));
+        Ok(Self {
+            path: path.to_string(),
+            value,
+        })
+    }
 }
 
 #[derive(Deserialize, Clone)]
@@ -321,6 +364,10 @@ pub struct RunSpec {
     pub seed: u64,
     /// The sweep values of this run, `target.setting = value`.
     pub sweep: Vec<String>,
+    /// The `--set` overrides applied to this run, `target.setting = value` (absent when none,
+    /// so runs without overrides keep their keys).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub overrides: Vec<String>,
     /// MCAP logging stride for iterates.
     pub iterate_every: usize,
 }
@@ -425,8 +472,8 @@ impl Report<'_> {
         reason: impl Into<String>,
     ) {
         let (line, column) = match span {
-            Some(s) => line_col(self.text, s.start),
-            None => (0, 0),
+            Some(s) if s != COMMAND_LINE => line_col(self.text, s.start),
+            _ => (0, 0),
         };
         self.errors.push(ManifestError {
             file: self.file.to_path_buf(),
@@ -471,6 +518,15 @@ fn improve_message(msg: &str) -> String {
 
 /// Reads and validates the manifest at `path`; on failure returns every error found.
 pub fn load(path: &Path, registry: &Registry) -> Result<Manifest, ManifestErrors> {
+    load_with(path, registry, &[])
+}
+
+/// [`load`] with command-line overrides applied to every run they address.
+pub fn load_with(
+    path: &Path,
+    registry: &Registry,
+    overrides: &[Override],
+) -> Result<Manifest, ManifestErrors> {
     let text = std::fs::read_to_string(path).map_err(|e| {
         ManifestErrors(vec![ManifestError {
             file: path.to_path_buf(),
@@ -480,11 +536,21 @@ pub fn load(path: &Path, registry: &Registry) -> Result<Manifest, ManifestErrors
             reason: format!("cannot read the manifest: {e}"),
         }])
     })?;
-    parse(path, &text, registry)
+    parse_with(path, &text, registry, overrides)
 }
 
 /// Validates manifest `text` (as if read from `path`, which also anchors relative paths).
 pub fn parse(path: &Path, text: &str, registry: &Registry) -> Result<Manifest, ManifestErrors> {
+    parse_with(path, text, registry, &[])
+}
+
+/// [`parse`] with command-line overrides.
+pub fn parse_with(
+    path: &Path,
+    text: &str,
+    registry: &Registry,
+    overrides: &[Override],
+) -> Result<Manifest, ManifestErrors> {
     let mut report = Report {
         file: path,
         text,
@@ -531,7 +597,16 @@ pub fn parse(path: &Path, text: &str, registry: &Registry) -> Result<Manifest, M
         leaderboard: None,
         sweep: Vec::new(),
     });
-    let checked = check(header, envs, methods, registry, &base, &mut report).filter(|_| header_ok);
+    let checked = check(
+        header,
+        envs,
+        methods,
+        overrides,
+        registry,
+        &base,
+        &mut report,
+    )
+    .filter(|_| header_ok);
     match checked {
         Some(mut m) if report.errors.is_empty() => {
             m.path = path.to_path_buf();
@@ -597,9 +672,10 @@ fn deserialize<T: for<'de> Deserialize<'de>>(
 
 /// Semantic checks and resolution of the parsed entries.
 fn check(
-    header: RawHeader,
+    mut header: RawHeader,
     envs: Vec<RawEnv>,
     methods: Vec<RawMethod>,
+    overrides: &[Override],
     registry: &Registry,
     base: &Path,
     report: &mut Report,
@@ -673,13 +749,22 @@ fn check(
         .iter()
         .map(|m| label_of(&m.name, &m.label).0)
         .collect();
+    for o in overrides {
+        if let Some(sweep) = override_sweep(o, &env_labels, &method_labels, &header.sweep, report) {
+            header.sweep.push(sweep);
+        }
+    }
     for (i, s) in header.sweep.iter().enumerate() {
         let target = s.target.get_ref();
+        let field = |part: &str| match s.overrides {
+            true => format!("--set {target}.{}", s.setting.get_ref()),
+            false => format!("sweep[{i}].{part}"),
+        };
         if !env_labels.contains(target) && !method_labels.contains(target) {
             let all = env_labels.iter().chain(&method_labels).map(String::as_str);
             report.at(
                 Some(s.target.span()),
-                format!("sweep[{i}].target"),
+                field("target"),
                 format!(
                     "no env or method labelled `{target}`{}",
                     did_you_mean(target, all)
@@ -693,12 +778,12 @@ fn check(
                 || x.starts_with("options.")
         };
         if env_labels.contains(target) && !env_setting(setting) {
-            report.at(Some(s.setting.span()), format!("sweep[{i}].setting"), format!("an env sweep sets `horizon`, `dt`, `integrator`, `x0`, `params.NAME` or `options.NAME`, not `{setting}`"));
+            report.at(Some(s.setting.span()), field("setting"), format!("an env sweep sets `horizon`, `dt`, `integrator`, `x0`, `params.NAME` or `options.NAME`, not `{setting}`"));
         }
         if s.values.get_ref().is_empty() {
             report.at(
                 Some(s.values.span()),
-                format!("sweep[{i}].values"),
+                field("values"),
                 "must list at least one value",
             );
         }
@@ -738,10 +823,16 @@ fn check(
                         ),
                     );
                 }
-                let sweep: Vec<String> = point
-                    .iter()
-                    .map(|(s, v)| format!("{}.{} = {v}", s.target.get_ref(), s.setting.get_ref()))
-                    .collect();
+                let named = |overrides: bool| -> Vec<String> {
+                    point
+                        .iter()
+                        .filter(|(s, _)| s.overrides == overrides)
+                        .map(|(s, v)| {
+                            format!("{}.{} = {v}", s.target.get_ref(), s.setting.get_ref())
+                        })
+                        .collect()
+                };
+                let (sweep, overridden) = (named(false), named(true));
                 for &seed in &seeds {
                     runs.push(RunSpec {
                         experiment: name.clone(),
@@ -749,6 +840,7 @@ fn check(
                         method: method_spec.clone(),
                         seed,
                         sweep: sweep.clone(),
+                        overrides: overridden.clone(),
                         iterate_every,
                     });
                 }
@@ -812,6 +904,45 @@ fn unique_labels(
         }
         seen.push(label);
     }
+}
+
+/// The one-value sweep an override stands for: its target is the longest env or method label
+/// that `LABEL.` prefixes its path with (labels may hold dots: `pdp.ioc.adam.lr`).
+fn override_sweep(
+    o: &Override,
+    env_labels: &[String],
+    method_labels: &[String],
+    sweeps: &[RawSweep],
+    report: &mut Report,
+) -> Option<RawSweep> {
+    let field = format!("--set {}", o.path);
+    let labels = env_labels.iter().chain(method_labels);
+    let Some(target) = labels
+        .filter(|l| o.path.len() > l.len() + 1 && o.path.starts_with(&format!("{l}.")))
+        .max_by_key(|l| l.len())
+    else {
+        let all: Vec<&str> = env_labels
+            .iter()
+            .chain(method_labels)
+            .map(String::as_str)
+            .collect();
+        report.at(None, field, format!("`{}` does not start with an env or method label and a setting (labels: {}; e.g. `{}.lr=1e-3`)", o.path, all.join(", "), method_labels.first().map_or("pdp.ioc", String::as_str)));
+        return None;
+    };
+    let setting = o.path[target.len() + 1..].to_string();
+    if sweeps
+        .iter()
+        .any(|s| s.target.get_ref() == target && *s.setting.get_ref() == setting)
+    {
+        report.at(None, field, format!("`{target}.{setting}` is swept by the manifest's `[[sweep]]`; drop the sweep or the override"));
+        return None;
+    }
+    Some(RawSweep {
+        target: Spanned::new(COMMAND_LINE, target.clone()),
+        setting: Spanned::new(COMMAND_LINE, setting),
+        values: Spanned::new(COMMAND_LINE, vec![o.value.clone()]),
+        overrides: true,
+    })
 }
 
 type SweepPoint<'a> = Vec<(&'a RawSweep, toml::Value)>;
