@@ -438,3 +438,46 @@ fn the_warm_start_prediction_error_is_second_order_in_the_parameter_step() {
     assert!(full > 0.0 && full < 1e-2, "{full:e}");
     assert!((full / half - 4.0).abs() < 0.4, "ratio {}", full / half);
 }
+
+#[test]
+fn a_closed_form_learner_runs_on_the_learning_loop_and_stops_when_it_has_converged() {
+    // example.gauss_newton_sysid (the example plugin's learner) steps by linear solves, not by
+    // gradients, and ends the loop itself: m enters the Euler step as u/m, so Gauss–Newton
+    // converges quadratically from m = 1.5 to m = 1, far before its 50-iteration cap.
+    let text = r#"name = "gauss-newton-test"
+seeds = [0]
+[[env]]
+name = "example.point_mass"
+horizon = 20
+dt = 0.1
+learn = ["m"]
+[env.data]
+source = "random_inputs"
+inputs = [-2.0, 2.0]
+x0 = { normal = 1.0, count = 2 }
+[[method]]
+name = "example.gauss_newton_sysid"
+"#;
+    let ran = run_with(&registry(), text, false);
+    let loss = ran.series("example.gauss_newton_sysid", "loss");
+    let m = ran.series("example.gauss_newton_sysid", "theta/m");
+    println!("Gauss–Newton: loss {loss:?}\nm {m:?}");
+    let run = ran
+        .store
+        .find_run(&ran.key("example.gauss_newton_sysid"))
+        .unwrap();
+    let stop = run.stop_reason.unwrap_or_default();
+    assert!(
+        stop.starts_with("Gauss–Newton step below tolerance"),
+        "{stop}"
+    );
+    assert!(m.len() < 12, "{} evaluations", m.len());
+    assert_eq!(m[0].1, 1.5);
+    assert!((m.last().unwrap().1 - 1.0).abs() < 1e-12, "{m:?}");
+    assert!(loss.last().unwrap().1 < 1e-24, "{loss:?}");
+    // Quadratic convergence: each error at most a constant times the square of the last.
+    let errors: Vec<f64> = m.iter().map(|(_, v)| (v - 1.0).abs()).collect();
+    for w in errors.windows(2).filter(|w| w[0] > 1e-6) {
+        assert!(w[1] <= 2.0 * w[0] * w[0], "{errors:?}");
+    }
+}

@@ -6,12 +6,14 @@
 //! * [`runner`] — expansion into runs, the thread pool, resume, failure isolation;
 //! * [`store`] — the SQLite run store; [`trajlog`] — MCAP trajectory logs;
 //! * [`context`] — what a running method logs through; [`data`] — demonstrations;
+//! * [`learning`] — the one learning loop every learner runs on, and the gradient optimizers;
 //! * [`leaderboard`] — methods ranked over seeds; [`dashboard`] — the static HTML/SVG site.
 
 pub mod context;
 pub mod dashboard;
 pub mod data;
 pub mod leaderboard;
+pub mod learning;
 pub mod manifest;
 pub mod plugin;
 pub mod registry;

@@ -1,8 +1,11 @@
 //! A minimal plugin crate, the template for new ones (see `plugins/README.md`):
 //! an environment (`example.point_mass`, a double integrator written once as a generic
-//! [`Model`], whose cost may switch weights at a stage) and a method (`example.zero_control`,
-//! which rolls out u = 0 and logs the cost).
+//! [`Model`], whose cost may switch weights at a stage), a method (`example.zero_control`,
+//! which rolls out u = 0 and logs the cost) and a learner on the platform's learning loop
+//! (`example.gauss_newton_sysid`, a closed-form step that ends the loop when it has converged).
 
+use nalgebra::{DMatrix, DVector};
+use oclab_core::learning::{learn, Evaluation, Iteration, Plan, Stepped};
 use oclab_core::trajlog::Channel;
 use oclab_core::{
     BuiltEnv, Environment, Method, MethodError, ParamSpec, Registry, RunContext, SettingSpec,
@@ -15,6 +18,7 @@ use std::sync::Arc;
 pub fn register(registry: &mut Registry) {
     registry.add_env(PointMassEnv);
     registry.add_method(ZeroControl);
+    registry.add_method(GaussNewtonSysId);
 }
 
 /// A unit point mass on a line: `ẍ = u / m`, cost `w_x x² + w_v v² + w_u u²`. With a `switch`
@@ -136,5 +140,91 @@ impl Method for ZeroControl {
             total += cost;
         }
         ctx.metric("cost", 0, total)
+    }
+}
+
+/// Gauss–Newton system identification on one-step residuals, for any environment: a learner
+/// whose step is a linear solve, not a gradient step, and which says when it is done.
+struct GaussNewtonSysId;
+
+impl Method for GaussNewtonSysId {
+    fn name(&self) -> &'static str {
+        "example.gauss_newton_sysid"
+    }
+    fn summary(&self) -> &'static str {
+        "example plugin: learn dynamics parameters by Gauss–Newton steps on the one-step residuals of the data"
+    }
+    fn help(&self) -> &'static str {
+        "Residuals r_t = f(x_t, u_t; θ) − x_{t+1} over every recorded transition; each step solves \
+         (JᵀJ) δ = −Jᵀr with J = ∂f/∂θ from the engine's exact Jacobians, and the loop ends when \
+         ‖δ‖ ≤ tolerance·(1 + ‖θ‖). Logs loss = Σ‖r_t‖² / trajectories and step_norm = ‖δ‖."
+    }
+    fn settings(&self) -> Vec<SettingSpec> {
+        vec![
+            SettingSpec::int("iterations", 50, "most Gauss–Newton steps"),
+            SettingSpec::float("tolerance", 1e-10, "stop when ‖δ‖ ≤ tolerance·(1 + ‖θ‖)"),
+            SettingSpec::float(
+                "init_offset",
+                0.5,
+                "θ_0 = θ* + init_offset (every learned entry)",
+            ),
+        ]
+    }
+    fn needs_data(&self) -> bool {
+        true
+    }
+    fn needs_learned_params(&self) -> bool {
+        true
+    }
+    fn run(
+        &self,
+        task: &Task,
+        settings: &Settings,
+        ctx: &mut RunContext,
+    ) -> Result<(), MethodError> {
+        let start: Vec<f64> = task
+            .learned_truth()
+            .iter()
+            .map(|v| v + settings.float("init_offset"))
+            .collect();
+        let plan = Plan::learned(task, settings.count("iterations"));
+        let tolerance = settings.float("tolerance");
+        let r = task.learn.len();
+        let evaluate = |theta: &[f64], it: Iteration, _: &mut RunContext| {
+            let params = task.with_learned(theta);
+            let (mut jtj, mut jtr, mut loss) = (DMatrix::zeros(r, r), DVector::zeros(r), 0.0);
+            for demo in &task.data {
+                let tr = &demo.traj;
+                for t in 0..tr.horizon() {
+                    let s = task.disc.stage(t);
+                    let (x, u) = (tr.x[t].as_slice(), tr.u[t].as_slice());
+                    let jac =
+                        task.model()
+                            .stage_jacobian(&task.disc, s, x, u, &params, &task.learn);
+                    let res = &jac.f - &tr.x[t + 1];
+                    loss += res.norm_squared();
+                    jtj += jac.fp.tr_mul(&jac.fp);
+                    jtr += jac.fp.tr_mul(&res);
+                }
+            }
+            let step = jtj.cholesky().map(|c| -c.solve(&jtr)).ok_or_else(|| {
+                MethodError::at(
+                    it.index,
+                    "JᵀJ is singular: the data do not identify the learned parameters",
+                )
+            })?;
+            Ok(Evaluation::ranked(loss / task.data.len() as f64, step))
+        };
+        let mut gauss_newton = |theta: &mut [f64], step: DVector<f64>, _k: usize| {
+            theta.iter_mut().zip(step.iter()).for_each(|(t, d)| *t += d);
+            let size: f64 = theta.iter().map(|t| t * t).sum::<f64>().sqrt();
+            Ok(Stepped {
+                metrics: vec![("step_norm", step.norm())],
+                done: (step.norm() <= tolerance * (1.0 + size))
+                    .then(|| "Gauss–Newton step below tolerance".to_string()),
+            })
+        };
+        learn(ctx, &plan, start, evaluate, &mut gauss_newton)?;
+        Ok(())
     }
 }

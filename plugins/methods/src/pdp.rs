@@ -5,8 +5,7 @@
 //! control system; these plugins only run the outer loop.
 
 use crate::learning::{
-    init_settings, initial_params, learn, learned_plan, settings, timed, Evaluation, Iteration,
-    Optimizer, Plan,
+    init_settings, initial_params, learn, settings, timed, Evaluation, Iteration, Optimizer, Plan,
 };
 use crate::policies::{Lagrange, Mlp, PerStep};
 use nalgebra::DVector;
@@ -213,7 +212,7 @@ impl Method for PdpIoc {
             .collect();
         let mut warm: Vec<Option<WarmStart>> = cold.iter().map(|_| None).collect();
         let mut last: Vec<Solution> = Vec::new();
-        let plan = learned_plan(task, iterations);
+        let plan = Plan::learned(task, iterations);
         let mut optimizer = Optimizer::new(settings, start.len());
         let evaluate = |theta: &[f64], it: Iteration, ctx: &mut RunContext| {
             let k = it.index;
@@ -332,7 +331,7 @@ impl Method for PdpSysId {
         let iterations = settings.count("iterations");
         let start = initial_params(&task.params, &task.learn, settings, ctx)?;
         let start: Vec<f64> = task.learn.iter().map(|&i| start[i]).collect();
-        let plan = learned_plan(task, iterations);
+        let plan = Plan::learned(task, iterations);
         let mut optimizer = Optimizer::new(settings, start.len());
         let mut last = Vec::new();
         let evaluate = |theta: &[f64], it: Iteration, ctx: &mut RunContext| {

@@ -127,7 +127,9 @@ fn migrations_apply_in_order_and_record_the_version() {
     let store = Store::open(&path).unwrap();
     let old = store.find_run("old").unwrap();
     assert_eq!((old.seed, old.stop_reason), (3, None));
-    store.set_stop_reason("old", "iteration limit (3 updates)").unwrap();
+    store
+        .set_stop_reason("old", "iteration limit (3 updates)")
+        .unwrap();
     assert_eq!(
         store.find_run("old").unwrap().stop_reason.as_deref(),
         Some("iteration limit (3 updates)")

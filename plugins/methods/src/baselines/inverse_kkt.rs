@@ -3,8 +3,7 @@
 
 use super::{failed, trajectory_distance};
 use crate::learning::{
-    init_settings, initial_params, learn, learned_plan, settings, timed, Evaluation, Iteration,
-    Optimizer,
+    init_settings, initial_params, learn, settings, timed, Evaluation, Iteration, Optimizer, Plan,
 };
 use nalgebra::DVector;
 use oclab_core::trajlog::Channel;
@@ -207,7 +206,7 @@ impl Method for InverseKkt {
                 .collect()
         };
         // z = [θ; λ]: the plan names the learned θ; the costates are stepped with it.
-        let plan = learned_plan(task, iterations);
+        let plan = Plan::learned(task, iterations);
         let mut optimizer = Optimizer::new(settings, z.len());
         let mut warm: Vec<Option<Vec<DVector<f64>>>> = vec![None; demos.len()];
         let mut last: Vec<Solution> = Vec::new();

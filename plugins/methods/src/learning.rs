@@ -1,43 +1,15 @@
-//! What the learning methods share: settings, initialization, the gradient optimizers
-//! ([`optimizer`]) and the one learning loop every learner runs on ([`executor`]).
+//! What the learning methods share: the platform's learning loop and optimizers
+//! ([`oclab_core::learning`], re-exported here) and the thesis's conventions for θ_0.
 
-pub mod executor;
-pub mod optimizer;
-
-pub use executor::{
-    learn, relative_error, Evaluation, Iteration, Outcome, Plan, Step, Stepped, Stop,
-    THETA_LOGGED_EVERY_ITERATION,
+pub use oclab_core::learning::{
+    learn, max_step_setting, optimizer, relative_error, settings, Evaluation, Iteration, Optimizer,
+    OptimizerKind, Outcome, Plan, Step, Stepped, Stop, THETA_LOGGED_EVERY_ITERATION,
 };
-pub use optimizer::{Optimizer, OptimizerKind};
 
-use oclab_core::{MethodError, RunContext, SettingSpec, Settings, Task};
+use oclab_core::{MethodError, RunContext, SettingSpec, Settings};
 use rand::Rng;
 use rand_distr::{Distribution, Normal};
 use std::time::Instant;
-
-/// The settings every gradient-based learner takes.
-pub fn settings(iterations: i64, lr: f64) -> Vec<SettingSpec> {
-    vec![
-        SettingSpec::int("iterations", iterations, "outer (learning) iterations"),
-        SettingSpec::float("lr", lr, "learning rate η"),
-        SettingSpec::choice(
-            "optimizer",
-            &OptimizerKind::NAMES,
-            "gd: plain gradient descent (the thesis); adam; nesterov (momentum 0.9)",
-        ),
-        max_step_setting(),
-    ]
-}
-
-/// The `max_step` setting every [`Optimizer`] reads (gradient-norm clipping in step units).
-pub fn max_step_setting() -> SettingSpec {
-    SettingSpec::float(
-        "max_step",
-        0.0,
-        "largest gradient step lr·‖g‖ of one iteration: a longer one is scaled down to it \
-         (gradient-norm clipping, before momentum or Adam); 0: no limit (the thesis)",
-    )
-}
 
 /// Settings of the parameter initialization θ_0 (for methods that learn environment parameters).
 pub fn init_settings(width: f64) -> Vec<SettingSpec> {
@@ -98,12 +70,6 @@ pub fn initial_params(
         }
     }
     Ok(theta)
-}
-
-/// The plan of a learner of the task's learned parameters: `iterations` updates, their names,
-/// and their true values (so `theta_error` is logged).
-pub fn learned_plan(task: &Task, iterations: usize) -> Plan {
-    Plan::new(iterations, task.learned_names()).truth(task.learned_truth())
 }
 
 /// Times a closure in milliseconds.

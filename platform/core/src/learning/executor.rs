@@ -6,8 +6,8 @@
 //! [`Step`] that turns the signal into the next θ — a gradient optimizer
 //! ([`super::Optimizer`]), a closed-form solve, or a set-valued update such as a cutting plane.
 
-use oclab_core::store::ParamKind;
-use oclab_core::{MethodError, RunContext};
+use crate::store::ParamKind;
+use crate::{MethodError, RunContext, Task};
 use std::time::Instant;
 
 /// Up to this many named values are logged as `theta/<name>` at every iteration; more (a
@@ -133,6 +133,10 @@ impl Plan {
     /// Values named `p0`, `p1`, … (network weights, plans).
     pub fn numbered(iterations: usize, count: usize) -> Self {
         Self::new(iterations, (0..count).map(|i| format!("p{i}")).collect())
+    }
+    /// The plan of a learner of `task`'s learned parameters: their names and true values.
+    pub fn learned(task: &Task, iterations: usize) -> Self {
+        Self::new(iterations, task.learned_names()).truth(task.learned_truth())
     }
     /// With the true values of the named entries.
     pub fn truth(mut self, truth: Vec<f64>) -> Self {
@@ -300,7 +304,7 @@ fn iterate<S>(
 mod tests {
     use super::*;
     use crate::learning::{Optimizer, OptimizerKind};
-    use oclab_core::store::{NewRun, Store};
+    use crate::store::{NewRun, Store};
     use std::sync::atomic::AtomicBool;
 
     /// A store holding one started run `run`, in a temporary folder.

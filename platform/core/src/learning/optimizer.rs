@@ -2,7 +2,7 @@
 //! with optional gradient-norm clipping.
 
 use super::executor::{Step, Stepped};
-use oclab_core::{MethodError, Settings};
+use crate::{MethodError, Settings};
 
 /// Which update rule an [`Optimizer`] applies.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
