@@ -3,10 +3,10 @@
 //! recordings are tested with the `rerun` feature, in `platform/cli/src/replay/tests.rs`.
 
 use oclab_core::dashboard::write_site;
+use oclab_core::identity::run_id;
 use oclab_core::leaderboard::{
     leaderboards, render_csv, render_text, Entry, GroupBy, Leaderboard, LeaderboardOptions,
 };
-use oclab_core::runner::run_id;
 use oclab_core::store::{MetricRow, NewRun, ParamKind, RunStatus, Store};
 use std::path::Path;
 

@@ -2,8 +2,9 @@
 //! (validated with located errors, resolved into the run's settings), the weighted-feature cost
 //! option, and a real run that records the physics and collision metrics.
 
+use oclab_core::identity::CODE_VERSION;
 use oclab_core::manifest::{self, Manifest, ManifestError};
-use oclab_core::runner::{open_results, run_manifest, RunOptions, CODE_VERSION};
+use oclab_core::runner::{open_results, run_manifest, RunOptions};
 use oclab_core::scene::{Role, Shape};
 use oclab_core::settings::{SettingKind, SettingSpec, SettingValue};
 use oclab_core::trajlog::{read_trajectories, Channel};
@@ -269,14 +270,7 @@ fn feature_costs_are_an_env_option_with_learnable_weights() {
     );
     let m = parse(&text).unwrap();
     let env = &m.runs[0].env;
-    let names: Vec<&str> = env
-        .built
-        .as_ref()
-        .unwrap()
-        .params
-        .iter()
-        .map(|p| p.name.as_str())
-        .collect();
+    let names: Vec<&str> = env.built.params.iter().map(|p| p.name.as_str()).collect();
     assert_eq!(
         names,
         [
@@ -339,7 +333,7 @@ name = "oc.ddp"
         force: false,
         progress: false,
     };
-    let report = run_manifest(&m, &registry(), &opts, &AtomicBool::new(false)).unwrap();
+    let report = run_manifest(&m, &opts, &AtomicBool::new(false)).unwrap();
     assert_eq!(report.finished, 1, "{:?}", report.failed);
     let key = m.runs[0].key(CODE_VERSION);
     let store = open_results(&results).unwrap();
@@ -396,7 +390,7 @@ fn the_example_obstacles_manifest_runs_and_the_arm_hits_the_block() {
         force: false,
         progress: false,
     };
-    let report = run_manifest(&m, &registry(), &opts, &AtomicBool::new(false)).unwrap();
+    let report = run_manifest(&m, &opts, &AtomicBool::new(false)).unwrap();
     assert_eq!(report.finished, 2, "{:?}", report.failed);
     let store = open_results(dir.path()).unwrap();
     for run in &m.runs {

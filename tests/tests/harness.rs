@@ -1,8 +1,9 @@
 //! Running a manifest given as text in a temporary results folder, and reading back what the
 //! runs logged (shared by the method-plugin tests).
 
+use oclab_core::identity::{run_id, CODE_VERSION};
 use oclab_core::manifest::{self, Manifest};
-use oclab_core::runner::{run_manifest, RunOptions, CODE_VERSION};
+use oclab_core::runner::{run_manifest, RunOptions};
 use oclab_core::store::Store;
 use oclab_core::trajlog::{read_trajectories, Channel};
 use oclab_core::Registry;
@@ -49,7 +50,7 @@ impl Ran {
         let path = self
             .results
             .join("runs")
-            .join(oclab_core::runner::run_id(&key))
+            .join(run_id(&key))
             .join("trajectories.mcap");
         let file = read_trajectories(&path).unwrap();
         assert!(file.complete);
@@ -72,7 +73,7 @@ pub fn run_with(registry: &Registry, text: &str, may_fail: bool) -> Ran {
         force: false,
         progress: false,
     };
-    let report = run_manifest(&manifest, registry, &opts, &AtomicBool::new(false)).unwrap();
+    let report = run_manifest(&manifest, &opts, &AtomicBool::new(false)).unwrap();
     if !may_fail {
         assert!(report.failed.is_empty(), "{:#?}", report.failed);
         assert_eq!(report.finished, manifest.runs.len(), "{report:?}");

@@ -6,8 +6,9 @@
 //! the real ones; runs of them go through `run_manifest` exactly as `oclab run` does.
 
 use nalgebra::DVector;
+use oclab_core::identity::{run_id, CODE_VERSION};
 use oclab_core::manifest::{self, Manifest, ManifestError};
-use oclab_core::runner::{open_results, run_id, run_manifest, RunOptions, CODE_VERSION};
+use oclab_core::runner::{open_results, run_manifest, RunOptions};
 use oclab_core::store::{sha256_file, ParamKind, RunFilter, RunStatus, Store, StoreError};
 use oclab_core::trajlog::{read_trajectories, Channel};
 use oclab_core::Task;
@@ -1224,7 +1225,7 @@ fn runner_quickstart_runs_resumes_and_forces() {
     let m = manifest::load(&quickstart_path(), &registry).unwrap();
     let cancel = AtomicBool::new(false);
 
-    let report = run_manifest(&m, &registry, &opts(&results), &cancel).unwrap();
+    let report = run_manifest(&m, &opts(&results), &cancel).unwrap();
     assert_eq!(
         (report.finished, report.skipped, report.failed.len()),
         (2, 0, 0),
@@ -1304,7 +1305,7 @@ fn runner_quickstart_runs_resumes_and_forces() {
     }
 
     // Resume: everything finished is skipped, and nothing is rewritten.
-    let report = run_manifest(&m, &registry, &opts(&results), &cancel).unwrap();
+    let report = run_manifest(&m, &opts(&results), &cancel).unwrap();
     assert_eq!((report.finished, report.skipped), (0, 2), "{report:?}");
     for (spec, sha) in m.runs.iter().zip(&shas) {
         let key = spec.key(CODE_VERSION);
@@ -1316,7 +1317,7 @@ fn runner_quickstart_runs_resumes_and_forces() {
         force: true,
         ..opts(&results)
     };
-    let report = run_manifest(&m, &registry, &forced, &cancel).unwrap();
+    let report = run_manifest(&m, &forced, &cancel).unwrap();
     assert_eq!((report.finished, report.skipped), (2, 0), "{report:?}");
     for spec in &m.runs {
         let key = spec.key(CODE_VERSION);
@@ -1356,9 +1357,8 @@ settings = { fail_at = 3 }
 fn runner_isolates_failing_and_panicking_runs() {
     let dir = tempfile::tempdir().unwrap();
     let results = dir.path().join("results");
-    let registry = registry();
     let m = parse_ok(ISOLATION);
-    let report = run_manifest(&m, &registry, &opts(&results), &AtomicBool::new(false)).unwrap();
+    let report = run_manifest(&m, &opts(&results), &AtomicBool::new(false)).unwrap();
     assert_eq!(report.finished, 1, "{report:?}");
     let failed: Vec<(&str, &str)> = report
         .failed
@@ -1423,7 +1423,7 @@ fn runner_isolates_failing_and_panicking_runs() {
     assert_eq!(store.artifacts(&fail_key).unwrap().len(), 1);
 
     // A rerun retries the failures only.
-    let report = run_manifest(&m, &registry, &opts(&results), &AtomicBool::new(false)).unwrap();
+    let report = run_manifest(&m, &opts(&results), &AtomicBool::new(false)).unwrap();
     assert_eq!((report.skipped, report.failed.len()), (1, 2), "{report:?}");
 }
 
@@ -1433,9 +1433,8 @@ fn runner_isolates_failing_and_panicking_runs() {
 fn runner_keeps_what_a_panicking_method_logged() {
     let dir = tempfile::tempdir().unwrap();
     let results = dir.path().join("results");
-    let registry = registry();
     let m = parse_ok(ISOLATION);
-    run_manifest(&m, &registry, &opts(&results), &AtomicBool::new(false)).unwrap();
+    run_manifest(&m, &opts(&results), &AtomicBool::new(false)).unwrap();
     let key = key_of(&m, "test.panic");
     let store = Store::open(&results.join("oclab.db")).unwrap();
     assert_eq!(store.run_status(&key).unwrap(), Some(RunStatus::Failed));
@@ -1480,7 +1479,6 @@ fn runner_ctrl_c_interrupts_and_keeps_the_logs() {
     let dir = tempfile::tempdir().unwrap();
     let results = dir.path().join("results");
     std::fs::create_dir(&results).unwrap();
-    let registry = registry();
     // Metrics reach the store every 4 iterations; those in between only at the end.
     let text = r#"name = "ctrlc"
 seeds = [0, 1]
@@ -1502,7 +1500,7 @@ settings = { sleep_ms = 10, max_iterations = 1000, flush_every = 4 }
         ..opts(&results)
     };
     let (report, first, seen) = std::thread::scope(|scope| {
-        let runner = scope.spawn(|| run_manifest(&m, &registry, &single, &cancel));
+        let runner = scope.spawn(|| run_manifest(&m, &single, &cancel));
         let mut first = None;
         let appeared = wait_for(Duration::from_secs(10), || {
             first = keys
@@ -1578,13 +1576,12 @@ fn child_for_sigkill() {
     let Some(results) = std::env::var_os(CHILD_RESULTS) else {
         return;
     };
-    let registry = registry();
     let m = parse_ok(SLOW);
     let single = RunOptions {
         jobs: 1,
         ..opts(Path::new(&results))
     };
-    run_manifest(&m, &registry, &single, &AtomicBool::new(false)).unwrap();
+    run_manifest(&m, &single, &AtomicBool::new(false)).unwrap();
 }
 
 #[test]
@@ -1797,14 +1794,7 @@ fn data_an_expert_with_other_options_makes_the_demonstrations() {
         "source = \"optimal\"\nexpert = { cost = \"weights\" }",
     ));
     let env = &m.runs[0].env;
-    let names: Vec<&str> = env
-        .built
-        .as_ref()
-        .unwrap()
-        .params
-        .iter()
-        .map(|p| p.name.as_str())
-        .collect();
+    let names: Vec<&str> = env.built.params.iter().map(|p| p.name.as_str()).collect();
     assert!(
         names.contains(&"nn_w1_0_0") && !names.contains(&"wdq"),
         "{names:?}"

@@ -1,8 +1,8 @@
 //! `oclab runs`, `oclab show`, `oclab export`: reading the store.
 
 use crate::Failure;
+use oclab_core::identity::run_id;
 use oclab_core::manifest::leaderboard_of;
-use oclab_core::runner::run_id;
 use oclab_core::store::{RunFilter, RunRow, RunStatus, Store};
 use std::io::Write;
 use std::path::{Path, PathBuf};

@@ -3,11 +3,11 @@
 use crate::inspect::open_store;
 use crate::Failure;
 use oclab_core::dashboard::{leaderboard_page, run_metric_svg, write_site};
+use oclab_core::identity::run_id;
 use oclab_core::leaderboard::{
     leaderboards, render_csv, render_text, series, GroupBy, LeaderboardOptions,
 };
 use oclab_core::manifest::leaderboard_of;
-use oclab_core::runner::run_id;
 use std::io::Write;
 use std::path::PathBuf;
 

@@ -66,7 +66,7 @@ pub fn run(args: RunArgs) -> Result<(), Failure> {
         force: args.force,
         progress: !args.quiet && std::io::stderr().is_terminal(),
     };
-    let report = run_manifest(&manifest, &registry, &opts, &cancel).map_err(Failure::input)?;
+    let report = run_manifest(&manifest, &opts, &cancel).map_err(Failure::input)?;
     if report.stale > 0 {
         eprintln!("note: {} run(s) of a process that stopped before they finished are now marked interrupted", report.stale);
     }

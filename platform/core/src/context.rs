@@ -1,12 +1,11 @@
-//! What a method run writes through: metrics (batched into the store), parameters,
-//! trajectories (MCAP), progress, and the cancellation flag.
+//! What a method run writes through — metrics (batched into the store), parameters,
+//! trajectories (MCAP), progress, the cancellation flag — and the error it ends with.
 
-use crate::plugin::MethodError;
 use crate::store::{MetricRow, ParamKind, Store};
 use crate::trajlog::{Channel, TrajectoryRecord, TrajectoryWriter};
 use indicatif::ProgressBar;
 use nalgebra::DVector;
-use oclab_oc::Trajectory;
+use oclab_oc::{OcError, Trajectory};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use std::collections::BTreeMap;
@@ -18,6 +17,44 @@ use std::time::{Duration, Instant};
 const FLUSH_ROWS: usize = 4096;
 /// Longest time metrics wait in the buffer.
 const FLUSH_EVERY: Duration = Duration::from_millis(500);
+
+/// Why a method stopped without finishing.
+#[derive(Debug, thiserror::Error)]
+pub enum MethodError {
+    /// Ctrl-C: the run keeps what it logged and is marked `interrupted`.
+    #[error("interrupted")]
+    Interrupted,
+    /// The method could not go on; `iteration` says where, if it was iterating.
+    #[error("{}{reason}", .iteration.map(|i| format!("iteration {i}: ")).unwrap_or_default())]
+    Failed {
+        /// Learning iteration at which it failed.
+        iteration: Option<usize>,
+        /// What happened.
+        reason: String,
+    },
+    /// Writing the run's logs failed.
+    #[error("logging failed: {0}")]
+    Log(String),
+}
+
+impl MethodError {
+    /// A failure at a learning iteration.
+    pub fn at(iteration: usize, reason: impl std::fmt::Display) -> Self {
+        Self::Failed {
+            iteration: Some(iteration),
+            reason: reason.to_string(),
+        }
+    }
+}
+
+impl From<OcError> for MethodError {
+    fn from(e: OcError) -> Self {
+        Self::Failed {
+            iteration: None,
+            reason: e.to_string(),
+        }
+    }
+}
 
 /// The logging and control surface one method run sees.
 pub struct RunContext<'a> {

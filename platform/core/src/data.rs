@@ -5,7 +5,7 @@ use crate::manifest::{DataSpec, EnvSpec, InitialStates};
 use crate::plugin::Demo;
 use crate::trajlog::{read_trajectories, Channel};
 use nalgebra::DVector;
-use oclab_oc::{solve, DdpOptions, Discretization, Problem, Trajectory};
+use oclab_oc::{solve, DdpOptions, Problem, Trajectory};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
@@ -25,13 +25,10 @@ pub fn generate(env: &EnvSpec, seed: u64) -> Result<Vec<Demo>, String> {
         }
         _ => seed,
     };
-    let built = env.built.as_ref().expect("validated env is built");
+    let built = &env.built;
     let model = built.model.as_ref();
     let params = env.param_vector();
-    let disc = Discretization {
-        dt: env.dt,
-        integrator: env.integrator(),
-    };
+    let disc = env.discretization();
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     rng.set_stream(DATA_STREAM);
     let mut demos = match spec {
@@ -45,10 +42,7 @@ pub fn generate(env: &EnvSpec, seed: u64) -> Result<Vec<Demo>, String> {
             .enumerate()
             .map(|(i, x)| {
                 let (demonstrator, theta) = match expert {
-                    Some(e) => (
-                        e.built.as_ref().expect("validated expert is built"),
-                        e.param_vector(&env.params),
-                    ),
+                    Some(e) => (&e.built, e.param_vector(&env.params)),
                     None => (built, params.clone()),
                 };
                 let guess = demonstrator.cold_start(&theta, *horizon);
@@ -77,10 +71,7 @@ pub fn generate(env: &EnvSpec, seed: u64) -> Result<Vec<Demo>, String> {
         } => {
             let m = model.info().m();
             let (system, theta) = match expert {
-                Some(e) => (
-                    e.built.as_ref().expect("validated expert is built"),
-                    e.param_vector(&env.params),
-                ),
+                Some(e) => (&e.built, e.param_vector(&env.params)),
                 None => (built, params.clone()),
             };
             initial_states(x0, model.info().n(), &mut rng)?

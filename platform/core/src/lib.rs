@@ -4,6 +4,7 @@
 //! * [`registry`] — name → plugin;
 //! * [`manifest`] — TOML experiment manifests, validated with located errors;
 //! * [`runner`] — expansion into runs, the thread pool, resume, failure isolation;
+//!   [`identity`] — run keys and ids;
 //! * [`store`] — the SQLite run store; [`trajlog`] — MCAP trajectory logs;
 //! * [`context`] — what a running method logs through; [`data`] — demonstrations;
 //! * [`learning`] — the one learning loop every learner runs on, and the gradient optimizers;
@@ -12,6 +13,7 @@
 pub mod context;
 pub mod dashboard;
 pub mod data;
+pub mod identity;
 pub mod leaderboard;
 pub mod learning;
 pub mod manifest;
@@ -24,7 +26,7 @@ pub mod store;
 pub mod suggest;
 pub mod trajlog;
 
-pub use context::RunContext;
-pub use plugin::{BuiltEnv, Demo, Environment, Method, MethodError, ParamSpec, Task};
+pub use context::{MethodError, RunContext};
+pub use plugin::{BuiltEnv, Demo, Environment, Method, ParamSpec, Task};
 pub use registry::Registry;
 pub use settings::{SettingKind, SettingSpec, SettingValue, Settings};

@@ -2,10 +2,10 @@
 //! them). A method sees only the [`Task`] — a model behind `dyn DynModel`, its parameters,
 //! initial states and data — never which robot it drives.
 
-use crate::context::RunContext;
+use crate::context::{MethodError, RunContext};
 use crate::scene::{Geometry, PhysicsChecks};
 use crate::settings::{SettingSpec, Settings};
-use oclab_oc::{Discretization, DynModel, DynObservation, OcError, OcResult, Problem, Trajectory};
+use oclab_oc::{Discretization, DynModel, DynObservation, OcResult, Problem, Trajectory};
 use std::collections::BTreeMap;
 use std::sync::Arc;
 
@@ -127,44 +127,6 @@ pub trait Environment: Send + Sync {
     }
     /// Builds the system for resolved options; the error says what is wrong with them.
     fn build(&self, options: &Settings) -> Result<BuiltEnv, String>;
-}
-
-/// Why a method stopped without finishing.
-#[derive(Debug, thiserror::Error)]
-pub enum MethodError {
-    /// Ctrl-C: the run keeps what it logged and is marked `interrupted`.
-    #[error("interrupted")]
-    Interrupted,
-    /// The method could not go on; `iteration` says where, if it was iterating.
-    #[error("{}{reason}", .iteration.map(|i| format!("iteration {i}: ")).unwrap_or_default())]
-    Failed {
-        /// Learning iteration at which it failed.
-        iteration: Option<usize>,
-        /// What happened.
-        reason: String,
-    },
-    /// Writing the run's logs failed.
-    #[error("logging failed: {0}")]
-    Log(String),
-}
-
-impl MethodError {
-    /// A failure at a learning iteration.
-    pub fn at(iteration: usize, reason: impl std::fmt::Display) -> Self {
-        Self::Failed {
-            iteration: Some(iteration),
-            reason: reason.to_string(),
-        }
-    }
-}
-
-impl From<OcError> for MethodError {
-    fn from(e: OcError) -> Self {
-        Self::Failed {
-            iteration: None,
-            reason: e.to_string(),
-        }
-    }
 }
 
 /// A demonstration or recorded trajectory given to a method.

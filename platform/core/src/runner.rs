@@ -1,23 +1,20 @@
 //! Expands a manifest into runs and executes them on a thread pool: resume, progress bars,
 //! failure isolation and Ctrl-C.
 
+use crate::context::MethodError;
 use crate::context::{record, RunContext};
 use crate::data;
+use crate::identity::{run_id, CODE_VERSION};
 use crate::manifest::{Manifest, RunSpec};
-use crate::plugin::{MethodError, Task};
-use crate::registry::Registry;
+use crate::plugin::Task;
 use crate::store::{host_name, sha256_file, NewRun, ParamKind, RunStatus, Store, StoreError};
 use crate::trajlog::{Channel, TrajMeta, TrajectoryWriter};
 use indicatif::{MultiProgress, ProgressBar, ProgressDrawTarget, ProgressStyle};
-use oclab_oc::Discretization;
 use rayon::prelude::*;
 use std::panic::{catch_unwind, AssertUnwindSafe};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Mutex;
-
-/// The code version that run keys hash: crate version and git commit.
-pub const CODE_VERSION: &str = concat!(env!("CARGO_PKG_VERSION"), "+", env!("OCLAB_GIT_COMMIT"));
 
 /// How to run a manifest.
 #[derive(Clone, Debug)]
@@ -65,11 +62,6 @@ pub enum RunnerError {
     Store(#[from] StoreError),
 }
 
-/// The short id of a run key: its folder name and what users type.
-pub fn run_id(key: &str) -> &str {
-    &key[..12.min(key.len())]
-}
-
 /// Opens (creating if needed) the store of a results folder, checking it is writable.
 pub fn open_results(results: &Path) -> Result<Store, RunnerError> {
     let bad = |reason: String| RunnerError::Results {
@@ -86,7 +78,6 @@ pub fn open_results(results: &Path) -> Result<Store, RunnerError> {
 /// Runs every run of `manifest` that has not finished yet (all of them with `force`).
 pub fn run_manifest(
     manifest: &Manifest,
-    registry: &Registry,
     opts: &RunOptions,
     cancel: &AtomicBool,
 ) -> Result<RunReport, RunnerError> {
@@ -144,7 +135,7 @@ pub fn run_manifest(
                 spec.method.label,
                 spec.seed
             ));
-            let outcome = execute(key, spec, registry, &store, &opts.results, cancel, bar);
+            let outcome = execute(key, spec, &store, &opts.results, cancel, bar);
             overall.inc(1);
             outcomes.lock().unwrap().push(outcome);
         })
@@ -181,7 +172,6 @@ enum Outcome {
 fn execute(
     key: &str,
     spec: &RunSpec,
-    registry: &Registry,
     store: &Store,
     results: &Path,
     cancel: &AtomicBool,
@@ -211,7 +201,7 @@ fn execute(
         return failed(format!("could not record the run: {e}"));
     }
     let result = catch_unwind(AssertUnwindSafe(|| {
-        run_body(key, spec, registry, store, results, cancel, bar)
+        run_body(key, spec, store, results, cancel, bar)
     }));
     let (status, error) = match result {
         Ok(Ok(())) => (RunStatus::Finished, None),
@@ -245,18 +235,15 @@ fn panic_message(p: &Box<dyn std::any::Any + Send>) -> String {
 fn run_body(
     key: &str,
     spec: &RunSpec,
-    registry: &Registry,
     store: &Store,
     results: &Path,
     cancel: &AtomicBool,
     bar: ProgressBar,
 ) -> Result<(), MethodError> {
     let log = |e: &dyn std::fmt::Display| MethodError::Log(e.to_string());
-    let method = registry
-        .method(&spec.method.plugin)
-        .expect("validated method");
+    let method = &spec.method.method;
     let env = &spec.env;
-    let built = env.built.clone().expect("validated env is built");
+    let built = env.built.clone();
     let info = built.model.info().clone();
     let params = env.param_vector();
     let truth: Vec<(String, f64)> = info
@@ -298,13 +285,10 @@ fn run_body(
         env_label: env.label.clone(),
         env: built,
         params,
-        learn: env.learn_indices(),
+        learn: env.learn_indices.clone(),
         x0: env.x0.clone(),
         horizon: env.horizon,
-        disc: Discretization {
-            dt: env.dt,
-            integrator: env.integrator(),
-        },
+        disc: env.discretization(),
         bounds: env.bounds.clone(),
         data: demos,
     };

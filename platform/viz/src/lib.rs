@@ -121,7 +121,7 @@ pub fn write_recording(
             "{} × {} ({})",
             meta.env,
             meta.method,
-            oclab_core::runner::run_id(&meta.run_key)
+            oclab_core::identity::run_id(&meta.run_key)
         ))
         .with_blueprint(blueprint(&meta.env))
         .save(out)

@@ -3,8 +3,8 @@
 use super::ReplayArgs;
 use crate::inspect::open_store;
 use crate::{registry, Failure};
+use oclab_core::identity::{run_id, CODE_VERSION};
 use oclab_core::manifest::Manifest;
-use oclab_core::runner::{run_id, CODE_VERSION};
 use oclab_core::store::{sha256_file, RunStatus, Store};
 use oclab_core::Registry;
 use oclab_viz::{write_blueprint, write_recording, ReplayOptions, RERUN_VERSION};

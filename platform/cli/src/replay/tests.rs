@@ -2,8 +2,8 @@
 //! driven through the command line as a user runs it; .ci/run checks their entities with the
 //! official rerun tools.
 
+use oclab_core::identity::{run_id, CODE_VERSION};
 use oclab_core::manifest;
-use oclab_core::runner::{run_id, CODE_VERSION};
 use oclab_core::store::Store;
 use oclab_viz::{write_recording, ReplayOptions};
 use std::path::{Path, PathBuf};

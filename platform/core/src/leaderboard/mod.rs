@@ -22,8 +22,8 @@
 mod curves;
 mod render;
 
+use crate::identity::run_id;
 use crate::manifest::leaderboard_of;
-use crate::runner::run_id;
 use crate::store::{RunFilter, RunRow, RunStatus, Store, StoreError};
 use crate::suggest::did_you_mean;
 pub use curves::{band, curve_metric, param_error_series, series, Band};

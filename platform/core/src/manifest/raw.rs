@@ -1,0 +1,106 @@
+//! The file format: what serde reads from a manifest, spans kept for located errors.
+
+use serde::Deserialize;
+use std::collections::BTreeMap;
+use toml::Spanned;
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(super) struct RawHeader {
+    pub(super) name: Spanned<String>,
+    #[serde(default)]
+    pub(super) description: String,
+    pub(super) seeds: Option<Spanned<Vec<u64>>>,
+    pub(super) iterate_every: Option<Spanned<i64>>,
+    pub(super) leaderboard: Option<RawLeaderboard>,
+    #[serde(default)]
+    pub(super) sweep: Vec<RawSweep>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(super) struct RawLeaderboard {
+    pub(super) metric: Spanned<String>,
+    #[serde(default = "yes")]
+    pub(super) lower_is_better: bool,
+}
+
+pub(super) fn yes() -> bool {
+    true
+}
+
+#[derive(Deserialize, Clone)]
+#[serde(deny_unknown_fields)]
+pub(super) struct RawSweep {
+    pub(super) target: Spanned<String>,
+    pub(super) setting: Spanned<String>,
+    pub(super) values: Spanned<Vec<toml::Value>>,
+    /// A `--set` override from the command line (a one-value sweep not in the file).
+    #[serde(skip)]
+    pub(super) overrides: bool,
+}
+
+#[derive(Deserialize, Clone)]
+#[serde(deny_unknown_fields)]
+pub(super) struct RawEnv {
+    pub(super) name: Spanned<String>,
+    pub(super) label: Option<Spanned<String>>,
+    #[serde(default)]
+    pub(super) params: BTreeMap<String, Spanned<toml::Value>>,
+    #[serde(default)]
+    pub(super) learn: Vec<Spanned<String>>,
+    pub(super) x0: Option<Spanned<toml::Value>>,
+    pub(super) horizon: Option<Spanned<toml::Value>>,
+    pub(super) dt: Option<Spanned<toml::Value>>,
+    pub(super) integrator: Option<Spanned<toml::Value>>,
+    #[serde(default)]
+    pub(super) options: BTreeMap<String, Spanned<toml::Value>>,
+    pub(super) bounds: Option<Spanned<RawBounds>>,
+    pub(super) data: Option<RawData>,
+    #[serde(default)]
+    pub(super) scene: Vec<RawSceneObject>,
+    #[serde(default)]
+    pub(super) checks: Vec<Spanned<String>>,
+}
+
+#[derive(Deserialize, Clone)]
+#[serde(deny_unknown_fields)]
+pub(super) struct RawBounds {
+    pub(super) lower: Vec<f64>,
+    pub(super) upper: Vec<f64>,
+}
+
+#[derive(Deserialize, Clone)]
+#[serde(deny_unknown_fields)]
+pub(super) struct RawData {
+    pub(super) source: Spanned<String>,
+    pub(super) x0: Option<Spanned<toml::Value>>,
+    pub(super) horizon: Option<Spanned<i64>>,
+    pub(super) noise: Option<Spanned<f64>>,
+    pub(super) seed: Option<Spanned<i64>>,
+    pub(super) inputs: Option<Spanned<Vec<f64>>>,
+    pub(super) path: Option<Spanned<String>>,
+    #[serde(default)]
+    pub(super) expert: BTreeMap<String, Spanned<toml::Value>>,
+}
+
+/// One `scene` entry of an `[[env]]`.
+#[derive(Deserialize, Clone)]
+#[serde(deny_unknown_fields)]
+pub(super) struct RawSceneObject {
+    pub(super) name: Spanned<String>,
+    pub(super) role: Spanned<String>,
+    pub(super) shape: Spanned<String>,
+    pub(super) center: Spanned<Vec<f64>>,
+    pub(super) size: Spanned<Vec<f64>>,
+    pub(super) rotation: Option<Spanned<Vec<f64>>>,
+}
+
+#[derive(Deserialize, Clone)]
+#[serde(deny_unknown_fields)]
+pub(super) struct RawMethod {
+    pub(super) name: Spanned<String>,
+    pub(super) label: Option<Spanned<String>>,
+    #[serde(default)]
+    pub(super) settings: BTreeMap<String, Spanned<toml::Value>>,
+}
