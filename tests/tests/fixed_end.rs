@@ -49,7 +49,6 @@ fn fixed_end_pendulum_meets_its_target_with_the_pmp_multipliers() {
 }
 
 #[test]
-#[ignore = "open: the inner DDP solve of the target moved by ±0.01 stops at its 500-iteration cap with a PMP residual of ~4e-9 (> 1e-9); see issue 16's note"]
 fn fixed_end_multipliers_are_the_optimal_cost_sensitivity() {
     let model = Pendulum::new();
     let problem = problem(&model, 30);

@@ -924,7 +924,10 @@ fn manifest_run_keys_are_stable_and_change_with_every_setting() {
         KEYED.replace("seeds = [0]", "# a comment\nseeds   =   [ 0 ]"),
         KEYED.replace("run keys", "another description"),
         KEYED.replace("params = { wq = 10.0 }\n", ""),
-        KEYED.replace("tolerance = 1e-9", "tolerance = 1e-9, max_iterations = 500"),
+        KEYED.replace(
+            "tolerance = 1e-9",
+            "tolerance = 1e-9, max_iterations = 1000",
+        ),
         KEYED.replace("integrator = \"euler\"\n", ""),
     ];
     for text in &same {

@@ -38,7 +38,7 @@ pub struct SolveArgs {
     #[arg(long, default_value_t = 1e-9)]
     tolerance: f64,
     /// Iteration cap.
-    #[arg(long, default_value_t = 500)]
+    #[arg(long, default_value_t = 1000)]
     max_iterations: usize,
     /// Print one JSON object (cost, iterations, pmp_residual, solve_ms, x, u, costate).
     #[arg(long)]

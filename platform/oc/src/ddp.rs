@@ -49,7 +49,7 @@ impl Default for DdpOptions {
     fn default() -> Self {
         Self {
             hessian: Hessian::Exact,
-            max_iterations: 500,
+            max_iterations: 1000,
             tolerance: 1e-9,
             mu_init: 1e-9,
             mu_max: 1e10,
@@ -64,13 +64,20 @@ impl Default for DdpOptions {
 pub struct Solution {
     /// The optimal trajectory.
     pub traj: Trajectory,
-    /// Costates `λ_1..λ_T` (`costate[t-1] = λ_t`).
+    /// Costates `λ_1..λ_T` (`costate[t-1] = λ_t`), from the closed-loop recursion with the
+    /// last step's feedback gains (see [`Solution::pmp_residual`]).
     pub costate: Vec<DVector<f64>>,
     /// Total cost.
     pub cost: f64,
     /// DDP iterations used.
     pub iterations: usize,
-    /// Scaled PMP residual at the solution.
+    /// Scaled PMP residual of (`traj`, `costate`): the larger of the stationarity residual
+    /// `max_t ‖∂H_t/∂u_t‖∞` and the costate equation's defect, each relative to the terms that
+    /// cancel in it. The costates follow `λ_t = ∂H_t/∂x_t + K_tᵀ ∂H_t/∂u_t` with the feedback
+    /// `K_t` of the last step, so their rounding errors pass through the stable closed loop:
+    /// the open-loop recursion `λ_t = ∂H_t/∂x_t` amplifies them by `‖F‖^T` along an unstable
+    /// stretch (a swing-up held upright), which left a floor of 1e-5 (pendulum, T = 60) to 1
+    /// (cart-pole, T = 200) under any trajectory's residual.
     pub pmp_residual: f64,
 }
 
@@ -301,7 +308,17 @@ fn solve_expanded(
     for iteration in 0..=opts.max_iterations {
         model.stage_expansions(&problem.disc, &traj.x, &traj.u, p, exact, &mut ws.exp);
         let fin = model.final_derivs(traj.x[horizon].as_slice(), p, &[]);
-        let residual = costates_into(problem, &traj, &ws.exp, &fin.hx, &mut ws.lambda, &mut ws.hu)?;
+        // After a step, the gains that made it stabilize the closed-loop costate recursion.
+        let gains = (iteration > 0).then_some(ws.big_k.as_slice());
+        let residual = costates_into(
+            problem,
+            &traj,
+            &ws.exp,
+            &fin.hx,
+            gains,
+            &mut ws.lambda,
+            &mut ws.hu,
+        )?;
         observe(&Iterate {
             iteration,
             traj: &traj,

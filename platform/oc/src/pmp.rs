@@ -3,7 +3,7 @@
 use crate::derivs::StageExpansion;
 use crate::error::{OcError, OcResult};
 use crate::problem::{Problem, Trajectory};
-use nalgebra::DVector;
+use nalgebra::{DMatrix, DVector};
 
 /// Costates `λ_1..λ_T` of a trajectory and how far it is from satisfying `∂H_t/∂u_t = 0`.
 #[derive(Clone, Debug)]
@@ -70,11 +70,24 @@ pub fn costates(problem: &Problem, traj: &Trajectory) -> OcResult<Costates> {
 /// [`costates`] from expansions already computed along `traj` (the solver's per-iterate
 /// expansion), written into `lambda` and `hu` (length T each, entries sized n and m); returns the
 /// scaled residual. Does not allocate.
+///
+/// With feedback `gains` `K_t` (a stabilizing feedback along `traj`, e.g. the solver's last
+/// backward pass), the costates follow the closed-loop recursion
+/// `λ_t = ∂c_t/∂x_t + F_tᵀ λ_{t+1} + K_tᵀ ∂H_t/∂u_t`, and the residual is the larger of the
+/// stationarity residual (scaled as in [`costates`]) and the costate equation's defect
+/// `max_t ‖K_tᵀ ∂H_t/∂u_t‖∞`, scaled by its own cancelling terms (`1 + max_t` of
+/// `‖∂c_t/∂x_t‖∞` and `‖F_tᵀ λ_{t+1}‖∞`): a PMP residual of the returned (x, u, λ) like the open-loop one, but its
+/// rounding errors propagate through the stable closed loop `(F_t + G_t K_t)ᵀ` instead of
+/// through `F_tᵀ`. Around an unstable equilibrium held for many steps (a swing-up's upright
+/// tail) the open-loop recursion amplifies rounding by `‖F‖^T` — 1.3⁶⁰ ≈ 10⁷ for the pendulum
+/// at T = 60 — which puts a floor of ~1e-5 under the open-loop residual of any representable
+/// trajectory, while the closed-loop one reaches rounding level.
 pub(crate) fn costates_into(
     problem: &Problem,
     traj: &Trajectory,
     exp: &[StageExpansion],
     hx: &DVector<f64>,
+    gains: Option<&[DMatrix<f64>]>,
     lambda: &mut [DVector<f64>],
     hu: &mut [DVector<f64>],
 ) -> OcResult<f64> {
@@ -87,6 +100,8 @@ pub(crate) fn costates_into(
     }
     lambda[horizon - 1].copy_from(hx);
     let (mut worst, mut scale) = (0.0_f64, 0.0_f64);
+    // The costate equation's defect and its cancelling terms (closed loop only).
+    let (mut defect, mut scale_x) = (0.0_f64, 0.0_f64);
     for t in (0..horizon).rev() {
         let d = &exp[t];
         let (before, after) = lambda.split_at_mut(t);
@@ -105,11 +120,23 @@ pub(crate) fn costates_into(
         worst = worst.max(projected_amax(problem, &traj.u[t], g));
         if t > 0 {
             let lam_t = &mut before[t - 1];
-            lam_t.copy_from(&d.cx);
-            lam_t.gemv_tr(1.0, &d.fx, lam_next, 1.0);
+            lam_t.gemv_tr(1.0, &d.fx, lam_next, 0.0);
+            if let Some(k) = gains {
+                // λ_t += K_tᵀ g_t: the costate equation's defect, relative to that
+                // equation's own cancelling terms ∂c_t/∂x_t and F_tᵀλ_{t+1}.
+                scale_x = scale_x.max(d.cx.amax()).max(lam_t.amax());
+                // K_t is m×n, column-major: column i holds ∂u_t/∂x_t,i.
+                let (kt, gs) = (k[t].as_slice(), g.as_slice());
+                for (i, column) in kt.chunks_exact(gs.len()).enumerate() {
+                    let v: f64 = column.iter().zip(gs).map(|(a, b)| a * b).sum();
+                    defect = defect.max(v.abs());
+                    lam_t[i] += v;
+                }
+            }
+            *lam_t += &d.cx;
         }
     }
-    Ok(worst / (1.0 + scale))
+    Ok((worst / (1.0 + scale)).max(defect / (1.0 + scale_x)))
 }
 
 /// `‖g‖∞` without the components that push a control against its active bound.

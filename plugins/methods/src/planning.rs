@@ -46,7 +46,7 @@ impl Method for OcSolve {
     }
     fn settings(&self) -> Vec<SettingSpec> {
         vec![
-            SettingSpec::int("max_iterations", 500, "iteration cap of each solve"),
+            SettingSpec::int("max_iterations", 1000, "iteration cap of each solve"),
             SettingSpec::float(
                 "tolerance",
                 1e-9,
