@@ -481,3 +481,32 @@ name = "example.gauss_newton_sysid"
         assert!(w[1] <= 2.0 * w[0] * w[0], "{errors:?}");
     }
 }
+
+#[test]
+fn a_stalled_planning_solve_fails_with_its_best_iterate_logged() {
+    // Two DDP iterations do not converge the swing-up: the run fails and says so, with the
+    // best iterate it reached logged as the final trajectory (the history stays as metrics).
+    let text = r#"name = "stall-test"
+seeds = [0]
+iterate_every = 1
+[[env]]
+name = "pendulum"
+x0 = [0.0, 0.0]
+[[method]]
+name = "oc.ddp"
+settings = { max_iterations = 2 }
+"#;
+    let ran = run_with(&registry(), text, true);
+    let run = ran.store.find_run(&ran.key("oc.ddp")).unwrap();
+    assert_eq!(run.status, RunStatus::Failed);
+    let error = run.error.unwrap_or_default();
+    assert!(
+        error.contains("not converged after 2 iterations")
+            && error.contains("best iterate (iteration 2"),
+        "{error}"
+    );
+    ran.assert_trajectories("oc.ddp", 1);
+    let costs = ran.series("oc.ddp", "solve0/cost");
+    assert_eq!(costs.len(), 3, "{costs:?}");
+    assert!(costs[2].1 < costs[0].1, "{costs:?}");
+}

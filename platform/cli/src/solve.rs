@@ -3,7 +3,8 @@
 use crate::{registry, Failure};
 use oclab_core::Settings;
 use oclab_oc::{
-    solve as ddp, DdpOptions, Discretization, Hessian, Integrator, ModelInfo, Problem, Solution,
+    solve_observed, BestIterate, DdpOptions, Discretization, Hessian, Integrator, ModelInfo,
+    OcError, Problem, Solution,
 };
 use std::time::Instant;
 
@@ -57,20 +58,66 @@ pub enum Init {
 /// A solve's answer with what names it.
 struct Solved {
     info: ModelInfo,
-    solution: Solution,
+    outcome: Result<Solution, Stalled>,
     millis: f64,
+}
+
+/// A solve that did not converge: why, and the best iterate it reached.
+#[derive(Debug)]
+struct Stalled {
+    error: OcError,
+    best: BestIterate,
 }
 
 pub fn solve(args: SolveArgs) -> Result<(), Failure> {
     let Solved {
         info,
-        solution: sol,
+        outcome,
         millis,
     } = solved(&args)?;
     let rows = |v: &[nalgebra::DVector<f64>]| {
         v.iter()
             .map(|r| r.iter().copied().collect::<Vec<f64>>())
             .collect::<Vec<_>>()
+    };
+    let final_state = |x: &[nalgebra::DVector<f64>]| {
+        let last = x.last().expect("T+1 states");
+        let named: Vec<String> = info
+            .states
+            .iter()
+            .zip(last.iter())
+            .map(|(n, v)| format!("{n} = {v:.4}"))
+            .collect();
+        named.join(", ")
+    };
+    let sol = match outcome {
+        Ok(sol) => sol,
+        Err(Stalled { error, best }) => {
+            let traj = best.traj.as_ref().expect("a solve shows its first iterate");
+            if args.json {
+                let out = serde_json::json!({
+                    "env": args.env,
+                    "error": error.to_string(),
+                    "best_iterate": {
+                        "iteration": best.iteration,
+                        "cost": best.cost,
+                        "pmp_residual": best.residual,
+                        "x": rows(&traj.x),
+                        "u": rows(&traj.u),
+                    },
+                    "solve_ms": millis,
+                });
+                println!("{out}");
+            }
+            return Err(Failure::runs(format!(
+                "{}: {error}\nbest iterate: iteration {}, cost {:.6}, PMP residual {:.2e}; final state {}",
+                args.env,
+                best.iteration,
+                best.cost,
+                best.residual,
+                final_state(&traj.x)
+            )));
+        }
     };
     if args.json {
         let out = serde_json::json!({
@@ -91,14 +138,7 @@ pub fn solve(args: SolveArgs) -> Result<(), Failure> {
             "{}: cost {:.6}, {} iterations, PMP residual {:.2e}, {:.2} ms",
             args.env, sol.cost, sol.iterations, sol.pmp_residual, millis
         );
-        let last = sol.traj.x.last().expect("T+1 states");
-        let fmt: Vec<String> = info
-            .states
-            .iter()
-            .zip(last.iter())
-            .map(|(n, v)| format!("{n} = {v:.4}"))
-            .collect();
-        println!("final state: {}", fmt.join(", "));
+        println!("final state: {}", final_state(&sol.traj.x));
     }
     Ok(())
 }
@@ -171,11 +211,12 @@ fn solved(args: &SolveArgs) -> Result<Solved, Failure> {
         Init::Zero => None,
     };
     let started = Instant::now();
-    let solution = ddp(&problem, warm.as_deref(), &opts)
-        .map_err(|e| Failure::runs(format!("{}: {e}", args.env)))?;
+    let mut best = BestIterate::default();
+    let outcome = solve_observed(&problem, warm.as_deref(), &opts, &mut |it| best.observe(it))
+        .map_err(|error| Stalled { error, best });
     Ok(Solved {
         info,
-        solution,
+        outcome,
         millis: started.elapsed().as_secs_f64() * 1e3,
     })
 }
@@ -210,7 +251,7 @@ mod tests {
         let base = ["rocket", "--horizon", "40", "--x0", x0.as_str()];
         let cost = |extra: &[&str]| {
             let args: Vec<&str> = base.iter().chain(extra).copied().collect();
-            solve_with(&args).unwrap().solution.cost
+            solve_with(&args).unwrap().outcome.unwrap().cost
         };
         let (cold, zero) = (cost(&[]), cost(&["--init", "zero"]));
         assert!((cold - 4578.2787).abs() < 1e-3, "{cold}");
@@ -219,12 +260,25 @@ mod tests {
 
     #[test]
     fn solve_keeps_the_iteration_cap_and_tolerance_it_is_given() {
-        let capped = solve_with(&["pendulum", "--max-iterations", "2"]);
-        let err = capped.err().expect("2 iterations do not converge").message;
-        assert!(err.contains("not converged after 2 iterations"), "{err}");
+        let capped = solve_with(&["pendulum", "--max-iterations", "2"]).unwrap();
+        let Err(Stalled { error, best }) = capped.outcome else {
+            panic!("2 iterations do not converge");
+        };
+        assert!(
+            matches!(error, OcError::IterationLimit { iterations: 2, .. }),
+            "{error}"
+        );
+        // The stall keeps the best iterate it reached: the last, as every step lowers the cost.
+        let start = solve_with(&["pendulum", "--max-iterations", "0"]).unwrap();
+        let Err(Stalled { best: first, .. }) = start.outcome else {
+            panic!("0 iterations do not converge");
+        };
+        assert_eq!((best.iteration, first.iteration), (2, 0));
+        assert!(best.cost < first.cost, "{} vs {}", best.cost, first.cost);
         let loose = solve_with(&["pendulum", "--tolerance", "1e-3"]).unwrap();
         let tight = solve_with(&["pendulum"]).unwrap();
-        assert!(loose.solution.pmp_residual <= 1e-3);
-        assert!(loose.solution.iterations < tight.solution.iterations);
+        let (loose, tight) = (loose.outcome.unwrap(), tight.outcome.unwrap());
+        assert!(loose.pmp_residual <= 1e-3);
+        assert!(loose.iterations < tight.iterations);
     }
 }

@@ -225,6 +225,33 @@ pub struct Iterate<'a> {
     pub residual: f64,
 }
 
+/// The lowest-cost iterate an observed solve has shown: what a solve that stalls (an iteration
+/// cap, a failed line search) leaves to look at. Feed it every [`Iterate`] of
+/// [`solve_observed`].
+#[derive(Clone, Debug, Default)]
+pub struct BestIterate {
+    /// Its trajectory (`None` before the first iterate).
+    pub traj: Option<Trajectory>,
+    /// Its cost.
+    pub cost: f64,
+    /// Its scaled PMP residual.
+    pub residual: f64,
+    /// Its iteration number.
+    pub iteration: usize,
+}
+
+impl BestIterate {
+    /// Keeps `it` if it costs less than the best so far.
+    pub fn observe(&mut self, it: &Iterate) {
+        if self.traj.is_none() || it.cost < self.cost {
+            self.traj = Some(it.traj.clone());
+            self.cost = it.cost;
+            self.residual = it.residual;
+            self.iteration = it.iteration;
+        }
+    }
+}
+
 /// Solves `problem` from the initial control guess `warm` (zeros when `None`).
 pub fn solve(
     problem: &Problem,

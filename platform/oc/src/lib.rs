@@ -29,7 +29,8 @@ pub use aux::{
     PolicyRollout, RiccatiWorkspace, Sensitivity,
 };
 pub use ddp::{
-    solve, solve_for_sensitivity, solve_observed, DdpOptions, Hessian, Iterate, Solution, Solved,
+    solve, solve_for_sensitivity, solve_observed, BestIterate, DdpOptions, Hessian, Iterate,
+    Solution, Solved,
 };
 pub use derivs::{DynModel, FinalDerivs, ParamBlocks, StageDerivs, StageExpansion, StageJacobian};
 pub use directions::{Directions, Fixed};

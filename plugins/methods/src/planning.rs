@@ -3,7 +3,7 @@
 
 use oclab_core::trajlog::Channel;
 use oclab_core::{Method, MethodError, RunContext, SettingSpec, Settings, Task};
-use oclab_oc::{solve_observed, DdpOptions, Hessian};
+use oclab_oc::{solve_observed, BestIterate, DdpOptions, Hessian};
 use std::time::Instant;
 
 /// The optimal-control solver as a method: DDP (exact Hessian) or iLQR (Gauss–Newton).
@@ -75,7 +75,9 @@ impl Method for OcSolve {
             let cost_name = format!("solve{i}/cost");
             let res_name = format!("solve{i}/residual");
             let guess = task.env.cold_start(&task.params, task.horizon);
-            let sol = solve_observed(&problem, guess.as_deref(), &opts, &mut |it| {
+            let mut best = BestIterate::default();
+            let solved = solve_observed(&problem, guess.as_deref(), &opts, &mut |it| {
+                best.observe(it);
                 let step = it.iteration as u64;
                 // Solve 0's cost is also `loss`, so the planner sits on the same leaderboard as
                 // pdp.control (whose loss is the control cost) on a one-x0 task.
@@ -100,14 +102,25 @@ impl Method for OcSolve {
                 if let Err(e) = logged {
                     log_error.get_or_insert(e);
                 }
-            })
-            .map_err(|e| MethodError::Failed {
-                iteration: None,
-                reason: format!("solve {i} (x0 = {x0:?}): {e}"),
-            })?;
+            });
             if let Some(e) = log_error {
                 return Err(e);
             }
+            let sol = match solved {
+                Ok(sol) => sol,
+                Err(e) => {
+                    // A stalled solve leaves its best iterate to look at.
+                    let traj = best.traj.as_ref().expect("a solve shows its first iterate");
+                    ctx.trajectory(Channel::Final, i as u64, traj, None, Some(best.cost), None)?;
+                    return Err(MethodError::Failed {
+                        iteration: None,
+                        reason: format!(
+                            "solve {i} (x0 = {x0:?}): {e}; its best iterate (iteration {}, cost {:.6}, PMP residual {:.2e}) is logged as final trajectory {i}",
+                            best.iteration, best.cost, best.residual
+                        ),
+                    });
+                }
+            };
             millis += started.elapsed().as_secs_f64() * 1e3;
             // The last iterate always goes to the log (the observer did not know it was last).
             if i == 0 && !ctx.log_iterate(sol.iterations, false) {
