@@ -305,7 +305,8 @@ impl Method for Gps {
          IPOPT solve to optimality; `gradient` takes policy_steps steps of the shared optimizer at `lr`; (3) dual \
          ascent λ_t ← λ_t + dual_lr·(π_w(x_t) − u_t) with the new w; (4) loss = the control cost Σ c + h of \
          rolling π_w out through the true dynamics (mean over initial states). Step 0 logs the initial \
-         policy's loss, step k the loss after iteration k. Defaults: ρ = 200 (reference cart-pole; 1000 for the \
+         policy's loss, step k the loss after k iterations; steps 1–3 of the iteration from step k's \
+         policy log their metrics at step k. Defaults: ρ = 200 (reference cart-pole; 1000 for the \
          arm), λ_0 = 1 (reference), dual_lr 1e-6 (the thesis's \"most stable\" value; the reference's saved runs \
          use 1e-4…1e-5 on the cart-pole and 1e-5…1e-7 on the arm), 1000 iterations, policy n–n–n–m \
          (hidden_layers 2 of width n: PDP's control default and the reference's cart-pole GPS; the arm uses \
@@ -315,7 +316,7 @@ impl Method for Gps {
          rollout nor the reference applies them). Logs loss, traj_cost (cost c + h of the optimized \
          trajectories), gps_objective (their penalized cost), policy_objective (after the fit), \
          constraint_violation (RMS of ‖π_w(x_t) − u_t‖ after the fit), lambda_rms, solver_iterations, \
-         time/iteration_ms (steps 1–3) and time/eval_ms (step 4); at the end oc_optimum (DDP from each x_0) and \
+         time/iteration_ms (the whole iteration) and time/eval_ms (step 4); at the end oc_optimum (DDP from each x_0) and \
          optimality_gap = (loss − optimum)/|optimum|, as pdp.control. Policy rollouts from x0 0 go to MCAP as \
          iterates, the final rollouts as final. A failed trajectory optimization or a non-finite loss ends the \
          run as failed at that iteration, with its history kept."

@@ -109,7 +109,7 @@ impl Method for InverseKkt {
          pdp.ioc (so the same seed starts both methods at the same θ_0), λ_0 the backward-recursion costates along \
          the demonstrations at θ_0 (no noise). \
          Logs at every iteration kkt_residual, grad_norm, theta/<name>, theta_error and time/iteration_ms (the \
-         gradient step); every `eval_every` iterations and at the first and last: loss = the imitation loss, mean \
+         whole iteration); every `eval_every` iterations and at the first and last: loss = the imitation loss, mean \
          over demonstrations of ‖ξ_θ − ξ_d‖² (states and controls) with ξ_θ the engine's DDP solution from the \
          demonstration's x_0 over its horizon (warm-started from the previous evaluation; the first from zero \
          controls, as pdp.ioc), and time/eval_ms. Iterates of demonstration 0 (at evaluated iterations) and the \
