@@ -241,10 +241,19 @@ pub struct BestIterate {
 }
 
 impl BestIterate {
-    /// Keeps `it` if it costs less than the best so far.
+    /// Keeps `it` if it costs less than the best so far (copied into the kept trajectory's
+    /// storage: no allocation after the first).
     pub fn observe(&mut self, it: &Iterate) {
         if self.traj.is_none() || it.cost < self.cost {
-            self.traj = Some(it.traj.clone());
+            match &mut self.traj {
+                Some(kept) => {
+                    let pairs = kept.x.iter_mut().zip(&it.traj.x);
+                    pairs.for_each(|(a, b)| a.copy_from(b));
+                    let pairs = kept.u.iter_mut().zip(&it.traj.u);
+                    pairs.for_each(|(a, b)| a.copy_from(b));
+                }
+                None => self.traj = Some(it.traj.clone()),
+            }
             self.cost = it.cost;
             self.residual = it.residual;
             self.iteration = it.iteration;

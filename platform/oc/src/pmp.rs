@@ -121,19 +121,22 @@ pub(crate) fn costates_into(
         if t > 0 {
             let lam_t = &mut before[t - 1];
             lam_t.gemv_tr(1.0, &d.fx, lam_next, 0.0);
-            if let Some(k) = gains {
-                // λ_t += K_tᵀ g_t: the costate equation's defect, relative to that
-                // equation's own cancelling terms ∂c_t/∂x_t and F_tᵀλ_{t+1}.
-                scale_x = scale_x.max(d.cx.amax()).max(lam_t.amax());
-                // K_t is m×n, column-major: column i holds ∂u_t/∂x_t,i.
-                let (kt, gs) = (k[t].as_slice(), g.as_slice());
-                for (i, column) in kt.chunks_exact(gs.len()).enumerate() {
-                    let v: f64 = column.iter().zip(gs).map(|(a, b)| a * b).sum();
-                    defect = defect.max(v.abs());
-                    lam_t[i] += v;
+            match gains {
+                None => *lam_t += &d.cx,
+                Some(k) => {
+                    // λ_t = ∂c_t/∂x_t + F_tᵀλ_{t+1} + K_tᵀ g_t in one pass; K_tᵀ g_t is the
+                    // costate equation's defect, relative to that equation's own cancelling
+                    // terms ∂c_t/∂x_t and F_tᵀλ_{t+1}. K_t is m×n, column i is ∂u_t/∂x_t,i.
+                    let (kt, gs, cx) = (k[t].as_slice(), g.as_slice(), d.cx.as_slice());
+                    let columns = kt.chunks_exact(gs.len());
+                    for ((l, column), c) in lam_t.iter_mut().zip(columns).zip(cx) {
+                        let v: f64 = column.iter().zip(gs).map(|(a, b)| a * b).sum();
+                        scale_x = scale_x.max(l.abs()).max(c.abs());
+                        defect = defect.max(v.abs());
+                        *l += v + c;
+                    }
                 }
             }
-            *lam_t += &d.cx;
         }
     }
     Ok((worst / (1.0 + scale)).max(defect / (1.0 + scale_x)))
