@@ -1175,7 +1175,7 @@ fn attribute(tag: &str, name: &str) -> Option<String> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use oclab_oc::{solve, DdpOptions, Discretization, DynModel, Problem};
+    use oclab_oc::{finite_diff, solve, DdpOptions, Discretization, DynModel, Problem};
 
     /// splitmix64: reproducible random numbers without a dependency.
     struct Rng(u64);
@@ -1327,54 +1327,8 @@ mod tests {
             .with_gravity_direction(UrdfArm::GRAVITY_ROS)
     }
 
-    /// Central differences of `f` at `z`, one column per coordinate.
-    fn fd_columns(f: &dyn Fn(&[f64]) -> Vec<f64>, z: &[f64], h: f64) -> Vec<Vec<f64>> {
-        (0..z.len())
-            .map(|j| {
-                let step = h * z[j].abs().max(1.0);
-                let (mut plus, mut minus) = (z.to_vec(), z.to_vec());
-                plus[j] += step;
-                minus[j] -= step;
-                f(&plus)
-                    .iter()
-                    .zip(f(&minus))
-                    .map(|(a, b)| (a - b) / (2.0 * step))
-                    .collect()
-            })
-            .collect()
-    }
-
-    /// `max |A − B| / max |B|` for an engine matrix (given by its size and entries) against its
-    /// finite-difference columns.
-    fn block_error(
-        label: &str,
-        rows: usize,
-        entry: &dyn Fn(usize, usize) -> f64,
-        fd: &[Vec<f64>],
-    ) -> f64 {
-        let (mut diff, mut size) = (0.0_f64, 0.0_f64);
-        for (j, col) in fd.iter().enumerate() {
-            assert_eq!(rows, col.len(), "{label}");
-            for (i, &v) in col.iter().enumerate() {
-                diff = diff.max((entry(i, j) - v).abs());
-                size = size.max(v.abs());
-            }
-        }
-        assert!(size > 0.0, "{label}: the finite-difference block is zero");
-        diff / size
-    }
-
-    macro_rules! check_block {
-        ($worst:ident, $label:expr, $m:expr, $fd:expr) => {{
-            let (m, fd) = (&$m, $fd);
-            assert_eq!(m.ncols(), fd.len(), "{}", $label);
-            let e = block_error(&$label, m.nrows(), &|i, j| m[(i, j)], &fd);
-            assert!(e <= 1e-6, "{}: relative error {e:e}", $label);
-            $worst = $worst.max(e);
-        }};
-    }
-
-    /// Step Jacobians and Hamiltonian Hessian blocks of `arm` against central differences.
+    /// Step Jacobians, cost gradients and Hamiltonian Hessian blocks of `arm` against finite
+    /// differences (`oclab_oc::finite_diff::derivatives`) at four random stages.
     fn derivative_check(
         label: &str,
         arm: &UrdfArm,
@@ -1383,104 +1337,20 @@ mod tests {
         rng: &mut Rng,
     ) -> f64 {
         let k = arm.dof();
-        let (n, r) = (2 * k, p.len());
-        let wrt: Vec<usize> = (0..r).collect();
         let mut worst = 0.0_f64;
         for trial in 0..4 {
             let mut x = rng.vec(k, -2.0, 2.0);
             x.extend(rng.vec(k, -1.5, 1.5));
             let u = rng.vec(k, -2.0, 2.0);
-            let lam = rng.vec(n, -1.0, 1.0);
-            let tag = format!("{label} trial {trial}");
-            let jac = arm.stage_jacobian(&disc, Stage::default(), &x, &u, p, &wrt);
-            let step_x = |z: &[f64]| {
-                arm.step(&disc, Stage::default(), z, &u, p)
-                    .as_slice()
-                    .to_vec()
-            };
-            let step_u = |z: &[f64]| {
-                arm.step(&disc, Stage::default(), &x, z, p)
-                    .as_slice()
-                    .to_vec()
-            };
-            let step_p = |z: &[f64]| {
-                arm.step(&disc, Stage::default(), &x, &u, z)
-                    .as_slice()
-                    .to_vec()
-            };
-            check_block!(
-                worst,
-                format!("{tag} F"),
-                jac.fx,
-                fd_columns(&step_x, &x, 1e-6)
-            );
-            check_block!(
-                worst,
-                format!("{tag} G"),
-                jac.fu,
-                fd_columns(&step_u, &u, 1e-6)
-            );
-            check_block!(
-                worst,
-                format!("{tag} E"),
-                jac.fp,
-                fd_columns(&step_p, p, 1e-6)
-            );
-            let cost_x = |z: &[f64]| vec![DynModel::stage_cost(arm, Stage::default(), z, &u, p)];
-            let cost_u = |z: &[f64]| vec![DynModel::stage_cost(arm, Stage::default(), &x, z, p)];
-            let cx = fd_columns(&cost_x, &x, 1e-6)
-                .into_iter()
-                .flatten()
-                .collect::<Vec<_>>();
-            let cu = fd_columns(&cost_u, &u, 1e-6)
-                .into_iter()
-                .flatten()
-                .collect::<Vec<_>>();
-            check_block!(worst, format!("{tag} c_x"), jac.cx, vec![cx]);
-            check_block!(worst, format!("{tag} c_u"), jac.cu, vec![cu]);
-
-            // ∂H/∂(x, u) = (c_x + Fᵀλ, c_u + Gᵀλ) from the exact first derivatives, then
-            // differenced once more to check the second-order blocks.
-            let grad = |x: &[f64], u: &[f64], p: &[f64]| -> Vec<f64> {
-                let d = arm.stage_jacobian(&disc, Stage::default(), x, u, p, &[]);
-                let gx =
-                    (0..n).map(|j| d.cx[j] + (0..n).map(|i| d.fx[(i, j)] * lam[i]).sum::<f64>());
-                let gu =
-                    (0..k).map(|j| d.cu[j] + (0..n).map(|i| d.fu[(i, j)] * lam[i]).sum::<f64>());
-                gx.chain(gu).collect()
-            };
-            let hess = arm.stage_derivs(&disc, Stage::default(), &x, &u, p, &lam, &wrt);
-            let by_x = fd_columns(&|z: &[f64]| grad(z, &u, p), &x, 1e-5);
-            let by_u = fd_columns(&|z: &[f64]| grad(&x, z, p), &u, 1e-5);
-            let by_p = fd_columns(&|z: &[f64]| grad(&x, &u, z), p, 1e-5);
-            let rows = |cols: &[Vec<f64>], from: usize, to: usize| -> Vec<Vec<f64>> {
-                cols.iter().map(|c| c[from..to].to_vec()).collect()
-            };
-            check_block!(worst, format!("{tag} H_xx"), hess.hxx, rows(&by_x, 0, n));
-            check_block!(worst, format!("{tag} H_xu"), hess.hxu, rows(&by_u, 0, n));
-            check_block!(
-                worst,
-                format!("{tag} H_uu"),
-                hess.huu,
-                rows(&by_u, n, n + k)
-            );
-            check_block!(worst, format!("{tag} H_xθ"), hess.hxp, rows(&by_p, 0, n));
-            check_block!(
-                worst,
-                format!("{tag} H_uθ"),
-                hess.hup,
-                rows(&by_p, n, n + k)
-            );
-            let same = |a: &oclab_oc::StageDerivs| {
-                (&a.fx - &jac.fx)
-                    .amax()
-                    .max((&a.fu - &jac.fu).amax())
-                    .max((&a.fp - &jac.fp).amax())
-            };
-            assert!(
-                same(&hess) <= 1e-12 * jac.fp.amax().max(1.0),
-                "first- and second-order passes differ"
-            );
+            let lam = rng.vec(2 * k, -1.0, 1.0);
+            let blocks = finite_diff::derivatives(arm, &disc, Stage::default(), &x, &u, p, &lam);
+            for (block, err) in blocks {
+                assert!(
+                    err <= 1e-6,
+                    "{label} trial {trial} {block}: relative error {err:e}"
+                );
+                worst = worst.max(err);
+            }
         }
         eprintln!("{label}: worst relative derivative error {worst:.2e}");
         worst
