@@ -3,6 +3,11 @@
 //! Parsing is strict (serde with `deny_unknown_fields`) and validation reports every error it
 //! can find at once, each with file, line, column, field and reason, plus the allowed values or
 //! the closest valid name. See `experiments/README.md` for the format.
+//!
+//! `raw` is what serde reads (spans kept), `error` the located errors, `resolve` turns
+//! the entries into runs (labels, the sweep grid of `sweep` with the `--set` overrides,
+//! seeds), `entries` resolves one `[[env]]` or `[[method]]` entry with its `scene` and
+//! `data`, and `spec` is the typed result the runner reads.
 
 mod data;
 mod entries;
@@ -15,7 +20,9 @@ mod sweep;
 
 pub use error::{ManifestError, ManifestErrors};
 pub use scene::CHECKS;
-pub use spec::*;
+pub use spec::{
+    DataSpec, EnvSpec, Expert, InitialStates, LeaderboardSpec, Manifest, MethodSpec, RunSpec,
+};
 pub use sweep::Override;
 
 use crate::registry::Registry;
