@@ -271,14 +271,15 @@ impl Method for PdpIoc {
                 });
                 last.push(sol);
             }
-            if let Some(e) = prediction_error {
-                ctx.metric("forward_prediction_error", it.step(), e)?;
-            }
             let n = task.data.len() as f64;
-            Ok(Evaluation::ranked(loss / n, combine(grads, &convention))
+            let e = Evaluation::ranked(loss / n, combine(grads, &convention))
                 .metric("forward_restarts", restarts as f64)
                 .metric("time/forward_ms", forward_ms)
-                .metric("time/backward_ms", backward_ms))
+                .metric("time/backward_ms", backward_ms);
+            Ok(match prediction_error {
+                Some(p) => e.metric("forward_prediction_error", p),
+                None => e,
+            })
         };
         learn(ctx, &plan, start, evaluate, &mut optimizer)?;
         for (i, sol) in last.iter().enumerate() {
