@@ -897,6 +897,10 @@ values = [10, 20]
         ("method[0].settings.lr", 0),
         "{e:?}"
     );
+    assert!(
+        e[0].reason.ends_with("(set by --set on the command line)"),
+        "{e:?}"
+    );
     let e = refused(&["pdp.ioc.iterations=5"]);
     assert!(e[0].reason.contains("swept by the manifest"), "{e:?}");
     let e = refused(&["pendulum.params.wqq=5"]);

@@ -71,16 +71,23 @@ impl Report<'_> {
         field: impl Into<String>,
         reason: impl Into<String>,
     ) {
+        let (field, mut reason) = (field.into(), reason.into());
         let (line, column) = match span {
-            Some(s) if s != COMMAND_LINE => line_col(self.text, s.start),
-            _ => (0, 0),
+            Some(s) if s == COMMAND_LINE => {
+                if !field.starts_with("--set") {
+                    reason.push_str(" (set by --set on the command line)");
+                }
+                (0, 0)
+            }
+            Some(s) => line_col(self.text, s.start),
+            None => (0, 0),
         };
         self.errors.push(ManifestError {
             file: self.file.to_path_buf(),
             line,
             column,
-            field: field.into(),
-            reason: reason.into(),
+            field,
+            reason,
         });
     }
     /// Records a serde/toml error, turning "unknown field" lists into a suggestion.
