@@ -30,6 +30,7 @@ pub fn register(registry: &mut Registry) {
     registry.add_env(ArmEnv);
     registry.add_env(QuadrotorEnv);
     registry.add_env(RocketEnv);
+    registry.add_env(LqrEnv);
 }
 
 /// The options every environment has: which dynamics and which cost family.
@@ -283,6 +284,40 @@ impl Environment for PendulumEnv {
             initial_guess: None,
         };
         assemble(model, parts, options, PendulumFeatures)
+    }
+}
+
+/// `lqr`: the two-state linear system of chapter 2 (E1–E4), in discrete time.
+struct LqrEnv;
+
+impl Environment for LqrEnv {
+    fn name(&self) -> &'static str {
+        "lqr"
+    }
+    fn summary(&self) -> &'static str {
+        "discrete linear system x⁺ = A x + B u with cost q1 x1² + q2 x2² + r u² (thesis ch. 2, E1–E4); states [x1, x2]"
+    }
+    fn build(&self, _options: &Settings) -> Result<BuiltEnv, String> {
+        let help = [
+            "A[1,1]",
+            "A[1,2]",
+            "A[2,1]",
+            "A[2,2]",
+            "B[1]",
+            "B[2]",
+            "cost weight on x1² (ω1)",
+            "cost weight on x2² (ω2)",
+            "cost weight on u² (ω3)",
+        ];
+        let params = specs(&crate::Lqr::PARAMS, &crate::Lqr::DEFAULTS, &help);
+        // Discrete time: dt only labels the log's time axis (one unit per step).
+        Ok(BuiltEnv::new(
+            Arc::new(crate::Lqr::new()),
+            params,
+            crate::Lqr::X0.to_vec(),
+            crate::Lqr::HORIZON,
+            1.0,
+        ))
     }
 }
 

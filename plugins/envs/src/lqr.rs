@@ -1,0 +1,108 @@
+//! The two-state linear system of thesis chapter 2's LQR experiments (E1–E4), defined in
+//! discrete time: `x_{k+1} = A x_k + B u_k`, cost `Σ_k x_kᵀQx_k + u_kᵀRu_k`.
+
+use oclab_oc::{Fixed, Model, ModelInfo, Scalar, Stage};
+
+/// `x⁺ = A x + B u` with `A = [[a11, a12], [a21, a22]]`, `B = [b1; b2]`, stage cost
+/// `q1 x1² + q2 x2² + r u²`, no final cost. Every entry is a parameter, so any of them can be
+/// learned or set from a manifest. The thesis's free-end problem `Σ_{k=0}^{T}` over
+/// `u_0 … u_T` with `x_{T+1}` free is horizon `T + 1` here (its last control is 0 at the optimum).
+pub struct Lqr {
+    info: ModelInfo,
+}
+
+impl Lqr {
+    /// Parameter names, in θ order.
+    pub const PARAMS: [&'static str; 9] = ["a11", "a12", "a21", "a22", "b1", "b2", "q1", "q2", "r"];
+    /// The thesis's system and weights: `A = [[−1, 1], [0, 1]]`, `B = [1; 3]`,
+    /// `ω = [q1, q2, r] = [0.1, 0.3, 0.6]`.
+    pub const DEFAULTS: [f64; 9] = [-1.0, 1.0, 0.0, 1.0, 1.0, 3.0, 0.1, 0.3, 0.6];
+    /// The thesis's initial state.
+    pub const X0: [f64; 2] = [2.0, -2.0];
+    /// Its horizon: T = 50, i.e. 51 controls.
+    pub const HORIZON: usize = 51;
+
+    /// The model.
+    pub fn new() -> Self {
+        Self {
+            info: ModelInfo::new(&["x1", "x2"], &["u"], &Self::PARAMS),
+        }
+    }
+}
+
+impl Default for Lqr {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl Model for Lqr {
+    type Directions = Fixed<3>;
+    fn info(&self) -> &ModelInfo {
+        &self.info
+    }
+    /// Not called: the system is defined in discrete time ([`Model::discrete_step`]).
+    fn dynamics<D: Scalar>(&self, _s: Stage, _x: &[D], _u: &[D], _p: &[D], dxdt: &mut [D]) {
+        dxdt.fill(D::zero());
+    }
+    fn discrete_step<D: Scalar>(
+        &self,
+        _s: Stage,
+        x: &[D],
+        u: &[D],
+        p: &[D],
+        next: &mut [D],
+    ) -> bool {
+        next[0] = p[0] * x[0] + p[1] * x[1] + p[4] * u[0];
+        next[1] = p[2] * x[0] + p[3] * x[1] + p[5] * u[0];
+        true
+    }
+    fn stage_cost<D: Scalar>(&self, _s: Stage, x: &[D], u: &[D], p: &[D]) -> D {
+        p[6] * x[0] * x[0] + p[7] * x[1] * x[1] + p[8] * u[0] * u[0]
+    }
+    fn final_cost<D: Scalar>(&self, _x: &[D], _p: &[D]) -> D {
+        D::zero()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use oclab_oc::{solve, DdpOptions, Discretization, Problem};
+
+    /// E1's trajectory (spec ch. 2 §4.1, checked there against the exact Riccati recursion):
+    /// DDP solves the LQ problem exactly, and its last control is 0 (x_{T+1} is free).
+    #[test]
+    fn lqr_reproduces_the_chapter_2_trajectory() {
+        let model = Lqr::new();
+        let problem = Problem::new(
+            &model,
+            Discretization::euler(1.0),
+            Lqr::DEFAULTS.to_vec(),
+            Lqr::X0.to_vec(),
+            Lqr::HORIZON,
+        )
+        .unwrap();
+        let sol = solve(&problem, None, &DdpOptions::default()).unwrap();
+        let (x, u) = (&sol.traj.x, &sol.traj.u);
+        let close = |got: f64, want: f64| (got - want).abs() <= 1e-7;
+        assert!(
+            close(x[1][0], -3.91083852) && close(x[1][1], -1.73251555),
+            "{:?}",
+            x[1]
+        );
+        assert!(
+            close(x[2][0], 3.08646935) && close(x[2][1], 0.99192360),
+            "{:?}",
+            x[2]
+        );
+        assert!(close(u[0][0], 0.08916148) && close(u[1][0], 0.90814638));
+        assert!(
+            close(x[51][0], -0.00878296) && close(x[51][1], -0.00073591),
+            "{:?}",
+            x[51]
+        );
+        assert!(u[50][0].abs() <= 1e-12, "u_T = {}", u[50][0]);
+        assert!(sol.pmp_residual <= 1e-9);
+    }
+}
