@@ -6,6 +6,7 @@ mod engine_errors;
 mod environments;
 mod fixed_end;
 mod harness;
+mod ioc;
 mod pdp;
 mod platform;
 mod reference_optima;

@@ -2,6 +2,7 @@
 //! `dyn DynModel`, its parameters, initial states and data.
 
 pub mod baselines;
+pub mod ioc;
 pub mod learning;
 pub mod pdp;
 pub mod planning;
