@@ -1,7 +1,7 @@
 //! Chapter 2's recovery matrix on the `lqr` environment (spec ch. 2 §4.1, tests T2 and T5).
 
 use oclab_envs::Lqr;
-use oclab_methods::ioc::recovery_matrices;
+use oclab_methods::ioc::{compressed_recovery_matrices, recovery_matrices};
 use oclab_oc::{solve, DdpOptions, Discretization, DynModel, Problem};
 use std::sync::OnceLock;
 
@@ -84,6 +84,42 @@ fn the_true_weights_and_the_future_costate_are_in_the_kernel_of_every_segment() 
                 residual <= 1e-10,
                 "t {t}, l {l}: ‖Hz‖/‖H‖‖z‖ = {residual:e}"
             );
+        }
+    }
+}
+
+#[test]
+fn the_compressed_recovery_matrix_has_the_plain_ones_spectrum_and_kernel() {
+    // Spec §2.5, T1b: S(t, l) with SᵀS ∝ HᵀH, from t = 3 for l = 1..40, against the plain H.
+    let (problem, sol, weights) = e1();
+    let args = (
+        problem.model,
+        &problem.disc,
+        &problem.params[..],
+        &weights[..],
+        &sol.traj,
+    );
+    let plain = recovery_matrices(args.0, args.1, args.2, args.3, args.4, 3, 40);
+    let compressed = compressed_recovery_matrices(args.0, args.1, args.2, args.3, args.4, 3, 40);
+    for (i, (h, s)) in plain.iter().zip(&compressed).enumerate() {
+        let l = i + 1;
+        assert_eq!(s.matrix().shape(), (5, 5), "S is square at every l");
+        let (a, b) = (
+            h.normalized_singular_values(),
+            s.normalized_singular_values(),
+        );
+        for (x, y) in a.iter().zip(&b) {
+            assert!(
+                (x - y).abs() <= 1e-12,
+                "l {l}: singular values {a:?} vs {b:?}"
+            );
+        }
+        assert_eq!(h.rank(1e-10), s.rank(1e-10), "l {l}");
+        // (Below l = 4 two singular values are at rounding level, and κ is their ratio.)
+        if l >= 4 {
+            let d = (h.kernel_weights() - s.kernel_weights()).amax();
+            assert!(d <= 1e-9, "l {l}: kernels differ by {d:e}");
+            assert!(s.rank_index() > 1e6, "l {l}: κ {}", s.rank_index());
         }
     }
 }
