@@ -19,11 +19,15 @@ pub struct Ran {
 }
 
 impl Ran {
+    /// The key of the first run whose method label is `label`, or `env/method` for a manifest
+    /// with several environments.
     pub fn key(&self, label: &str) -> String {
         self.manifest
             .runs
             .iter()
-            .find(|r| r.method.label == label)
+            .find(|r| {
+                r.method.label == label || format!("{}/{}", r.env.label, r.method.label) == label
+            })
             .unwrap_or_else(|| panic!("no run of `{label}`"))
             .key(CODE_VERSION)
     }
@@ -38,6 +42,11 @@ impl Ran {
             .collect();
         rows.sort_by_key(|r| r.0);
         rows
+    }
+    /// The stop reason (verdict) the run of `label` recorded.
+    pub fn stop_reason(&self, label: &str) -> String {
+        let run = self.store.find_run(&self.key(label)).unwrap();
+        run.stop_reason.unwrap_or_default()
     }
     pub fn first_last(&self, label: &str, name: &str) -> (f64, f64) {
         let s = self.series(label, name);
@@ -65,6 +74,18 @@ pub fn run_with(registry: &Registry, text: &str, may_fail: bool) -> Ran {
         Ok(m) => m,
         Err(e) => panic!("manifest should be valid: {:#?}", e.0),
     };
+    run_manifest_in_tempdir(manifest, may_fail)
+}
+
+/// Loads and runs the repository's manifest `path` (e.g. `experiments/quickstart.toml`);
+/// every run must finish.
+pub fn run_file(registry: &Registry, path: &str) -> Ran {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("..").join(path);
+    let manifest = manifest::load(&path, registry).unwrap_or_else(|e| panic!("{e}"));
+    run_manifest_in_tempdir(manifest, false)
+}
+
+fn run_manifest_in_tempdir(manifest: Manifest, may_fail: bool) -> Ran {
     let dir = tempfile::tempdir().unwrap();
     let results = dir.path().join("results");
     let opts = RunOptions {

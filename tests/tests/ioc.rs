@@ -1,9 +1,22 @@
-//! Chapter 2's recovery matrix on the `lqr` environment (spec ch. 2 §4.1, tests T2 and T5).
+//! Chapter 2's recovery matrix on the `lqr` environment (spec ch. 2 §4, tests T1–T8) and the
+//! experiments of `experiments/ioc/` run as users run them.
 
+use crate::harness::{run_file, run_with, Ran};
+use oclab_core::Registry;
 use oclab_envs::Lqr;
-use oclab_methods::ioc::{compressed_recovery_matrices, recovery_matrices};
+use oclab_methods::ioc::{
+    compressed_recovery_matrices, recovery_matrices, weight_error, Form, Growth, WeightSolver,
+};
 use oclab_oc::{solve, DdpOptions, Discretization, DynModel, Problem};
+use rand::{Rng, SeedableRng};
 use std::sync::OnceLock;
+
+fn registry() -> Registry {
+    let mut registry = Registry::new();
+    oclab_envs::register(&mut registry);
+    oclab_methods::register(&mut registry);
+    registry
+}
 
 /// E1's optimal trajectory (x0 = [2, −2], T = 50 free end) with its costates, and the indices
 /// of the weights q1, q2, r in θ.
@@ -121,5 +134,328 @@ fn the_compressed_recovery_matrix_has_the_plain_ones_spectrum_and_kernel() {
             assert!(d <= 1e-9, "l {l}: kernels differ by {d:e}");
             assert!(s.rank_index() > 1e6, "l {l}: κ {}", s.rank_index());
         }
+    }
+}
+
+/// `values[l − 1]` for l = 1, 2, … of a per-l series (checks the steps are 1, 2, …).
+fn by_length(ran: &Ran, label: &str, name: &str) -> Vec<f64> {
+    let series = ran.series(label, name);
+    for (i, (step, _)) in series.iter().enumerate() {
+        assert_eq!(
+            *step,
+            i as u64 + 1,
+            "{label} {name}: steps are the lengths l"
+        );
+    }
+    series.iter().map(|r| r.1).collect()
+}
+
+#[test]
+fn e01_rank_weights_and_verdict_of_the_lqr_recovery_matrix() {
+    let ran = run_file(
+        &registry(),
+        "experiments/ioc/e01_lqr_minimal_observation.toml",
+    );
+    let ranks = by_length(&ran, "ioc.recovery", "rank");
+    assert_eq!(ranks.len(), 50);
+    for (i, &rank) in ranks.iter().enumerate() {
+        assert_eq!(rank, (i + 1).min(4) as f64, "rank H(0, {})", i + 1);
+    }
+    let errors = by_length(&ran, "ioc.recovery", "weight_error");
+    let worst = errors[3..].iter().copied().fold(0.0, f64::max);
+    println!(
+        "E1: e_ω over l = 4..50 at most {worst:.2e}; l = 1..3: {:?}",
+        &errors[..3]
+    );
+    assert!(worst <= 1e-8, "e_ω {worst:e}");
+    assert!(
+        errors[..3].iter().all(|&e| e > 1e-3),
+        "below the bound: {:?}",
+        &errors[..3]
+    );
+    // ω̂ is logged only where it is unique (l ≥ 4).
+    assert_eq!(ran.series("ioc.recovery", "theta/q1")[0].0, 4);
+    assert_eq!(ran.series("ioc.recovery", "l_min"), vec![(0, 4.0)]);
+    let verdict = ran.stop_reason("ioc.recovery");
+    assert!(verdict.starts_with("identifiable from l = 4"), "{verdict}");
+}
+
+#[test]
+fn e02_an_irrelevant_feature_raises_the_rank_and_a_dependent_one_caps_it() {
+    let ran = run_file(&registry(), "experiments/ioc/e02_lqr_extra_features.toml");
+    let ranks = |label: &str| by_length(&ran, label, "rank");
+    // (a): the bound r + n − 1 = 5 reached at l = 5 and kept.
+    assert_eq!(
+        ranks("lqr_u3/t5"),
+        [1.0, 2.0, 3.0, 4.0, 5.0, 5.0, 5.0, 5.0, 5.0, 5.0]
+    );
+    // (d): two equivalent weightings, never above 4 (Lemma 2.2.4), and said so.
+    assert_eq!(ranks("lqr_2u2/t5").iter().copied().fold(0.0, f64::max), 4.0);
+    for t in ["t5", "t28", "t30"] {
+        let label = format!("lqr_2u2/{t}");
+        assert!(ranks(&label).iter().all(|&r| r <= 4.0), "{label}");
+        let verdict = ran.stop_reason(&label);
+        assert!(
+            verdict.starts_with("not identifiable: the rank stays at"),
+            "{verdict}"
+        );
+        assert!(
+            ran.series(&label, "theta/q1").is_empty(),
+            "{label}: no estimate"
+        );
+    }
+    // (b), (c): a plateau at 4 from l = 4 to 5 at least (relative tolerance 1e-10) …
+    for label in ["lqr_u3/t28", "lqr_u3/t30"] {
+        let r = ranks(label);
+        assert_eq!((r[3], r[4]), (4.0, 4.0), "{label}: {r:?}");
+        assert!(r.windows(2).all(|w| w[1] >= w[0]), "{label}: {r:?}");
+    }
+    // … and with the authors' absolute tolerance 1e-15 on H, the thesis's exact plateaus:
+    // rank 5 first at l = 9 (t = 28) and l = 7 (t = 30).
+    let first_five = |label: &str| ranks(label).iter().position(|&r| r == 5.0).map(|i| i + 1);
+    assert_eq!(first_five("lqr_u3/t28.abs"), Some(9));
+    assert_eq!(first_five("lqr_u3/t30.abs"), Some(7));
+}
+
+#[test]
+fn e02_the_plateaus_end_with_the_relative_tolerance_too() {
+    // Spec T6: (b) and (c) reach rank 5 by l ≤ 20 with the relative tolerance 1e-10.
+    let model = oclab_envs::lqr::Lqr::with_extra_feature(oclab_envs::lqr::ExtraFeature::Cubic);
+    let mut params = Lqr::DEFAULTS.to_vec();
+    params.push(0.0);
+    let problem = Problem::new(
+        &model,
+        Discretization::euler(1.0),
+        params,
+        Lqr::X0.to_vec(),
+        51,
+    )
+    .unwrap();
+    let opts = DdpOptions {
+        tolerance: 1e-13,
+        ..DdpOptions::default()
+    };
+    let sol = solve(&problem, None, &opts).unwrap();
+    for t in [28, 30] {
+        let ranks: Vec<usize> = Growth::new(
+            &model,
+            &problem.disc,
+            &problem.params,
+            &[6, 7, 8, 9],
+            &sol.traj,
+            t,
+            Form::Plain,
+        )
+        .up_to(20)
+        .map(|h| h.rank(1e-10))
+        .collect();
+        println!("E2 t = {t}, relative tolerance: {ranks:?}");
+        assert!(ranks.contains(&5), "t = {t}: {ranks:?}");
+        assert!(ranks.iter().all(|&r| r <= 5));
+    }
+}
+
+#[test]
+fn e03_the_recovery_matrix_beats_inverse_kkt_on_incomplete_data() {
+    let ran = run_file(
+        &registry(),
+        "experiments/ioc/e03_lqr_versus_inverse_kkt.toml",
+    );
+    for t in [0, 2, 40] {
+        let e = by_length(&ran, &format!("recovery.t{t}"), "weight_error");
+        assert_eq!(e.len(), 50 - t);
+        let worst = e[3..].iter().copied().fold(0.0, f64::max);
+        assert!(
+            worst <= 1e-6,
+            "recovery, t = {t}: e_ω up to {worst:e} for l ≥ 4"
+        );
+        let kkt = by_length(&ran, &format!("kkt.t{t}"), "weight_error");
+        // Exact only when the segment reaches the free end (t + l = T = 50).
+        assert!(
+            kkt[kkt.len() - 1] <= 1e-8,
+            "kkt t = {t} at t + l = T: {:e}",
+            kkt[kkt.len() - 1]
+        );
+        println!(
+            "E3 t = {t}: inverse KKT e_ω at l = 10, 20, 30: {:?}",
+            [9, 19, 29].map(|i| kkt.get(i))
+        );
+    }
+    let kkt2 = by_length(&ran, "kkt.t2", "weight_error");
+    assert!(
+        kkt2[..44].iter().all(|&e| e >= 0.1),
+        "kkt t = 2, l ≤ 44: {:?}",
+        &kkt2[..44]
+    );
+    let kkt40 = by_length(&ran, "kkt.t40", "weight_error");
+    assert!(
+        kkt40[..9].iter().all(|&e| e >= 0.1),
+        "kkt t = 40, l ≤ 9: {kkt40:?}"
+    );
+    let kkt0 = by_length(&ran, "kkt.t0", "weight_error");
+    assert!(
+        (0.005..=0.05).contains(&kkt0[29]),
+        "kkt t = 0, l = 30: {}",
+        kkt0[29]
+    );
+}
+
+#[test]
+fn e04_a_segment_of_the_infinite_horizon_trajectory_gives_the_weights_from_l_4() {
+    let ran = run_file(&registry(), "experiments/ioc/e04_lqr_infinite_horizon.toml");
+    let ranks = by_length(&ran, "ioc.recovery", "rank");
+    assert_eq!(ranks.len(), 25);
+    for (i, &rank) in ranks.iter().enumerate() {
+        assert_eq!(rank, (i + 1).min(4) as f64, "rank H(8, {})", i + 1);
+    }
+    let e = by_length(&ran, "ioc.recovery", "weight_error");
+    let worst = e[3..].iter().copied().fold(0.0, f64::max);
+    // The second closed-loop mode (0.149^k) has decayed to 2e-7 by t = 8, so σ₂(H̄) ≈ 5e-8 and
+    // rounding is amplified to ~1e-9 (measured 1.7e-9 at most).
+    println!("E4: e_ω over l = 4..25 at most {worst:.2e}");
+    assert!(worst <= 1e-8, "{worst:e}");
+}
+
+/// A random LTI system `x⁺ = Ax + Bu` with random weights and a random initial state, as θ
+/// and x0.
+fn random_lqr(rng: &mut impl Rng) -> (Vec<f64>, Vec<f64>) {
+    let mut theta: Vec<f64> = (0..6).map(|_| rng.random_range(-1.2..1.2)).collect();
+    theta.extend((0..3).map(|_| rng.random_range(0.05..1.0)));
+    let x0 = vec![rng.random_range(-3.0..3.0), rng.random_range(-3.0..3.0)];
+    (theta, x0)
+}
+
+#[test]
+fn on_random_lti_systems_the_rank_never_decreases_never_exceeds_r_plus_n_minus_1_and_recovers_omega(
+) {
+    // Lemmas 2.2.3 and 2.2.4 and the noise-free target, over 40 random systems and weights,
+    // both forms of H: the rank is non-decreasing in l and ≤ r + n − 1 = 4; whenever it
+    // reaches 4 on a well-conditioned segment (σ₂(H̄) ≥ 1e-6, the error is ~ε/σ₂) ω̂ has
+    // e_ω ≤ 1e-8.
+    let model = Lqr::new();
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(18);
+    let opts = DdpOptions {
+        tolerance: 1e-13,
+        ..DdpOptions::default()
+    };
+    let (mut recovered, mut systems) = (0, 0);
+    while systems < 40 {
+        let (theta, x0) = random_lqr(&mut rng);
+        let a = nalgebra::Matrix2::new(theta[0], theta[1], theta[2], theta[3]);
+        let radius = a
+            .complex_eigenvalues()
+            .iter()
+            .map(|e| e.norm())
+            .fold(0.0, f64::max);
+        if a.determinant().abs() < 0.05 || radius > 1.1 {
+            // Lemma 2.2.3 needs an invertible ∂f/∂x; and where A grows the trajectory, H/‖H‖_F's
+            // small singular values shrink against its largest, so a relative tolerance can
+            // lose a rank the exact matrix keeps (E1's A has |λ| = 1).
+            continue;
+        }
+        systems += 1;
+        let truth = nalgebra::DVector::from_column_slice(&theta[6..9]);
+        let problem = Problem::new(&model, Discretization::euler(1.0), theta, x0, 40).unwrap();
+        let sol = solve(&problem, None, &opts).unwrap();
+        for form in [Form::Plain, Form::Compressed] {
+            for t in [0, 7, 20] {
+                let mut last = 0;
+                for (i, h) in Growth::new(
+                    &model,
+                    &problem.disc,
+                    &problem.params,
+                    &[6, 7, 8],
+                    &sol.traj,
+                    t,
+                    form,
+                )
+                .up_to(15)
+                .enumerate()
+                {
+                    let rank = h.rank(1e-10);
+                    assert!(
+                        rank >= last,
+                        "{form:?} t {t} l {}: rank fell {last} → {rank}",
+                        i + 1
+                    );
+                    assert!(
+                        rank <= 4,
+                        "{form:?} t {t} l {}: rank {rank} > r + n − 1",
+                        i + 1
+                    );
+                    last = rank;
+                    if rank == 4 && h.normalized_singular_values()[1] >= 1e-6 {
+                        let w = WeightSolver::LeastSquares.solve(&h.matrix(), 3).unwrap();
+                        let e = weight_error(&w, &truth, true);
+                        assert!(e <= 1e-8, "{form:?} t {t} l {}: e_ω {e:e}", i + 1);
+                        recovered += 1;
+                    }
+                }
+            }
+        }
+    }
+    println!("{recovered} well-conditioned identifiable segments recovered");
+    assert!(recovered > 500, "the property was exercised: {recovered}");
+}
+
+#[test]
+fn degenerate_inputs_get_a_verdict_or_an_error_never_an_estimate() {
+    let run = |env: &str, method: &str| {
+        let text = format!(
+            "name = \"ioc-degenerate\"\n[leaderboard]\nmetric = \"weight_error\"\n[[env]]\n{env}\n[env.data]\nsource = \"optimal\"\ntolerance = 1e-13\n[[method]]\n{method}\n"
+        );
+        run_with(&registry(), &text, true)
+    };
+    // An uncontrollable system (B = 0): H = 0, nothing identifiable.
+    let ran = run(
+        "name = \"lqr\"\nlearn = [\"q1\", \"q2\", \"r\"]\nparams = { b1 = 0.0, b2 = 0.0 }",
+        "name = \"ioc.recovery\"",
+    );
+    let verdict = ran.stop_reason("ioc.recovery");
+    assert!(verdict.starts_with("not identifiable"), "{verdict}");
+    assert!(ran.series("ioc.recovery", "theta/q1").is_empty());
+    assert!(ran
+        .store
+        .params(&ran.key("ioc.recovery"))
+        .unwrap()
+        .iter()
+        .all(|p| p.0 != oclab_core::store::ParamKind::Final));
+    // Fewer observations than the bound ⌈(r + n − 1)/m⌉ = 4.
+    let ran = run(
+        "name = \"lqr\"\nlearn = [\"q1\", \"q2\", \"r\"]",
+        "name = \"ioc.recovery\"\nsettings = { max_length = 3 }",
+    );
+    let verdict = ran.stop_reason("ioc.recovery");
+    assert!(
+        verdict.starts_with("not identifiable: too few observations"),
+        "{verdict}"
+    );
+    // A segment outside the data, and a learned parameter that is not a cost weight: errors
+    // naming the setting or the parameter.
+    for (env, method, want) in [
+        (
+            "name = \"lqr\"\nlearn = [\"q1\", \"q2\", \"r\"]",
+            "name = \"ioc.recovery\"\nsettings = { start = 50 }",
+            "settings.start = 50",
+        ),
+        (
+            "name = \"lqr\"\nlearn = [\"q1\", \"q2\", \"r\"]",
+            "name = \"ioc.kkt\"\nsettings = { start = 10, max_length = 41 }",
+            "settings.max_length = 41",
+        ),
+        (
+            "name = \"lqr\"\nlearn = [\"q1\", \"a11\"]",
+            "name = \"ioc.recovery\"",
+            "`a11` enters the dynamics",
+        ),
+    ] {
+        let ran = run(env, method);
+        let run = ran
+            .store
+            .find_run(&ran.manifest.runs[0].key(oclab_core::identity::CODE_VERSION))
+            .unwrap();
+        assert_eq!(run.status.to_string(), "failed", "{method}");
+        let error = run.error.unwrap_or_default();
+        assert!(error.contains(want), "{error}");
     }
 }

@@ -5,7 +5,7 @@ use crate::manifest::{DataSpec, EnvSpec, InitialStates};
 use crate::plugin::Demo;
 use crate::trajlog::{read_trajectories, Channel};
 use nalgebra::DVector;
-use oclab_oc::{solve, DdpOptions, Problem, Trajectory};
+use oclab_oc::{solve, solve_fixed_end, DdpOptions, FixedEndOptions, Problem, Trajectory};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
@@ -36,6 +36,8 @@ pub fn generate(env: &EnvSpec, seed: u64) -> Result<Vec<Demo>, String> {
             x0,
             horizon,
             expert,
+            goal,
+            tolerance,
             ..
         } => initial_states(x0, model.info().n(), &mut rng)?
             .iter()
@@ -54,11 +56,26 @@ pub fn generate(env: &EnvSpec, seed: u64) -> Result<Vec<Demo>, String> {
                     *horizon,
                 )
                 .map_err(|e| e.to_string())?;
-                let sol = solve(&problem, guess.as_deref(), &DdpOptions::default())
-                    .map_err(|e| format!("demonstration {i} (x0 = {x:?}): {e}"))?;
+                let opts = DdpOptions {
+                    tolerance: tolerance.unwrap_or(DdpOptions::default().tolerance),
+                    ..DdpOptions::default()
+                };
+                let failed = |e| format!("demonstration {i} (x0 = {x:?}): {e}");
+                let (traj, cost) = match goal {
+                    None => {
+                        let sol = solve(&problem, guess.as_deref(), &opts).map_err(failed)?;
+                        (sol.traj, sol.cost)
+                    }
+                    Some(goal) => {
+                        let fixed = FixedEndOptions::default();
+                        let sol = solve_fixed_end(&problem, goal, guess.as_deref(), &opts, &fixed)
+                            .map_err(failed)?;
+                        (sol.solution.traj, sol.cost)
+                    }
+                };
                 Ok(Demo {
-                    traj: sol.traj,
-                    cost: Some(sol.cost),
+                    traj,
+                    cost: Some(cost),
                 })
             })
             .collect::<Result<Vec<_>, String>>()?,
@@ -129,9 +146,18 @@ pub fn generate(env: &EnvSpec, seed: u64) -> Result<Vec<Demo>, String> {
             demos
         }
     };
-    let noise = match spec {
-        DataSpec::Optimal { noise, .. } | DataSpec::RandomInputs { noise, .. } => *noise,
-        DataSpec::Mcap { .. } => 0.0,
+    let (noise, on_controls) = match spec {
+        DataSpec::Optimal {
+            noise,
+            noise_controls,
+            ..
+        }
+        | DataSpec::RandomInputs {
+            noise,
+            noise_controls,
+            ..
+        } => (*noise, *noise_controls),
+        DataSpec::Mcap { .. } => (0.0, false),
     };
     if noise > 0.0 {
         let normal = Normal::new(0.0, noise).map_err(|e| e.to_string())?;
@@ -139,6 +165,11 @@ pub fn generate(env: &EnvSpec, seed: u64) -> Result<Vec<Demo>, String> {
             // x_0 stays exact: methods start their own solves from it.
             for x in d.traj.x.iter_mut().skip(1) {
                 x.iter_mut().for_each(|v| *v += normal.sample(&mut rng));
+            }
+            if on_controls {
+                for u in d.traj.u.iter_mut() {
+                    u.iter_mut().for_each(|v| *v += normal.sample(&mut rng));
+                }
             }
         }
     }

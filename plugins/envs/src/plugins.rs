@@ -297,7 +297,16 @@ impl Environment for LqrEnv {
     fn summary(&self) -> &'static str {
         "discrete linear system x⁺ = A x + B u with cost q1 x1² + q2 x2² + r u² (thesis ch. 2, E1–E4); states [x1, x2]"
     }
-    fn build(&self, _options: &Settings) -> Result<BuiltEnv, String> {
+    fn options(&self) -> Vec<SettingSpec> {
+        vec![SettingSpec::choice(
+            "extra_feature",
+            &crate::lqr::ExtraFeature::NAMES,
+            "a candidate feature beside [x1², x2², u²] with its own weight (true value 0; thesis E2, Fig. 2.3): `u3` (u³, weight w_u3, irrelevant) or `2u2` (2u², weight w_2u2, dependent on u²)",
+        )]
+    }
+    fn build(&self, options: &Settings) -> Result<BuiltEnv, String> {
+        let extra = crate::lqr::ExtraFeature::parse(option(options, "extra_feature", "none"))
+            .ok_or("unknown extra_feature")?;
         let help = [
             "A[1,1]",
             "A[1,2]",
@@ -309,10 +318,17 @@ impl Environment for LqrEnv {
             "cost weight on x2² (ω2)",
             "cost weight on u² (ω3)",
         ];
-        let params = specs(&crate::Lqr::PARAMS, &crate::Lqr::DEFAULTS, &help);
+        let mut params = specs(&crate::Lqr::PARAMS, &crate::Lqr::DEFAULTS, &help);
+        if let Some(name) = extra.param() {
+            params.push(ParamSpec::new(
+                name,
+                0.0,
+                "weight of the extra candidate feature (irrelevant: true value 0)",
+            ));
+        }
         // Discrete time: dt only labels the log's time axis (one unit per step).
         Ok(BuiltEnv::new(
-            Arc::new(crate::Lqr::new()),
+            Arc::new(crate::Lqr::with_extra_feature(extra)),
             params,
             crate::Lqr::X0.to_vec(),
             crate::Lqr::HORIZON,

@@ -24,4 +24,6 @@ pub fn register(registry: &mut Registry) {
     registry.add_method(baselines::NnSysId);
     registry.add_method(baselines::Gps);
     registry.add_method(baselines::Gail);
+    registry.add_method(ioc::IocRecovery::RECOVERY);
+    registry.add_method(ioc::IocRecovery::KKT);
 }

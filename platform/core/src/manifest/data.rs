@@ -59,7 +59,50 @@ pub(super) fn resolve_data(
             }
         },
     };
+    let goal = match &d.goal {
+        None => None,
+        Some(v) => match states(v, n, state_names, &format!("{field}.goal"), report)?.as_slice() {
+            [one] => Some(one.clone()),
+            _ => {
+                report.at(
+                    Some(v.span()),
+                    format!("{field}.goal"),
+                    "must be one state: the final state every demonstration is pinned to",
+                );
+                return None;
+            }
+        },
+    };
+    let tolerance = match &d.tolerance {
+        None => None,
+        Some(v) if *v.get_ref() > 0.0 && v.get_ref().is_finite() => Some(*v.get_ref()),
+        Some(v) => {
+            report.at(
+                Some(v.span()),
+                format!("{field}.tolerance"),
+                format!(
+                    "must be a positive PMP-residual tolerance, got {}",
+                    v.get_ref()
+                ),
+            );
+            return None;
+        }
+    };
+    let noise_controls = d.noise_controls;
     let source = d.source.get_ref().as_str();
+    let optimal_only = [
+        ("goal", d.goal.as_ref().map(|v| v.span())),
+        ("tolerance", d.tolerance.as_ref().map(|v| v.span())),
+    ];
+    for (key, span) in optimal_only {
+        if span.is_some() && source != "optimal" {
+            report.at(
+                span,
+                format!("{field}.{key}"),
+                format!("`{key}` applies to `source = \"optimal\"` only (it is a setting of the demonstrations' solves)"),
+            );
+        }
+    }
     if source == "mcap" && seed.is_some() {
         report.at(
             d.seed.as_ref().map(|v| v.span()),
@@ -72,7 +115,10 @@ pub(super) fn resolve_data(
             x0,
             horizon,
             noise,
+            noise_controls,
             seed,
+            goal,
+            tolerance,
             expert: None,
         }),
         "random_inputs" => {
@@ -89,6 +135,7 @@ pub(super) fn resolve_data(
                     x0,
                     horizon,
                     noise,
+                    noise_controls,
                     seed,
                     inputs: [*lo, *hi],
                     expert: None,

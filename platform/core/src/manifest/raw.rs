@@ -77,7 +77,11 @@ pub(super) struct RawData {
     pub(super) x0: Option<Spanned<toml::Value>>,
     pub(super) horizon: Option<Spanned<i64>>,
     pub(super) noise: Option<Spanned<f64>>,
+    #[serde(default)]
+    pub(super) noise_controls: bool,
     pub(super) seed: Option<Spanned<i64>>,
+    pub(super) goal: Option<Spanned<toml::Value>>,
+    pub(super) tolerance: Option<Spanned<f64>>,
     pub(super) inputs: Option<Spanned<Vec<f64>>>,
     pub(super) path: Option<Spanned<String>>,
     #[serde(default)]

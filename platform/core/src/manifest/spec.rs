@@ -23,9 +23,18 @@ pub enum DataSpec {
         horizon: usize,
         /// State noise standard deviation.
         noise: f64,
+        /// Whether the noise is added to the controls too (`noise_controls = true`).
+        #[serde(skip_serializing_if = "std::ops::Not::not")]
+        noise_controls: bool,
         /// Seed of the noise, when fixed for every run (`seed = …`); else the run's seed.
         #[serde(skip_serializing_if = "Option::is_none")]
         seed: Option<u64>,
+        /// The final state every demonstration is pinned to (`goal = […]`: fixed-end solves).
+        #[serde(skip_serializing_if = "Option::is_none")]
+        goal: Option<Vec<f64>>,
+        /// The solver's PMP-residual tolerance (`tolerance = …`; default the engine's).
+        #[serde(skip_serializing_if = "Option::is_none")]
+        tolerance: Option<f64>,
         /// The environment that demonstrates, when not the learner's own (`expert = { … }`).
         #[serde(skip_serializing_if = "Option::is_none")]
         expert: Option<Expert>,
@@ -39,6 +48,9 @@ pub enum DataSpec {
         horizon: usize,
         /// State noise standard deviation.
         noise: f64,
+        /// Whether the noise is added to the controls too (`noise_controls = true`).
+        #[serde(skip_serializing_if = "std::ops::Not::not")]
+        noise_controls: bool,
         /// Seed of the inputs and noise, when fixed for every run (`seed = …`: one data set
         /// shared by all the manifest's seeds, as the reference's scripts record theirs once);
         /// else the run's seed.

@@ -1,0 +1,316 @@
+//! The recovery matrix of a trajectory segment (thesis chapter 2 §2.2), its rank, its rank
+//! index κ and the weights in its kernel.
+//!
+//! For a weighted-feature cost `c = ωᵀφ(x, u)`, a segment `ξ_{t:t+l}` of an optimal trajectory
+//! gives `H(t, l)·[ω; λ_{t+l+1}] = 0` with `H = [H1 H2] ∈ R^{ml×(r+n)}` (spec ch. 2 §2.2):
+//! the costate `λ_{t+l+1}` stands for the unseen future. The features are the cost's
+//! derivatives with respect to the weight parameters, so any environment whose cost is linear
+//! in its weights (the `lqr`, the `weights` and `features` cost families) provides them.
+
+use nalgebra::{DMatrix, DVector};
+use oclab_oc::{Discretization, DynModel, Trajectory};
+
+/// The recovery matrix `H(t, l) = [H1 H2]` of one segment.
+#[derive(Clone, Debug)]
+pub struct Recovery {
+    /// `H1 ∈ R^{ml×r}`, the feature part.
+    pub h1: DMatrix<f64>,
+    /// `H2 ∈ R^{ml×n}`, the part that multiplies the future costate `λ_{t+l+1}`.
+    pub h2: DMatrix<f64>,
+}
+
+impl Recovery {
+    /// `[H1 H2]`.
+    pub fn matrix(&self) -> DMatrix<f64> {
+        let (rows, r, n) = (self.h1.nrows(), self.h1.ncols(), self.h2.ncols());
+        let mut h = DMatrix::zeros(rows, r + n);
+        h.columns_mut(0, r).copy_from(&self.h1);
+        h.columns_mut(r, n).copy_from(&self.h2);
+        h
+    }
+
+    /// Singular values of `H`, smallest first (`n + r` of them, the structural zeros of a
+    /// wide `H` included).
+    pub fn singular_values(&self) -> Vec<f64> {
+        let h = self.matrix();
+        let (rows, cols) = h.shape();
+        // Pad to a square matrix so that all r + n singular values (zeros too) come out.
+        let mut square = DMatrix::zeros(rows.max(cols), cols);
+        square.rows_mut(0, rows).copy_from(&h);
+        let mut s: Vec<f64> = square.singular_values().iter().copied().collect();
+        s.sort_by(f64::total_cmp);
+        s
+    }
+
+    /// Singular values of `H/‖H‖_F`, smallest first (`n + r` of them, zeros included).
+    pub fn normalized_singular_values(&self) -> Vec<f64> {
+        let s = self.singular_values();
+        let norm = s.iter().map(|v| v * v).sum::<f64>().sqrt();
+        if norm == 0.0 {
+            return s;
+        }
+        s.iter().map(|v| v / norm).collect()
+    }
+
+    /// The rank index `κ = σ₂/σ₁` of `H/‖H‖_F` (σ₁ ≤ σ₂ the two smallest singular values;
+    /// thesis eq. 2.51): large when the kernel is one-dimensional, `+∞` when exactly so, 0 when
+    /// `σ₂ = 0`.
+    pub fn rank_index(&self) -> f64 {
+        let s = self.normalized_singular_values();
+        if s[1] == 0.0 {
+            0.0
+        } else {
+            s[1] / s[0]
+        }
+    }
+
+    /// The rank of `H/‖H‖_F`: singular values above `tolerance`.
+    pub fn rank(&self, tolerance: f64) -> usize {
+        let s = self.normalized_singular_values();
+        s.iter().filter(|&&v| v > tolerance).count()
+    }
+
+    /// The rank of `H` itself: singular values above the absolute `tolerance` (the authors'
+    /// `rank(H, 1e-15)`, on which Fig. 2.3's plateaus depend; spec §4.2).
+    pub fn absolute_rank(&self, tolerance: f64) -> usize {
+        self.singular_values()
+            .iter()
+            .filter(|&&v| v > tolerance)
+            .count()
+    }
+
+    /// The weights in the kernel, normalized to sum to one: the first `r` entries of the right
+    /// singular vector of the smallest singular value (the kernel when `rank = r + n − 1`).
+    pub fn kernel_weights(&self) -> DVector<f64> {
+        let h = self.matrix();
+        let r = self.h1.ncols();
+        let (rows, cols) = h.shape();
+        let mut square = DMatrix::zeros(rows.max(cols), cols);
+        square.rows_mut(0, rows).copy_from(&h);
+        let svd = square.svd(false, true);
+        let v_t = svd.v_t.expect("asked for V");
+        let smallest = (0..cols)
+            .min_by(|&a, &b| svd.singular_values[a].total_cmp(&svd.singular_values[b]))
+            .expect("at least one column");
+        let omega = v_t.row(smallest).columns(0, r).transpose();
+        let sum = omega.sum();
+        omega / sum
+    }
+}
+
+/// How a recovery matrix is kept as the segment grows.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Form {
+    /// `H(t, l)` itself, `ml` rows (Lemma 2.2.2's update).
+    Plain,
+    /// A square `(r+n)×(r+n)` surrogate `S` with `SᵀS = HᵀH` (spec §2.5): the same singular
+    /// values, right singular vectors and kernel, `O((r+n)³)` per step however long the
+    /// segment, normalized to `‖S‖_F = 1` (κ, ranks of `H/‖H‖_F` and the weights are
+    /// scale-free; [`Growth::scale`] keeps `‖H‖_F`).
+    Compressed,
+}
+
+/// `H(t, 1), H(t, 2), …` of one trajectory, one step at a time by the iterative update of
+/// Lemma 2.2.2 (spec §2.3; no matrix inverse): an iterator that stops when the trajectory
+/// runs out (`H(t, l)` uses `x_t … x_{t+l}` and `u_t … u_{t+l}`).
+pub struct Growth<'a> {
+    blocks: Blocks<'a>,
+    form: Form,
+    t: usize,
+    l: usize,
+    max_l: usize,
+    h: Recovery,
+    /// `‖H‖_F / ‖S‖_F` of the compressed form (1 for the plain one).
+    scale: f64,
+}
+
+impl<'a> Growth<'a> {
+    /// The recovery matrices from start `t` for the weight parameters `weights` of `model`
+    /// (their cost derivatives are the features), up to `max_l` or as long as `traj` allows.
+    pub fn new(
+        model: &'a dyn DynModel,
+        disc: &'a Discretization,
+        params: &'a [f64],
+        weights: &'a [usize],
+        traj: &'a Trajectory,
+        t: usize,
+        form: Form,
+    ) -> Self {
+        let (n, r) = (traj.x[0].len(), weights.len());
+        Self {
+            blocks: Blocks::new(model, disc, params, weights, traj),
+            form,
+            t,
+            l: 0,
+            max_l: longest_segment(traj, t),
+            h: Recovery {
+                h1: DMatrix::zeros(0, r),
+                h2: DMatrix::zeros(0, n),
+            },
+            scale: 1.0,
+        }
+    }
+
+    /// Stops after `H(t, max_l)`.
+    pub fn up_to(mut self, max_l: usize) -> Self {
+        self.max_l = self.max_l.min(max_l);
+        self
+    }
+
+    /// The current segment length `l` (0 before the first step).
+    pub fn length(&self) -> usize {
+        self.l
+    }
+
+    /// `‖H(t, l)‖_F` over the Frobenius norm of the kept matrix (1 in the plain form).
+    pub fn scale(&self) -> f64 {
+        self.scale
+    }
+
+    /// Appends stage `t + l` (its `m` rows `[Pu Fu]`) and applies the right factor
+    /// `[I 0; Px Fx]` of stage `t + l + 1`: `H(t, l) → H(t, l + 1)`.
+    fn grow(&mut self) {
+        let k = self.t + self.l;
+        let (_, fu, _, pu) = self.blocks.at(k);
+        let (fx_next, _, px_next, _) = self.blocks.at(k + 1);
+        let (r, n) = (self.h.h1.ncols(), self.h.h2.ncols());
+        let (old, new) = (self.h.h1.nrows(), fu.nrows());
+        // [H1 H2; Pu Fu] (the new rows divided by the kept scale in the compressed form).
+        let mut stacked = DMatrix::zeros(old + new, r + n);
+        stacked.view_mut((0, 0), (old, r)).copy_from(&self.h.h1);
+        stacked.view_mut((0, r), (old, n)).copy_from(&self.h.h2);
+        stacked
+            .view_mut((old, 0), (new, r))
+            .copy_from(&(pu / self.scale));
+        stacked
+            .view_mut((old, r), (new, n))
+            .copy_from(&(fu / self.scale));
+        let left = match self.form {
+            Form::Plain => stacked,
+            Form::Compressed => {
+                // The R factor of a QR (rows padded to at least the columns) keeps SᵀS = HᵀH.
+                let tall = stacked.nrows().max(r + n);
+                let mut padded = DMatrix::zeros(tall, r + n);
+                padded.rows_mut(0, stacked.nrows()).copy_from(&stacked);
+                padded.qr().r()
+            }
+        };
+        // · [I 0; Px Fx]: H1 ← H1 + H2 Px, H2 ← H2 Fx.
+        let h2 = left.columns(r, n);
+        let h1 = left.columns(0, r) + &h2 * &px_next;
+        let h2 = h2 * &fx_next;
+        self.h = Recovery { h1, h2 };
+        if self.form == Form::Compressed {
+            // Rescaled against overflow (Fx may grow); the next rows enter divided by the same
+            // scale — rescaling S alone would weigh new rows more than old ones.
+            let norm = (self.h.h1.norm_squared() + self.h.h2.norm_squared()).sqrt();
+            if norm > 0.0 {
+                self.h.h1 /= norm;
+                self.h.h2 /= norm;
+                self.scale *= norm;
+            }
+        }
+        self.l += 1;
+    }
+}
+
+impl Iterator for Growth<'_> {
+    type Item = Recovery;
+    fn next(&mut self) -> Option<Recovery> {
+        if self.l >= self.max_l {
+            return None;
+        }
+        self.grow();
+        Some(self.h.clone())
+    }
+}
+
+/// The compressed recovery matrices `S(t, 1) … S(t, max_l)` ([`Form::Compressed`]).
+pub fn compressed_recovery_matrices(
+    model: &dyn DynModel,
+    disc: &Discretization,
+    params: &[f64],
+    weights: &[usize],
+    traj: &Trajectory,
+    t: usize,
+    max_l: usize,
+) -> Vec<Recovery> {
+    check_segment(traj, t, max_l);
+    Growth::new(model, disc, params, weights, traj, t, Form::Compressed)
+        .up_to(max_l)
+        .collect()
+}
+
+/// The recovery matrices `H(t, 1) … H(t, max_l)` of `traj` (states `x_0 … x_K`, controls
+/// `u_0 … u_{K−1}`) for the weight parameters `weights` of `model` ([`Form::Plain`]):
+/// `t + max_l ≤ K − 1`.
+pub fn recovery_matrices(
+    model: &dyn DynModel,
+    disc: &Discretization,
+    params: &[f64],
+    weights: &[usize],
+    traj: &Trajectory,
+    t: usize,
+    max_l: usize,
+) -> Vec<Recovery> {
+    check_segment(traj, t, max_l);
+    Growth::new(model, disc, params, weights, traj, t, Form::Plain)
+        .up_to(max_l)
+        .collect()
+}
+
+/// The longest segment from `t` that `traj` holds: `H(t, l)` needs the controls up to
+/// `u_{t+l}`, so `l ≤ K − 1 − t` for `K` controls (0 when none fits).
+pub fn longest_segment(traj: &Trajectory, t: usize) -> usize {
+    traj.u.len().saturating_sub(t + 1)
+}
+
+/// Panics unless `H(t, max_l)` fits in `traj` (callers check [`longest_segment`] first).
+fn check_segment(traj: &Trajectory, t: usize, max_l: usize) {
+    assert!(
+        max_l >= 1 && max_l <= longest_segment(traj, t),
+        "H({t}, {max_l}) needs controls up to u_{}, the trajectory has {}",
+        t + max_l,
+        traj.u.len()
+    );
+}
+
+/// The Jacobians the recovery matrix is made of, at stage k of a trajectory: `Fx = (∂f/∂x)ᵀ`,
+/// `Fu = (∂f/∂u)ᵀ`, `Px = (∂φ/∂x)ᵀ`, `Pu = (∂φ/∂u)ᵀ`, with `φ = ∂c/∂ω` (the cost's mixed
+/// derivatives with respect to the weights; the dynamics do not enter at `λ = 0`).
+struct Blocks<'a> {
+    model: &'a dyn DynModel,
+    disc: &'a Discretization,
+    params: &'a [f64],
+    weights: &'a [usize],
+    traj: &'a Trajectory,
+}
+
+impl<'a> Blocks<'a> {
+    fn new(
+        model: &'a dyn DynModel,
+        disc: &'a Discretization,
+        params: &'a [f64],
+        weights: &'a [usize],
+        traj: &'a Trajectory,
+    ) -> Self {
+        Self {
+            model,
+            disc,
+            params,
+            weights,
+            traj,
+        }
+    }
+
+    /// `(Fx, Fu, Px, Pu)` at stage `k`.
+    fn at(&self, k: usize) -> (DMatrix<f64>, DMatrix<f64>, DMatrix<f64>, DMatrix<f64>) {
+        let (x, u) = (self.traj.x[k].as_slice(), self.traj.u[k].as_slice());
+        let zero = vec![0.0; x.len()];
+        let s = self.disc.stage(k);
+        let d = self
+            .model
+            .stage_derivs(self.disc, s, x, u, self.params, &zero, self.weights);
+        (d.fx.transpose(), d.fu.transpose(), d.hxp, d.hup)
+    }
+}
