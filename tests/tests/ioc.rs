@@ -5,7 +5,7 @@ use crate::harness::{run_file, run_with, Ran};
 use oclab_core::Registry;
 use oclab_envs::Lqr;
 use oclab_methods::ioc::{
-    compressed_recovery_matrices, recovery_matrices, weight_error, Form, Growth, WeightSolver,
+    compressed_recovery_matrices, recovery_matrices, weight_error, Form, Jacobians, WeightSolver,
 };
 use oclab_oc::{solve, DdpOptions, Discretization, DynModel, Problem};
 use rand::{Rng, SeedableRng};

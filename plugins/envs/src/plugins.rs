@@ -4,8 +4,8 @@
 //! its own weighted-distance cost.
 
 use crate::features::{
-    ArmFeatures, CartPoleFeatures, Family, FeatureModel, FeatureSet, ParamMap, PendulumFeatures,
-    QuadrotorFeatures, Remapped, RocketFeatures,
+    ArmFamily, ArmFeatures, CartPoleFeatures, Family, FeatureModel, FeatureSet, ParamMap,
+    PendulumFeatures, QuadrotorFeatures, Remapped, RocketFeatures,
 };
 use crate::geometry::{
     ArmGeometry, CartPoleGeometry, PendulumGeometry, QuadrotorGeometry, RocketGeometry,
@@ -33,8 +33,20 @@ pub fn register(registry: &mut Registry) {
     registry.add_env(LqrEnv);
 }
 
-/// The options every environment has: which dynamics and which cost family.
+/// The options every environment has: which dynamics and which cost family (the feature sets
+/// of [`Family`]).
 fn cost_options() -> Vec<SettingSpec> {
+    cost_options_with(
+        Family::NAMES,
+        "with cost = \"features\": `distance` (the weighted distances as features) or `poly` (q², q per coordinate and ‖u‖², thesis ch. 4–5)",
+    )
+}
+
+/// [`cost_options`] with the feature sets `feature_sets`, described by `help`.
+fn cost_options_with(
+    feature_sets: &'static [&'static str],
+    help: &'static str,
+) -> Vec<SettingSpec> {
     vec![
         SettingSpec::choice(
             "cost",
@@ -46,11 +58,7 @@ fn cost_options() -> Vec<SettingSpec> {
             &["physical", "neural"],
             "the model's dynamics: its physics (`physical`), or a network mapping (x_t, u_t) directly to x_{t+1}, (n+m)–2(n+m)–n with tanh on the hidden layer (`neural`, thesis Fig. 3.3d; parameters nd_w1_<i>_<j>, nd_b1_<i>, nd_w2_<i>_<j>, nd_b2_<i>, all 0 by default: learn them with `learn = [\"nd_*\"]` from random values; the integrator does not apply)",
         ),
-        SettingSpec::choice(
-            "features",
-            Family::NAMES,
-            "with cost = \"features\": `distance` (the weighted distances as features) or `poly` (q², q per coordinate and ‖u‖², thesis ch. 4–5)",
-        ),
+        SettingSpec::choice("features", feature_sets, help),
     ]
 }
 
@@ -59,6 +67,18 @@ fn option<'a>(options: &'a Settings, name: &str, default: &'a str) -> &'a str {
     match options.0.get(name) {
         Some(SettingValue::Text(v)) => v,
         _ => default,
+    }
+}
+
+/// A feature set of [`Family`] by name, made by `make`.
+fn family<F>(make: impl FnOnce(Family) -> F) -> impl FnOnce(&str) -> Result<F, String> {
+    move |name| {
+        Family::parse(name).map(make).ok_or_else(|| {
+            format!(
+                "unknown feature set `{name}` (allowed: {})",
+                Family::NAMES.join(", ")
+            )
+        })
     }
 }
 
@@ -87,7 +107,7 @@ fn assemble<M, F>(
     model: M,
     mut parts: Parts,
     options: &Settings,
-    features: impl FnOnce(Family) -> F,
+    features: impl FnOnce(&str) -> Result<F, String>,
 ) -> Result<BuiltEnv, String>
 where
     M: Model + 'static,
@@ -117,7 +137,7 @@ fn with_cost<M, F>(
     model: M,
     parts: Parts,
     options: &Settings,
-    features: impl FnOnce(Family) -> F,
+    features: impl FnOnce(&str) -> Result<F, String>,
 ) -> Result<BuiltEnv, String>
 where
     M: Model + 'static,
@@ -130,14 +150,12 @@ where
     let defaults: Vec<f64> = parts.params.iter().map(|p| p.default).collect();
     let env = match option(options, "cost", "weights") {
         "features" => {
-            let name = option(options, "features", Family::NAMES[0]);
-            let family = Family::parse(name).ok_or_else(|| {
-                format!(
-                    "unknown feature set `{name}` (allowed: {})",
-                    Family::NAMES.join(", ")
-                )
-            })?;
-            let fm = FeatureModel::new(model, &defaults, &parts.physical, features(family));
+            let fm = FeatureModel::new(
+                model,
+                &defaults,
+                &parts.physical,
+                features(option(options, "features", Family::NAMES[0]))?,
+            );
             let set = fm.features();
             let mut weights: Vec<ParamSpec> = set
                 .stage_specs()
@@ -283,7 +301,7 @@ impl Environment for PendulumEnv {
             observations: vec![("angle", components(&model, &["q"]))],
             initial_guess: None,
         };
-        assemble(model, parts, options, PendulumFeatures)
+        assemble(model, parts, options, family(PendulumFeatures))
     }
 }
 
@@ -377,7 +395,7 @@ impl Environment for CartPoleEnv {
             ],
             initial_guess: None,
         };
-        assemble(model, parts, options, CartPoleFeatures)
+        assemble(model, parts, options, family(CartPoleFeatures))
     }
 }
 
@@ -395,14 +413,24 @@ impl Environment for ArmEnv {
         let mut options = vec![
             SettingSpec::text("urdf", "", "URDF of a serial revolute chain (relative to the manifest); empty: plugins/envs/assets/two_link_arm.urdf"),
             SettingSpec::choice("gravity_axis", &["-y", "-z"], "world direction of gravity: -y (arm in a vertical x–y plane, as in the thesis) or -z (ROS convention)"),
+            SettingSpec::choice("inertia", &["rod", "appendix_a2"], "the bundled two-link arm's link inertia: `rod` (thin rods, m l²/12 about the centre of mass, the chapter-3 reference code's) or `appendix_a2` (0.5 kg·m², thesis Appendix A.2 as chapter 2 uses it); with `urdf` set, the file's"),
         ];
-        options.extend(cost_options());
+        options.extend(cost_options_with(
+            ArmFamily::NAMES,
+            "with cost = \"features\": `distance` (the weighted distances as features), `poly` (q², q per joint and ‖τ‖², thesis ch. 4–5), and chapter 2's for two joints: `torque` = [τ1², τ2², τ1τ2] (eq. 2.66), `torque5` … `torque12` (the first 5, 7, 9 or 12 monomials of the candidate pool of eq. 2.68, Table 2.2; true weights 0 beyond the third), `regulation` = [τ1² + τ2², (q1 − π/2)², q2², dq1² + dq2²] (eq. 2.106, E11)",
+        ));
         options
     }
     fn build(&self, options: &Settings) -> Result<BuiltEnv, String> {
-        let arm = match option(options, "urdf", "") {
-            "" => UrdfArm::two_link_default(),
-            path => UrdfArm::from_file(Path::new(path)).map_err(|e| e.to_string())?,
+        let arm = match (option(options, "urdf", ""), option(options, "inertia", "rod")) {
+            ("", "appendix_a2") => UrdfArm::two_link_appendix_a2(),
+            ("", _) => UrdfArm::two_link_default(),
+            (path, "rod") => UrdfArm::from_file(Path::new(path)).map_err(|e| e.to_string())?,
+            (_, inertia) => {
+                return Err(format!(
+                    "inertia = \"{inertia}\" chooses between the bundled two-link arms: with `urdf` set the inertia is the file's (remove one of the two options)"
+                ))
+            }
         };
         let arm = match option(options, "gravity_axis", "-y") {
             "-z" => arm.with_gravity_direction(UrdfArm::GRAVITY_ROS),
@@ -456,9 +484,19 @@ impl Environment for ArmEnv {
             ],
             initial_guess: None,
         };
-        assemble(arm, parts, options, |family| ArmFeatures {
-            family,
-            joints: k,
+        assemble(arm, parts, options, |name: &str| {
+            let family = ArmFamily::parse(name).ok_or_else(|| {
+                format!(
+                    "unknown feature set `{name}` (allowed: {})",
+                    ArmFamily::NAMES.join(", ")
+                )
+            })?;
+            if !family.fits(k) {
+                return Err(format!(
+                    "the feature set `{name}` is chapter 2's, for the two-link arm: this arm has {k} joints"
+                ));
+            }
+            Ok(ArmFeatures { family, joints: k })
         })
     }
 }
@@ -518,7 +556,7 @@ impl Environment for QuadrotorEnv {
             // Hover: each rotor carries a quarter of m g.
             initial_guess: Some(|p: &[f64]| vec![p[3] * p[11] / 4.0; 4]),
         };
-        assemble(model, parts, options, QuadrotorFeatures)
+        assemble(model, parts, options, family(QuadrotorFeatures))
     }
 }
 
@@ -566,7 +604,7 @@ impl Environment for RocketEnv {
             // Hover: m g along the body axis (the rocket's DDP finds the direct landing from it).
             initial_guess: Some(|p: &[f64]| vec![p[3] * p[11], 0.0, 0.0]),
         };
-        assemble(model, parts, options, RocketFeatures)
+        assemble(model, parts, options, family(RocketFeatures))
     }
 }
 

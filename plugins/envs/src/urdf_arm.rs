@@ -212,6 +212,16 @@ impl UrdfArm {
         )
     }
 
+    /// The bundled two-link arm of Appendix A.2 as chapter 2 uses it
+    /// (`assets/two_link_arm_appendix_a2.urdf`): inertia 0.5 kg·m² about each link's centre of
+    /// mass instead of the thin rods' m l²/12.
+    pub fn two_link_appendix_a2() -> UrdfArm {
+        Self::bundled(
+            include_str!("../assets/two_link_arm_appendix_a2.urdf"),
+            "two_link_arm_appendix_a2.urdf",
+        )
+    }
+
     /// The bundled three-link arm (`assets/three_link_arm.urdf`): lengths 1, 0.8, 0.6 m, masses
     /// 1, 0.8, 0.5 kg.
     pub fn three_link_default() -> UrdfArm {
@@ -1176,6 +1186,44 @@ fn attribute(tag: &str, name: &str) -> Option<String> {
 mod tests {
     use super::*;
     use oclab_oc::{finite_diff, solve, DdpOptions, Discretization, DynModel, Problem};
+
+    /// The Appendix A.2 arm equals chapter 2's closed form (spec ch. 2 §8.1, angles from the
+    /// horizontal): `M = [[a1 + 2a2 c2, a3 + a2 c2], [a3 + a2 c2, a3]]`, the Coriolis terms
+    /// with a2 and gravity `[b1 g c1 + b2 g c12, b2 g c12]`, a1 = 2.5, a2 = 0.5, a3 = 0.75,
+    /// b1 = 1.5, b2 = 0.5 — through inverse dynamics at random states.
+    #[test]
+    fn the_appendix_a2_arm_has_chapter_2s_equations_of_motion() {
+        let arm = UrdfArm::two_link_appendix_a2();
+        let mut p = arm.defaults().to_vec();
+        let g = 9.8;
+        *p.last_mut().unwrap() = g;
+        let (a1, a2, a3, b1, b2) = (2.5, 0.5, 0.75, 1.5, 0.5);
+        let mut rng = Rng(7);
+        for _ in 0..20 {
+            let q = [rng.range(-3.0, 3.0), rng.range(-3.0, 3.0)];
+            let dq = [rng.range(-2.0, 2.0), rng.range(-2.0, 2.0)];
+            let ddq = [rng.range(-2.0, 2.0), rng.range(-2.0, 2.0)];
+            let (c2, s2) = (q[1].cos(), q[1].sin());
+            let m = [[a1 + 2.0 * a2 * c2, a3 + a2 * c2], [a3 + a2 * c2, a3]];
+            let c = [
+                [-a2 * dq[1] * s2, -a2 * (dq[0] + dq[1]) * s2],
+                [a2 * dq[0] * s2, 0.0],
+            ];
+            let gravity = [
+                b1 * g * q[0].cos() + b2 * g * (q[0] + q[1]).cos(),
+                b2 * g * (q[0] + q[1]).cos(),
+            ];
+            let tau = arm.inverse_dynamics(&q, &dq, &ddq, &p);
+            for i in 0..2 {
+                let want = m[i][0] * ddq[0]
+                    + m[i][1] * ddq[1]
+                    + c[i][0] * dq[0]
+                    + c[i][1] * dq[1]
+                    + gravity[i];
+                assert!((tau[i] - want).abs() <= 1e-12, "τ{i}: {} vs {want}", tau[i]);
+            }
+        }
+    }
 
     /// splitmix64: reproducible random numbers without a dependency.
     struct Rng(u64);

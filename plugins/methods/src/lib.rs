@@ -26,4 +26,5 @@ pub fn register(registry: &mut Registry) {
     registry.add_method(baselines::Gail);
     registry.add_method(ioc::IocRecovery::RECOVERY);
     registry.add_method(ioc::IocRecovery::KKT);
+    registry.add_method(ioc::IocIncremental);
 }

@@ -111,12 +111,33 @@ pub(super) fn check(
         }
         let setting = s.setting.get_ref();
         let env_setting = |x: &str| {
-            ["horizon", "dt", "integrator", "x0"].contains(&x)
+            [
+                "horizon",
+                "dt",
+                "integrator",
+                "x0",
+                "data.noise",
+                "data.seed",
+            ]
+            .contains(&x)
                 || x.starts_with("params.")
                 || x.starts_with("options.")
         };
         if env_labels.contains(target) && !env_setting(setting) {
-            report.at(Some(s.setting.span()), field("setting"), format!("an env sweep sets `horizon`, `dt`, `integrator`, `x0`, `params.NAME` or `options.NAME`, not `{setting}`"));
+            report.at(Some(s.setting.span()), field("setting"), format!("an env sweep sets `horizon`, `dt`, `integrator`, `x0`, `params.NAME`, `options.NAME`, `data.noise` or `data.seed`, not `{setting}`"));
+        }
+        if setting.starts_with("data.") {
+            let env = env_labels
+                .iter()
+                .position(|l| l == target)
+                .map(|i| &envs[i]);
+            if env.is_some_and(|e| e.data.is_none()) {
+                report.at(
+                    Some(s.setting.span()),
+                    field("setting"),
+                    format!("`{target}` has no [env.data] for `{setting}` to set"),
+                );
+            }
         }
         if s.values.get_ref().is_empty() {
             report.at(

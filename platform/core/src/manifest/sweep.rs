@@ -126,7 +126,20 @@ pub(super) fn apply_env_sweep(env: &RawEnv, point: &SweepPoint, label: &str) -> 
                 "dt" => env.dt = Some(value),
                 "integrator" => env.integrator = Some(value),
                 "x0" => env.x0 = Some(value),
-                _ => {} // reported by `check`
+                // Not numbers are refused by the data's own checks (NaN, −1).
+                "data.noise" => {
+                    if let Some(d) = env.data.as_mut() {
+                        let v = super::data::number(value.get_ref()).unwrap_or(f64::NAN);
+                        d.noise = Some(Spanned::new(value.span(), v));
+                    }
+                }
+                "data.seed" => {
+                    if let Some(d) = env.data.as_mut() {
+                        let v = value.get_ref().as_integer().unwrap_or(-1);
+                        d.seed = Some(Spanned::new(value.span(), v));
+                    }
+                }
+                _ => {} // reported by `resolve`
             }
         }
     }

@@ -114,7 +114,7 @@ pub enum Form {
 /// Lemma 2.2.2 (spec §2.3; no matrix inverse): an iterator that stops when the trajectory
 /// runs out (`H(t, l)` uses `x_t … x_{t+l}` and `u_t … u_{t+l}`).
 pub struct Growth<'a> {
-    blocks: Blocks<'a>,
+    jac: &'a Jacobians,
     form: Form,
     t: usize,
     l: usize,
@@ -124,33 +124,7 @@ pub struct Growth<'a> {
     scale: f64,
 }
 
-impl<'a> Growth<'a> {
-    /// The recovery matrices from start `t` for the weight parameters `weights` of `model`
-    /// (their cost derivatives are the features), up to `max_l` or as long as `traj` allows.
-    pub fn new(
-        model: &'a dyn DynModel,
-        disc: &'a Discretization,
-        params: &'a [f64],
-        weights: &'a [usize],
-        traj: &'a Trajectory,
-        t: usize,
-        form: Form,
-    ) -> Self {
-        let (n, r) = (traj.x[0].len(), weights.len());
-        Self {
-            blocks: Blocks::new(model, disc, params, weights, traj),
-            form,
-            t,
-            l: 0,
-            max_l: longest_segment(traj, t),
-            h: Recovery {
-                h1: DMatrix::zeros(0, r),
-                h2: DMatrix::zeros(0, n),
-            },
-            scale: 1.0,
-        }
-    }
-
+impl Growth<'_> {
     /// Stops after `H(t, max_l)`.
     pub fn up_to(mut self, max_l: usize) -> Self {
         self.max_l = self.max_l.min(max_l);
@@ -171,8 +145,8 @@ impl<'a> Growth<'a> {
     /// `[I 0; Px Fx]` of stage `t + l + 1`: `H(t, l) → H(t, l + 1)`.
     fn grow(&mut self) {
         let k = self.t + self.l;
-        let (_, fu, _, pu) = self.blocks.at(k);
-        let (fx_next, _, px_next, _) = self.blocks.at(k + 1);
+        let (now, next) = (&self.jac.stages[k], &self.jac.stages[k + 1]);
+        let (fu, pu, fx_next, px_next) = (&now.fu, &now.pu, &next.fx, &next.px);
         let (r, n) = (self.h.h1.ncols(), self.h.h2.ncols());
         let (old, new) = (self.h.h1.nrows(), fu.nrows());
         // [H1 H2; Pu Fu] (the new rows divided by the kept scale in the compressed form).
@@ -197,8 +171,8 @@ impl<'a> Growth<'a> {
         };
         // · [I 0; Px Fx]: H1 ← H1 + H2 Px, H2 ← H2 Fx.
         let h2 = left.columns(r, n);
-        let h1 = left.columns(0, r) + &h2 * &px_next;
-        let h2 = h2 * &fx_next;
+        let h1 = left.columns(0, r) + &h2 * px_next;
+        let h2 = h2 * fx_next;
         self.h = Recovery { h1, h2 };
         if self.form == Form::Compressed {
             // Rescaled against overflow (Fx may grow); the next rows enter divided by the same
@@ -236,7 +210,8 @@ pub fn compressed_recovery_matrices(
     max_l: usize,
 ) -> Vec<Recovery> {
     check_segment(traj, t, max_l);
-    Growth::new(model, disc, params, weights, traj, t, Form::Compressed)
+    Jacobians::new(model, disc, params, weights, traj)
+        .growth(t, Form::Compressed)
         .up_to(max_l)
         .collect()
 }
@@ -254,63 +229,101 @@ pub fn recovery_matrices(
     max_l: usize,
 ) -> Vec<Recovery> {
     check_segment(traj, t, max_l);
-    Growth::new(model, disc, params, weights, traj, t, Form::Plain)
+    Jacobians::new(model, disc, params, weights, traj)
+        .growth(t, Form::Plain)
         .up_to(max_l)
         .collect()
 }
 
-/// The longest segment from `t` that `traj` holds: `H(t, l)` needs the controls up to
-/// `u_{t+l}`, so `l ≤ K − 1 − t` for `K` controls (0 when none fits).
-pub fn longest_segment(traj: &Trajectory, t: usize) -> usize {
-    traj.u.len().saturating_sub(t + 1)
-}
-
-/// Panics unless `H(t, max_l)` fits in `traj` (callers check [`longest_segment`] first).
+/// Panics unless `H(t, max_l)` fits in `traj` (callers check
+/// [`Jacobians::longest_segment`] first).
 fn check_segment(traj: &Trajectory, t: usize, max_l: usize) {
     assert!(
-        max_l >= 1 && max_l <= longest_segment(traj, t),
+        max_l >= 1 && t + max_l < traj.u.len(),
         "H({t}, {max_l}) needs controls up to u_{}, the trajectory has {}",
         t + max_l,
         traj.u.len()
     );
 }
 
-/// The Jacobians the recovery matrix is made of, at stage k of a trajectory: `Fx = (∂f/∂x)ᵀ`,
-/// `Fu = (∂f/∂u)ᵀ`, `Px = (∂φ/∂x)ᵀ`, `Pu = (∂φ/∂u)ᵀ`, with `φ = ∂c/∂ω` (the cost's mixed
-/// derivatives with respect to the weights; the dynamics do not enter at `λ = 0`).
-struct Blocks<'a> {
-    model: &'a dyn DynModel,
-    disc: &'a Discretization,
-    params: &'a [f64],
-    weights: &'a [usize],
-    traj: &'a Trajectory,
+/// The Jacobians the recovery matrix is made of, at every stage `k` of a trajectory with
+/// controls: `Fx = (∂f/∂x)ᵀ`, `Fu = (∂f/∂u)ᵀ`, `Px = (∂φ/∂x)ᵀ`, `Pu = (∂φ/∂u)ᵀ`, with
+/// `φ = ∂c/∂ω` (the cost's mixed derivatives with respect to the weights; the dynamics do not
+/// enter at `λ = 0`). Evaluated once, shared by every segment of the trajectory.
+pub struct Jacobians {
+    stages: Vec<StageBlocks>,
+    n: usize,
+    r: usize,
 }
 
-impl<'a> Blocks<'a> {
-    fn new(
-        model: &'a dyn DynModel,
-        disc: &'a Discretization,
-        params: &'a [f64],
-        weights: &'a [usize],
-        traj: &'a Trajectory,
+/// `(Fx, Fu, Px, Pu)` of one stage.
+struct StageBlocks {
+    fx: DMatrix<f64>,
+    fu: DMatrix<f64>,
+    px: DMatrix<f64>,
+    pu: DMatrix<f64>,
+}
+
+impl Jacobians {
+    /// The blocks of `traj` (states `x_0 … x_K`, controls `u_0 … u_{K−1}`) for the weight
+    /// parameters `weights` of `model`.
+    pub fn new(
+        model: &dyn DynModel,
+        disc: &Discretization,
+        params: &[f64],
+        weights: &[usize],
+        traj: &Trajectory,
     ) -> Self {
+        let n = traj.x[0].len();
+        let zero = vec![0.0; n];
+        let stages = (0..traj.u.len())
+            .map(|k| {
+                let (x, u) = (traj.x[k].as_slice(), traj.u[k].as_slice());
+                let d = model.stage_derivs(disc, disc.stage(k), x, u, params, &zero, weights);
+                StageBlocks {
+                    fx: d.fx.transpose(),
+                    fu: d.fu.transpose(),
+                    px: d.hxp,
+                    pu: d.hup,
+                }
+            })
+            .collect();
         Self {
-            model,
-            disc,
-            params,
-            weights,
-            traj,
+            stages,
+            n,
+            r: weights.len(),
         }
     }
 
-    /// `(Fx, Fu, Px, Pu)` at stage `k`.
-    fn at(&self, k: usize) -> (DMatrix<f64>, DMatrix<f64>, DMatrix<f64>, DMatrix<f64>) {
-        let (x, u) = (self.traj.x[k].as_slice(), self.traj.u[k].as_slice());
-        let zero = vec![0.0; x.len()];
-        let s = self.disc.stage(k);
-        let d = self
-            .model
-            .stage_derivs(self.disc, s, x, u, self.params, &zero, self.weights);
-        (d.fx.transpose(), d.fu.transpose(), d.hxp, d.hup)
+    /// Number of stages (controls).
+    pub fn len(&self) -> usize {
+        self.stages.len()
+    }
+
+    /// Whether there are no stages.
+    pub fn is_empty(&self) -> bool {
+        self.stages.is_empty()
+    }
+
+    /// The longest segment from `t`: `H(t, l)` needs stages up to `t + l` (controls
+    /// `u_t … u_{t+l}`), so `l ≤ K − 1 − t` (0 when none fits).
+    pub fn longest_segment(&self, t: usize) -> usize {
+        self.stages.len().saturating_sub(t + 1)
+    }
+
+    /// `H(t, 1), H(t, 2), …` in `form`.
+    pub fn growth(&self, t: usize, form: Form) -> Growth<'_> {
+        Growth {
+            jac: self,
+            form,
+            t,
+            l: 0,
+            max_l: self.longest_segment(t),
+            h: Recovery {
+                h1: DMatrix::zeros(0, self.r),
+                h2: DMatrix::zeros(0, self.n),
+            },
+            scale: 1.0,
+        }
     }
 }

@@ -6,12 +6,14 @@
 //! (`c = ωᵀφ(x, u)`: the `lqr`, and every environment's `cost = "features"`), `φ = ∂c/∂ω`, so
 //! `learn = [...]` picks the candidate set F and its true values are the true weights ω.
 
+pub mod incremental;
 pub mod matrix;
 pub mod recovery;
 pub mod weights;
 
+pub use incremental::{IocIncremental, RankTest};
 pub use matrix::{
-    compressed_recovery_matrices, longest_segment, recovery_matrices, Form, Growth, Recovery,
+    compressed_recovery_matrices, recovery_matrices, Form, Growth, Jacobians, Recovery,
 };
 pub use recovery::IocRecovery;
 pub use weights::{weight_error, WeightSolver};

@@ -2,8 +2,8 @@
 //! inverse-KKT method on the same segment, which ignores the unseen future, eq. 2.61).
 
 use super::{
-    check_weights, common_settings, demo, failed, form, longest_segment, solver, true_weights,
-    weight_error, Growth, Recovery,
+    check_weights, common_settings, demo, failed, form, solver, true_weights, weight_error,
+    Jacobians, Recovery,
 };
 use nalgebra::DMatrix;
 use oclab_core::store::ParamKind;
@@ -87,7 +87,8 @@ impl Method for IocRecovery {
         let traj = demo(task, settings)?;
         check_weights(task, traj)?;
         let t = settings.count("start");
-        let longest = longest_segment(traj, t);
+        let jacobians = Jacobians::new(task.model(), &task.disc, &task.params, &task.learn, traj);
+        let longest = jacobians.longest_segment(t);
         if longest == 0 {
             return Err(failed(format!(
                 "settings.start = {t}: H(t, l) needs the controls u_t … u_{{t+l}} with l ≥ 1, and the trajectory has {} controls (start at most {})",
@@ -121,17 +122,7 @@ impl Method for IocRecovery {
 
         let mut verdict = Verdict::new(bound, m);
         let mut last_estimate = None;
-        let growth = Growth::new(
-            task.model(),
-            &task.disc,
-            &task.params,
-            &task.learn,
-            traj,
-            t,
-            form,
-        )
-        .up_to(max_l);
-        for (i, h) in growth.enumerate() {
+        for (i, h) in jacobians.growth(t, form).up_to(max_l).enumerate() {
             ctx.check_cancel()?;
             let l = i + 1;
             let h = if self.future {
