@@ -48,6 +48,12 @@ impl Ran {
         let run = self.store.find_run(&self.key(label)).unwrap();
         run.stop_reason.unwrap_or_default()
     }
+    /// The largest value of metric `name` of the run of `label`.
+    pub fn values_max(&self, label: &str, name: &str) -> f64 {
+        let s = self.series(label, name);
+        assert!(!s.is_empty(), "`{name}` of {label} has no values");
+        s.iter().map(|r| r.1).fold(f64::NEG_INFINITY, f64::max)
+    }
     pub fn first_last(&self, label: &str, name: &str) -> (f64, f64) {
         let s = self.series(label, name);
         assert!(s.len() >= 2, "`{name}` of {label} has {} values", s.len());

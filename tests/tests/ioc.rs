@@ -237,18 +237,18 @@ fn e02_the_plateaus_end_with_the_relative_tolerance_too() {
     };
     let sol = solve(&problem, None, &opts).unwrap();
     for t in [28, 30] {
-        let ranks: Vec<usize> = Growth::new(
+        let jacobians = Jacobians::new(
             &model,
             &problem.disc,
             &problem.params,
             &[6, 7, 8, 9],
             &sol.traj,
-            t,
-            Form::Plain,
-        )
-        .up_to(20)
-        .map(|h| h.rank(1e-10))
-        .collect();
+        );
+        let ranks: Vec<usize> = jacobians
+            .growth(t, Form::Plain)
+            .up_to(20)
+            .map(|h| h.rank(1e-10))
+            .collect();
         println!("E2 t = {t}, relative tolerance: {ranks:?}");
         assert!(ranks.contains(&5), "t = {t}: {ranks:?}");
         assert!(ranks.iter().all(|&r| r <= 5));
@@ -357,21 +357,17 @@ fn on_random_lti_systems_the_rank_never_decreases_never_exceeds_r_plus_n_minus_1
         let truth = nalgebra::DVector::from_column_slice(&theta[6..9]);
         let problem = Problem::new(&model, Discretization::euler(1.0), theta, x0, 40).unwrap();
         let sol = solve(&problem, None, &opts).unwrap();
+        let jacobians = Jacobians::new(
+            &model,
+            &problem.disc,
+            &problem.params,
+            &[6, 7, 8],
+            &sol.traj,
+        );
         for form in [Form::Plain, Form::Compressed] {
             for t in [0, 7, 20] {
                 let mut last = 0;
-                for (i, h) in Growth::new(
-                    &model,
-                    &problem.disc,
-                    &problem.params,
-                    &[6, 7, 8],
-                    &sol.traj,
-                    t,
-                    form,
-                )
-                .up_to(15)
-                .enumerate()
-                {
+                for (i, h) in jacobians.growth(t, form).up_to(15).enumerate() {
                     let rank = h.rank(1e-10);
                     assert!(
                         rank >= last,
@@ -458,4 +454,205 @@ fn degenerate_inputs_get_a_verdict_or_an_error_never_an_estimate() {
         let error = run.error.unwrap_or_default();
         assert!(error.contains(want), "{error}");
     }
+}
+
+/// The `[[env]]` of the chapter-2 arm experiments (E5–E9): the Appendix A.2 arm, torque
+/// features `features`, the fixed-end trajectory of E5, noise `noise` on states and controls.
+fn arm_env(features: &str, learn: &str, noise: f64) -> String {
+    format!(
+        r#"[[env]]
+name = "arm"
+options = {{ inertia = "appendix_a2", cost = "features", features = "{features}" }}
+params = {{ g = 9.8 }}
+x0 = [0.0, 0.0, 0.0, 0.0]
+horizon = 101
+dt = 0.01
+learn = {learn}
+
+[env.data]
+source = "optimal"
+goal = [1.5707963267948966, -1.5707963267948966, 0.0, 0.0]
+tolerance = 1e-12
+noise = {noise:e}
+noise_controls = true
+"#
+    )
+}
+
+/// Mean over the runs of `method` (all seeds) at each value of the one sweep, by sweep value
+/// in the manifest's order, of the final value of `metric`.
+fn mean_by_sweep(ran: &Ran, method: &str, metric: &str) -> Vec<(String, f64)> {
+    let mut out: Vec<(String, Vec<f64>)> = Vec::new();
+    for run in ran
+        .manifest
+        .runs
+        .iter()
+        .filter(|r| r.method.label == method)
+    {
+        let key = run.key(oclab_core::identity::CODE_VERSION);
+        let value = ran
+            .store
+            .metrics(&key, Some(metric))
+            .unwrap()
+            .last()
+            .map_or(f64::NAN, |r| r.value);
+        let point = run.sweep.join(", ");
+        match out.iter_mut().find(|(p, _)| *p == point) {
+            Some((_, v)) => v.push(value),
+            None => out.push((point, vec![value])),
+        }
+    }
+    out.into_iter()
+        .map(|(p, v)| (p, v.iter().sum::<f64>() / v.len() as f64))
+        .collect()
+}
+
+#[test]
+fn e05_noise_free_arm_l_min_sits_at_its_bound_and_the_weights_are_exact() {
+    let ran = run_file(&registry(), "experiments/ioc/e05_arm_trajectory.toml");
+    let l_min = ran.series("ioc.incremental", "l_min");
+    assert_eq!(l_min.len(), 98, "starts 0 … 97 (t = 98 runs out of data)");
+    // Spec T9: never below ⌈(r+n−1)/m⌉ = 3, and at it for most starts.
+    assert!(l_min.iter().all(|r| r.1 >= 3.0));
+    let at_bound = l_min.iter().filter(|r| r.1 == 3.0).count();
+    assert!(
+        at_bound >= 85,
+        "{at_bound} of 98 starts at the bound: {l_min:?}"
+    );
+    // Within 100× the data's own PMP tolerance (1e-12): measured 1.6e-11 at most.
+    let worst = ran.values_max("ioc.incremental", "weight_error");
+    println!("E5: e_ω at most {worst:.2e}, {at_bound} starts at l_min = 3");
+    assert!(worst <= 1e-10, "{worst:e}");
+}
+
+#[test]
+fn irrelevant_features_get_zero_weight_and_never_shorten_l_min_on_noise_free_data() {
+    // Spec T10, on E5's noise-free trajectory.
+    let text = format!(
+        "name = \"ioc-t10\"\n[leaderboard]\nmetric = \"mean_weight_error\"\n{}\n[[method]]\nname = \"ioc.incremental\"\nsettings = {{ accept = \"rank\" }}\n[[sweep]]\ntarget = \"arm\"\nsetting = \"options.features\"\nvalues = [\"torque\", \"torque5\", \"torque7\"]\n",
+        arm_env("torque", "[\"w_*\"]", 0.0)
+    );
+    let ran = run_with(&registry(), &text, false);
+    let runs = &ran.manifest.runs;
+    let series = |i: usize, name: &str| -> Vec<(u64, f64)> {
+        let key = runs[i].key(oclab_core::identity::CODE_VERSION);
+        ran.store
+            .metrics(&key, Some(name))
+            .unwrap()
+            .iter()
+            .map(|r| (r.step, r.value))
+            .collect()
+    };
+    let base = series(0, "l_min");
+    for (i, extra) in [
+        (1, vec!["tau1_cu", "tau2_cu"]),
+        (
+            2,
+            vec!["tau1_cu", "tau2_cu", "tau1_tau2_sq", "tau1_sq_tau2"],
+        ),
+    ] {
+        let l = series(i, "l_min");
+        for (t, v) in &l {
+            let before = base
+                .iter()
+                .find(|b| b.0 == *t)
+                .map_or(f64::INFINITY, |b| b.1);
+            assert!(
+                *v >= before,
+                "r = {}: l_min({t}) = {v} < {before}",
+                3 + extra.len()
+            );
+        }
+        for name in extra {
+            let w = series(i, &format!("theta/w_{name}"));
+            let worst = w.iter().map(|r| r.1.abs()).fold(0.0, f64::max);
+            assert!(worst <= 1e-8, "ω̂ of the irrelevant {name}: up to {worst:e}");
+        }
+    }
+}
+
+#[test]
+fn e06_l_min_grows_with_the_noise_while_the_error_stays_small() {
+    // Spec S1 on 3 noise levels × 3 seeds, with the authors' conventions for Table 2.1.
+    let method = "[[method]]\nname = \"ioc.incremental\"\nsettings = { gamma = 45.0, min_rows_factor = 2, authors_length_count = true, solver = \"bounded\" }\n";
+    let text = format!(
+        "name = \"ioc-s1\"\nseeds = [0, 1, 2]\n[leaderboard]\nmetric = \"mean_weight_error\"\n{}\n{method}[[sweep]]\ntarget = \"arm\"\nsetting = \"data.noise\"\nvalues = [1e-5, 1e-3, 1e-2]\n",
+        arm_env("torque", "[\"w_*\"]", 0.0)
+    );
+    let ran = run_with(&registry(), &text, false);
+    let fraction = mean_by_sweep(&ran, "ioc.incremental", "mean_l_min_fraction");
+    let error = mean_by_sweep(&ran, "ioc.incremental", "mean_weight_error");
+    println!("S1: mean l_min/T {fraction:?}\n    mean e_ω {error:?}");
+    assert!(
+        (0.07..=0.09).contains(&fraction[0].1),
+        "σ = 1e-5: {}",
+        fraction[0].1
+    );
+    assert!(fraction.windows(2).all(|w| w[1].1 > w[0].1), "{fraction:?}");
+    assert!(error.iter().all(|e| e.1 <= 0.03), "{error:?}");
+}
+
+#[test]
+fn e07_e08_e09_trends_more_features_longer_windows_kappa_grows_with_l_larger_gamma_smaller_error() {
+    let env = arm_env("torque", "[\"w_*\"]", 1e-4);
+    // S2: l_min grows with the number of candidate features, the error stays small.
+    let text = format!(
+        "name = \"ioc-s2\"\nseeds = [0, 1, 2]\n[leaderboard]\nmetric = \"mean_weight_error\"\n{env}\n[[method]]\nname = \"ioc.incremental\"\nsettings = {{ min_rows_factor = 2, authors_length_count = true }}\n[[sweep]]\ntarget = \"arm\"\nsetting = \"options.features\"\nvalues = [\"torque\", \"torque5\", \"torque7\"]\n"
+    );
+    let ran = run_with(&registry(), &text, false);
+    let fraction = mean_by_sweep(&ran, "ioc.incremental", "mean_l_min_fraction");
+    let error = mean_by_sweep(&ran, "ioc.incremental", "mean_weight_error");
+    println!("S2: {fraction:?} {error:?}");
+    assert!(fraction.windows(2).all(|w| w[1].1 > w[0].1), "{fraction:?}");
+    assert!(error.iter().all(|e| e.1 <= 0.03), "{error:?}");
+
+    // S3: κ(0, l) grows with l and falls with σ.
+    let env = arm_env("torque", "[\"w_*\"]", 1e-3);
+    let text = format!(
+        "name = \"ioc-s3\"\nseeds = [0, 1, 2]\n[leaderboard]\nmetric = \"kappa\"\n{env}\n[[method]]\nname = \"ioc.recovery\"\nsettings = {{ form = \"compressed\" }}\n[[sweep]]\ntarget = \"arm\"\nsetting = \"data.noise\"\nvalues = [1e-3, 1e-2]\n"
+    );
+    let ran = run_with(&registry(), &text, false);
+    let median_kappa = |noise: &str, l: u64| -> f64 {
+        let mut v: Vec<f64> = ran
+            .manifest
+            .runs
+            .iter()
+            .filter(|r| r.sweep.join("").contains(noise))
+            .map(|r| {
+                let key = r.key(oclab_core::identity::CODE_VERSION);
+                let rows = ran.store.metrics(&key, Some("kappa")).unwrap();
+                rows.iter().find(|m| m.step == l).map_or(0.0, |m| m.value)
+            })
+            .collect();
+        v.sort_by(f64::total_cmp);
+        v[v.len() / 2]
+    };
+    for noise in ["0.001", "0.01"] {
+        let k: Vec<f64> = [20, 30, 50, 75, 100]
+            .iter()
+            .map(|&l| median_kappa(noise, l))
+            .collect();
+        println!("S3 σ = {noise}: median κ at l = 20, 30, 50, 75, 100: {k:?}");
+        assert!(k.windows(2).all(|w| w[1] > w[0]), "σ = {noise}: {k:?}");
+    }
+    for l in [20, 50, 100] {
+        assert!(
+            median_kappa("0.001", l) > median_kappa("0.01", l),
+            "l = {l}"
+        );
+    }
+
+    // S4: a larger γ, a longer l_min and a smaller error (10× from γ = 10 to 500).
+    let text = format!(
+        "name = \"ioc-s4\"\nseeds = [0, 1, 2]\n[leaderboard]\nmetric = \"mean_weight_error\"\n{env}\n[[method]]\nname = \"ioc.incremental\"\nsettings = {{ solver = \"null_vector\" }}\n[[sweep]]\ntarget = \"ioc.incremental\"\nsetting = \"gamma\"\nvalues = [10.0, 100.0, 500.0]\n"
+    );
+    let ran = run_with(&registry(), &text, false);
+    let fraction = mean_by_sweep(&ran, "ioc.incremental", "mean_l_min_fraction");
+    let error = mean_by_sweep(&ran, "ioc.incremental", "mean_weight_error");
+    println!("S4: {fraction:?} {error:?}");
+    assert!(
+        fraction.windows(2).all(|w| w[1].1 >= w[0].1),
+        "{fraction:?}"
+    );
+    assert!(error[2].1 * 10.0 <= error[0].1, "{error:?}");
 }
