@@ -656,3 +656,64 @@ fn e07_e08_e09_trends_more_features_longer_windows_kappa_grows_with_l_larger_gam
     );
     assert!(error[2].1 * 10.0 <= error[0].1, "{error:?}");
 }
+
+#[test]
+fn multiphase_recovers_three_phases_and_beats_the_windowed_kkt_baseline() {
+    // Spec T14 on E10 shortened to 3 × 300 steps of 3 ms (the same motion and weights, noise-free).
+    let text = r#"
+name = "ioc-t14"
+[leaderboard]
+metric = "mean_weight_error"
+
+[[env]]
+name = "arm"
+options = { inertia = "appendix_a2", cost = "features", features = "torque2" }
+params = { g = 9.8 }
+x0 = [0.0, 0.0, 0.0, 0.0]
+dt = 0.003
+learn = ["w_tau1_sq", "w_tau2_sq"]
+
+[env.data]
+source = "optimal"
+tolerance = 1e-12
+phases = [
+  { steps = 300, goal = [-0.5235987755982988, -1.0471975511965976, 0.0, 0.0], params = { w_tau1_sq = 0.75, w_tau2_sq = 0.25 } },
+  { steps = 300, goal = [0.7853981633974483, 1.5707963267948966, 0.0, 0.0], params = { w_tau1_sq = 0.5, w_tau2_sq = 0.5 } },
+  { steps = 300, goal = [-0.5235987755982988, -1.0471975511965976, 0.0, 0.0], params = { w_tau1_sq = 0.2, w_tau2_sq = 0.8 } },
+]
+
+[[method]]
+name = "ioc.multiphase"
+settings = { min_rows_factor = 2, max_length = 300 }
+
+[[method]]
+name = "ioc.kkt_window"
+settings = { window = 285 }
+"#;
+    let ran = run_with(&registry(), text, false);
+    let starts: Vec<f64> = (1..=3)
+        .map(|j| ran.series("ioc.multiphase", &format!("phase_start/{j}"))[0].1)
+        .collect();
+    println!(
+        "T14: phase starts {starts:?}; {}",
+        ran.stop_reason("ioc.multiphase")
+    );
+    assert_eq!(ran.series("ioc.multiphase", "phases_detected")[0].1, 3.0);
+    for (got, want) in starts.iter().zip([0.0, 300.0, 600.0]) {
+        assert!((got - want).abs() <= 5.0, "phase start {got} vs {want}");
+    }
+    // Inside each phase, away from its boundaries, the weights exactly.
+    let w1 = ran.series("ioc.multiphase", "theta/w_tau1_sq");
+    for (range, want) in [(10..285, 0.75), (310..585, 0.5), (610..880, 0.2)] {
+        let worst = w1[range.clone()]
+            .iter()
+            .map(|r| (r.1 - want).abs())
+            .fold(0.0, f64::max);
+        assert!(worst <= 1e-6, "ω̂1 over {range:?}: off by up to {worst:e}");
+    }
+    let e = ran.series("ioc.multiphase", "mean_weight_error")[0].1;
+    let kkt = ran.series("ioc.kkt_window", "mean_weight_error")[0].1;
+    println!("T14: e_ω {e:.3e}, windowed KKT {kkt:.3e}");
+    assert!(e <= 0.005, "{e}");
+    assert!(kkt >= 10.0 * e, "windowed KKT {kkt} against {e}");
+}

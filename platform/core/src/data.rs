@@ -1,8 +1,8 @@
 //! Producing the data a method learns from: optimal demonstrations, random-input rollouts, or
 //! trajectories read back from an MCAP log.
 
-use crate::manifest::{DataSpec, EnvSpec, InitialStates};
-use crate::plugin::Demo;
+use crate::manifest::{DataSpec, EnvSpec, InitialStates, Phase};
+use crate::plugin::{Demo, DemoPhase};
 use crate::trajlog::{read_trajectories, Channel};
 use nalgebra::DVector;
 use oclab_oc::{solve, solve_fixed_end, DdpOptions, FixedEndOptions, Problem, Trajectory};
@@ -38,47 +38,85 @@ pub fn generate(env: &EnvSpec, seed: u64) -> Result<Vec<Demo>, String> {
             expert,
             goal,
             tolerance,
+            phases,
             ..
-        } => initial_states(x0, model.info().n(), &mut rng)?
-            .iter()
-            .enumerate()
-            .map(|(i, x)| {
-                let (demonstrator, theta) = match expert {
-                    Some(e) => (&e.built, e.param_vector(&env.params)),
-                    None => (built, params.clone()),
-                };
-                let guess = demonstrator.cold_start(&theta, *horizon);
-                let problem = Problem::new(
-                    demonstrator.model.as_ref(),
-                    disc,
-                    theta,
-                    x.to_vec(),
-                    *horizon,
-                )
-                .map_err(|e| e.to_string())?;
-                let opts = DdpOptions {
-                    tolerance: tolerance.unwrap_or(DdpOptions::default().tolerance),
-                    ..DdpOptions::default()
-                };
-                let failed = |e| format!("demonstration {i} (x0 = {x:?}): {e}");
-                let (traj, cost) = match goal {
-                    None => {
-                        let sol = solve(&problem, guess.as_deref(), &opts).map_err(failed)?;
-                        (sol.traj, sol.cost)
-                    }
-                    Some(goal) => {
-                        let fixed = FixedEndOptions::default();
-                        let sol = solve_fixed_end(&problem, goal, guess.as_deref(), &opts, &fixed)
+        } => {
+            let (demonstrator, theta) = match expert {
+                Some(e) => (&e.built, e.param_vector(&env.params)),
+                None => (built, params.clone()),
+            };
+            let opts = DdpOptions {
+                tolerance: tolerance.unwrap_or(DdpOptions::default().tolerance),
+                ..DdpOptions::default()
+            };
+            // One phase over the horizon, or the manifest's phases one after the other.
+            let single = [Phase {
+                steps: *horizon,
+                goal: goal.clone().unwrap_or_default(),
+                params: Default::default(),
+            }];
+            let stretches: &[Phase] = if phases.is_empty() { &single } else { phases };
+            initial_states(x0, model.info().n(), &mut rng)?
+                .iter()
+                .enumerate()
+                .map(|(i, x)| {
+                    let mut demo = Demo {
+                        traj: Trajectory {
+                            x: vec![DVector::from_column_slice(x)],
+                            u: Vec::new(),
+                        },
+                        cost: Some(0.0),
+                        phases: Vec::new(),
+                    };
+                    for (j, phase) in stretches.iter().enumerate() {
+                        let mut theta = theta.clone();
+                        for (name, v) in &phase.params {
+                            let k = demonstrator.params.iter().position(|p| &p.name == name);
+                            theta[k.expect("phase parameters are checked")] = *v;
+                        }
+                        let start = demo.traj.x.last().expect("x0").as_slice().to_vec();
+                        let failed = |e: oclab_oc::OcError| match phases.len() {
+                            0 => format!("demonstration {i} (x0 = {x:?}): {e}"),
+                            _ => format!("demonstration {i} (x0 = {x:?}), phase {j}: {e}"),
+                        };
+                        let problem = Problem::new(
+                            demonstrator.model.as_ref(),
+                            disc,
+                            theta.clone(),
+                            start,
+                            phase.steps,
+                        )
+                        .map_err(|e| e.to_string())?;
+                        let guess = demonstrator.cold_start(&theta, phase.steps);
+                        let (traj, cost) = if phase.goal.is_empty() {
+                            let sol = solve(&problem, guess.as_deref(), &opts).map_err(failed)?;
+                            (sol.traj, sol.cost)
+                        } else {
+                            let fixed = FixedEndOptions::default();
+                            let sol = solve_fixed_end(
+                                &problem,
+                                &phase.goal,
+                                guess.as_deref(),
+                                &opts,
+                                &fixed,
+                            )
                             .map_err(failed)?;
-                        (sol.solution.traj, sol.cost)
+                            (sol.solution.traj, sol.cost)
+                        };
+                        if !phases.is_empty() {
+                            demo.phases.push(DemoPhase {
+                                start: demo.traj.u.len(),
+                                params: theta,
+                            });
+                        }
+                        demo.traj.x.extend(traj.x.into_iter().skip(1));
+                        demo.traj.u.extend(traj.u);
+                        demo.cost = demo.cost.map(|c| c + cost);
                     }
-                };
-                Ok(Demo {
-                    traj,
-                    cost: Some(cost),
+                    Ok(demo)
                 })
-            })
-            .collect::<Result<Vec<_>, String>>()?,
+                .collect::<Result<Vec<_>, String>>()?
+        }
         DataSpec::RandomInputs {
             x0,
             horizon,
@@ -109,7 +147,11 @@ pub fn generate(env: &EnvSpec, seed: u64) -> Result<Vec<Demo>, String> {
                     let traj = problem
                         .rollout(&controls)
                         .map_err(|e| format!("rollout {i} (x0 = {x:?}): {e}"))?;
-                    Ok(Demo { traj, cost: None })
+                    Ok(Demo {
+                        traj,
+                        cost: None,
+                        phases: Vec::new(),
+                    })
                 })
                 .collect::<Result<Vec<_>, String>>()?
         }
@@ -135,6 +177,7 @@ pub fn generate(env: &EnvSpec, seed: u64) -> Result<Vec<Demo>, String> {
                         u: r.u.iter().map(|v| DVector::from_vec(v.clone())).collect(),
                     },
                     cost: r.cost,
+                    phases: Vec::new(),
                 })
                 .collect();
             if demos.is_empty() {

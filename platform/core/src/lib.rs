@@ -27,6 +27,6 @@ pub mod suggest;
 pub mod trajlog;
 
 pub use context::{MethodError, RunContext};
-pub use plugin::{BuiltEnv, Demo, Environment, Method, ParamSpec, Task};
+pub use plugin::{BuiltEnv, Demo, DemoPhase, Environment, Method, ParamSpec, Task};
 pub use registry::Registry;
 pub use settings::{SettingKind, SettingSpec, SettingValue, Settings};

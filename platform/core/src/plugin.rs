@@ -136,6 +136,18 @@ pub struct Demo {
     pub traj: Trajectory,
     /// Its cost under the true parameters, when it came from a solve.
     pub cost: Option<f64>,
+    /// The phases of a multi-phase demonstration, in time order (empty: one phase under the
+    /// task's θ*).
+    pub phases: Vec<DemoPhase>,
+}
+
+/// Where a phase of a demonstration starts and the true parameters it was made with.
+#[derive(Clone, Debug, PartialEq)]
+pub struct DemoPhase {
+    /// Index of its first control.
+    pub start: usize,
+    /// Its true θ (the task's θ* with the phase's overrides).
+    pub params: Vec<f64>,
 }
 
 /// Everything a method run is given: the system, its true parameters, what is learned, the

@@ -388,7 +388,7 @@ impl FeatureSet for CartPoleFeatures {
 pub enum ArmFamily {
     /// `distance` or `poly`.
     Common(Family),
-    /// `torque<r>` (r = 3, 5, 7, 9, 12; `torque` is `torque3`): the first r monomials of the
+    /// `torque<r>` (r = 2, 3, 5, 7, 9, 12; `torque` is `torque3`): the first r monomials of the
     /// candidate pool of thesis eq. 2.68, `[τ1², τ2², τ1τ2, τ1³, τ2³, τ1τ2², τ1²τ2, τ1⁴, τ2⁴,
     /// τ1³τ2, τ1τ2³, τ1²τ2²]` (Tables 2.1–2.2).
     Torque(usize),
@@ -423,6 +423,7 @@ impl ArmFamily {
         "distance",
         "poly",
         "torque",
+        "torque2",
         "torque5",
         "torque7",
         "torque9",
@@ -436,7 +437,7 @@ impl ArmFamily {
             "torque" => Some(Self::Torque(3)),
             "regulation" => Some(Self::Regulation),
             _ => match name.strip_prefix("torque") {
-                Some(r @ ("5" | "7" | "9" | "12")) => r.parse().ok().map(Self::Torque),
+                Some(r @ ("2" | "5" | "7" | "9" | "12")) => r.parse().ok().map(Self::Torque),
                 _ => Family::parse(name).map(Self::Common),
             },
         }

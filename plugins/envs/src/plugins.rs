@@ -417,7 +417,7 @@ impl Environment for ArmEnv {
         ];
         options.extend(cost_options_with(
             ArmFamily::NAMES,
-            "with cost = \"features\": `distance` (the weighted distances as features), `poly` (q², q per joint and ‖τ‖², thesis ch. 4–5), and chapter 2's for two joints: `torque` = [τ1², τ2², τ1τ2] (eq. 2.66), `torque5` … `torque12` (the first 5, 7, 9 or 12 monomials of the candidate pool of eq. 2.68, Table 2.2; true weights 0 beyond the third), `regulation` = [τ1² + τ2², (q1 − π/2)², q2², dq1² + dq2²] (eq. 2.106, E11)",
+            "with cost = \"features\": `distance` (the weighted distances as features), `poly` (q², q per joint and ‖τ‖², thesis ch. 4–5), and chapter 2's for two joints: `torque` = [τ1², τ2², τ1τ2] (eq. 2.66), `torque2` = [τ1², τ2²] (E10's union features), `torque5` … `torque12` (the first 5, 7, 9 or 12 monomials of the candidate pool of eq. 2.68, Table 2.2; true weights 0 beyond the third), `regulation` = [τ1² + τ2², (q1 − π/2)², q2², dq1² + dq2²] (eq. 2.106, E11)",
         ));
         options
     }

@@ -27,4 +27,6 @@ pub fn register(registry: &mut Registry) {
     registry.add_method(ioc::IocRecovery::RECOVERY);
     registry.add_method(ioc::IocRecovery::KKT);
     registry.add_method(ioc::IocIncremental);
+    registry.add_method(ioc::IocMultiphase::RECOVERY);
+    registry.add_method(ioc::IocMultiphase::KKT_WINDOW);
 }

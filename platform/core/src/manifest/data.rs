@@ -12,7 +12,7 @@ pub(super) fn resolve_data(
     d: &RawData,
     field: &str,
     n: usize,
-    state_names: &[String],
+    (state_names, param_names): (&[String], &[String]),
     horizon: usize,
     task_x0: &[Vec<f64>],
     base: &Path,
@@ -88,11 +88,13 @@ pub(super) fn resolve_data(
             return None;
         }
     };
+    let phases = resolve_phases(d, &field, n, state_names, param_names, report)?;
     let noise_controls = d.noise_controls;
     let source = d.source.get_ref().as_str();
     let optimal_only = [
         ("goal", d.goal.as_ref().map(|v| v.span())),
         ("tolerance", d.tolerance.as_ref().map(|v| v.span())),
+        ("phases", d.phases.first().map(|p| p.steps.span())),
     ];
     for (key, span) in optimal_only {
         if span.is_some() && source != "optimal" {
@@ -119,6 +121,7 @@ pub(super) fn resolve_data(
             seed,
             goal,
             tolerance,
+            phases,
             expert: None,
         }),
         "random_inputs" => {
@@ -184,6 +187,88 @@ pub(super) fn resolve_data(
             None
         }
     }
+}
+
+/// `phases = [{ steps, goal, params }, …]`: each phase's length, final state and parameter
+/// overrides (names of the env's θ); not with `goal` or `horizon`, which the phases replace.
+fn resolve_phases(
+    d: &RawData,
+    field: &str,
+    n: usize,
+    state_names: &[String],
+    param_names: &[String],
+    report: &mut Report,
+) -> Option<Vec<Phase>> {
+    if d.phases.is_empty() {
+        return Some(Vec::new());
+    }
+    for (key, span) in [
+        ("goal", d.goal.as_ref().map(|v| v.span())),
+        ("horizon", d.horizon.as_ref().map(|v| v.span())),
+    ] {
+        if span.is_some() {
+            report.at(
+                span,
+                format!("{field}.{key}"),
+                format!("`phases` give each phase its steps and goal: remove `{key}`"),
+            );
+        }
+    }
+    let before = report.errors.len();
+    let mut out = Vec::new();
+    for (i, p) in d.phases.iter().enumerate() {
+        let f = format!("{field}.phases[{i}]");
+        let steps = *p.steps.get_ref();
+        if steps < 1 {
+            report.at(
+                Some(p.steps.span()),
+                format!("{f}.steps"),
+                format!("must be at least 1, got {steps}"),
+            );
+        }
+        let goal = match states(&p.goal, n, state_names, &format!("{f}.goal"), report) {
+            Some(g) if g.len() == 1 => g[0].clone(),
+            Some(_) => {
+                report.at(
+                    Some(p.goal.span()),
+                    format!("{f}.goal"),
+                    "must be one state",
+                );
+                Vec::new()
+            }
+            None => Vec::new(),
+        };
+        let mut params = std::collections::BTreeMap::new();
+        for (name, v) in &p.params {
+            if !param_names.contains(name) {
+                report.at(
+                    Some(v.span()),
+                    format!("{f}.params.{name}"),
+                    format!(
+                        "no parameter `{name}`{}",
+                        did_you_mean(name, param_names.iter().map(String::as_str))
+                    ),
+                );
+                continue;
+            }
+            match number(v.get_ref()).filter(|x| x.is_finite()) {
+                Some(x) => {
+                    params.insert(name.clone(), x);
+                }
+                None => report.at(
+                    Some(v.span()),
+                    format!("{f}.params.{name}"),
+                    format!("must be a finite number, got {}", describe(v.get_ref())),
+                ),
+            }
+        }
+        out.push(Phase {
+            steps: steps.max(0) as usize,
+            goal,
+            params,
+        });
+    }
+    (report.errors.len() == before).then_some(out)
 }
 
 pub(super) fn number(v: &toml::Value) -> Option<f64> {

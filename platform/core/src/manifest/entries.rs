@@ -340,10 +340,10 @@ pub(super) fn resolve_env(
             Some((lo.clone(), hi.clone()))
         }
     });
-    let mut data = raw
-        .data
-        .as_ref()
-        .and_then(|d| resolve_data(d, &field, n, &info.states, horizon, &x0, base, report));
+    let mut data = raw.data.as_ref().and_then(|d| {
+        let names = (&info.states[..], &info.params[..]);
+        resolve_data(d, &field, n, names, horizon, &x0, base, report)
+    });
     if let Some(d) = raw.data.as_ref().filter(|d| !d.expert.is_empty()) {
         let span = d.expert.values().next().map(|v| v.span());
         let f = format!("{field}.data.expert");

@@ -21,7 +21,7 @@ mod sweep;
 pub use error::{ManifestError, ManifestErrors};
 pub use scene::CHECKS;
 pub use spec::{
-    DataSpec, EnvSpec, Expert, InitialStates, LeaderboardSpec, Manifest, MethodSpec, RunSpec,
+    DataSpec, EnvSpec, Expert, InitialStates, LeaderboardSpec, Manifest, MethodSpec, Phase, RunSpec,
 };
 pub use sweep::Override;
 

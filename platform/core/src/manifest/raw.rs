@@ -82,10 +82,22 @@ pub(super) struct RawData {
     pub(super) seed: Option<Spanned<i64>>,
     pub(super) goal: Option<Spanned<toml::Value>>,
     pub(super) tolerance: Option<Spanned<f64>>,
+    #[serde(default)]
+    pub(super) phases: Vec<RawPhase>,
     pub(super) inputs: Option<Spanned<Vec<f64>>>,
     pub(super) path: Option<Spanned<String>>,
     #[serde(default)]
     pub(super) expert: BTreeMap<String, Spanned<toml::Value>>,
+}
+
+/// One entry of `[env.data] phases`: a fixed-end stretch with its own parameters.
+#[derive(Deserialize, Clone)]
+#[serde(deny_unknown_fields)]
+pub(super) struct RawPhase {
+    pub(super) steps: Spanned<i64>,
+    pub(super) goal: Spanned<toml::Value>,
+    #[serde(default)]
+    pub(super) params: BTreeMap<String, Spanned<toml::Value>>,
 }
 
 /// One `scene` entry of an `[[env]]`.

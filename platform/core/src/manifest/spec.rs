@@ -35,6 +35,10 @@ pub enum DataSpec {
         /// The solver's PMP-residual tolerance (`tolerance = …`; default the engine's).
         #[serde(skip_serializing_if = "Option::is_none")]
         tolerance: Option<f64>,
+        /// Multi-phase demonstrations (`phases = […]`): consecutive fixed-end stretches, each
+        /// with its own parameters; empty for one phase over `horizon`.
+        #[serde(skip_serializing_if = "Vec::is_empty")]
+        phases: Vec<Phase>,
         /// The environment that demonstrates, when not the learner's own (`expert = { … }`).
         #[serde(skip_serializing_if = "Option::is_none")]
         expert: Option<Expert>,
@@ -67,6 +71,18 @@ pub enum DataSpec {
         /// Path to the file (absolute, resolved against the manifest's folder).
         path: PathBuf,
     },
+}
+
+/// One phase of a multi-phase demonstration: `steps` controls ending at `goal`, under the
+/// env's θ* with `params` overriding it.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Phase {
+    /// Number of controls of the phase.
+    pub steps: usize,
+    /// The state the phase ends at.
+    pub goal: Vec<f64>,
+    /// Parameters that differ from the env's θ* in this phase (e.g. the phase's cost weights).
+    pub params: BTreeMap<String, f64>,
 }
 
 /// The initial states of generated data: given, or drawn with the data.

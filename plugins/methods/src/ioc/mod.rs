@@ -8,6 +8,7 @@
 
 pub mod incremental;
 pub mod matrix;
+pub mod multiphase;
 pub mod recovery;
 pub mod weights;
 
@@ -15,6 +16,7 @@ pub use incremental::{IocIncremental, RankTest};
 pub use matrix::{
     compressed_recovery_matrices, recovery_matrices, Form, Growth, Jacobians, Recovery,
 };
+pub use multiphase::{detect_phases, IocMultiphase};
 pub use recovery::IocRecovery;
 pub use weights::{weight_error, WeightSolver};
 
