@@ -717,3 +717,68 @@ settings = { window = 285 }
     assert!(e <= 0.005, "{e}");
     assert!(kkt >= 10.0 * e, "windowed KKT {kkt} against {e}");
 }
+
+#[test]
+fn e11_one_segment_identifies_the_weights_and_a_shorter_one_does_not() {
+    let ran = run_file(
+        &registry(),
+        "experiments/ioc/e11_arm_segment_identifiability.toml",
+    );
+    // Spec T12: rank R([10, 20]) = 3 = r − 1 and its kernel with ω₁ = 1 is [1, 5, 4, 1].
+    assert_eq!(
+        ran.series("segment.10-20", "segment/10-20/rank"),
+        vec![(0, 3.0)]
+    );
+    let central = ran.series("segment.10-20", "centralized_weight_error")[0].1;
+    assert!(central.sqrt() <= 1e-6, "‖ω_c − ω‖ = {:e}", central.sqrt());
+    // rank R([10, 12]) = 2: the verdict, no estimate.
+    assert_eq!(
+        ran.series("segment.10-12", "segment/10-12/rank"),
+        vec![(0, 2.0)]
+    );
+    let verdict = ran.stop_reason("segment.10-12");
+    assert!(verdict.starts_with("not identifiable"), "{verdict}");
+    assert!(ran.series("segment.10-12", "weight_error").is_empty());
+}
+
+#[test]
+fn e12_five_processors_agree_on_the_weights_at_the_computed_rate() {
+    let ran = run_file(&registry(), "experiments/ioc/e12_arm_distributed.toml");
+    // Spec T12: every segment of Table 2.4 effective under convention B, with these ranks.
+    for (segment, rank) in [
+        ("10-15", 3.0),
+        ("20-25", 3.0),
+        ("30-31", 0.0),
+        ("50-52", 2.0),
+        ("61-65", 3.0),
+        ("65-66", 0.0),
+        ("75-78", 3.0),
+        ("90-97", 3.0),
+    ] {
+        for label in ["ioc.distributed", "normalized"] {
+            let effective = ran.series(label, &format!("segment/{segment}/effective"));
+            assert_eq!(effective, vec![(0, 1.0)], "{label} [{segment}]");
+            let got = ran.series(label, &format!("segment/{segment}/rank"));
+            assert_eq!(got, vec![(0, rank)], "{label} [{segment}]");
+        }
+    }
+    // Spec T13: the distance to the centralized solution decays as ρ₂^k (within 10 % of
+    // 1 − ρ₂), and the normalized run reaches e_ω ≤ 1e-10.
+    for label in ["ioc.distributed", "normalized"] {
+        let rho = ran.series(label, "spectral_radius")[0].1;
+        let d = ran.series(label, "solution_error");
+        let at = |k: u64| d.iter().find(|r| r.0 == k).unwrap().1;
+        let (a, b) = (2000, 12000);
+        let measured = (at(b) / at(a)).powf(1.0 / (b - a) as f64);
+        println!(
+            "E12 {label}: ρ₂ = {rho:.7}, measured {measured:.7}, final e_ω {:.3e}",
+            ran.series(label, "weight_error").last().unwrap().1
+        );
+        assert!(
+            ((1.0 - measured) - (1.0 - rho)).abs() <= 0.1 * (1.0 - rho),
+            "{label}: measured rate {measured} against ρ₂ = {rho}"
+        );
+    }
+    let (_, last) = ran.first_last("normalized", "weight_error");
+    assert!(last <= 1e-10, "{last:e}");
+}

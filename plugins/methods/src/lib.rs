@@ -29,4 +29,5 @@ pub fn register(registry: &mut Registry) {
     registry.add_method(ioc::IocIncremental);
     registry.add_method(ioc::IocMultiphase::RECOVERY);
     registry.add_method(ioc::IocMultiphase::KKT_WINDOW);
+    registry.add_method(ioc::IocDistributed);
 }

@@ -311,6 +311,29 @@ impl Jacobians {
         self.stages.len().saturating_sub(t + 1)
     }
 
+    /// The recovery matrix of the segment `[t, t̄]` in convention B of spec §6.1 (distributed
+    /// IOC): the u-equations of every point `t … t̄` and the x-equations of `t+1 … t̄`, unknown
+    /// `λ_{t̄+1}` — `[H(t, t̄ − t); Pu_t̄ Fu_t̄]` (just `[Pu_t Fu_t]` for `t̄ = t`), plain form.
+    /// Needs `t ≤ t̄ < K` (callers check).
+    pub fn segment_b(&self, t: usize, t_bar: usize) -> Recovery {
+        let h = match t_bar - t {
+            0 => Recovery {
+                h1: DMatrix::zeros(0, self.r),
+                h2: DMatrix::zeros(0, self.n),
+            },
+            l => self.growth(t, Form::Plain).up_to(l).last().expect("l ≥ 1"),
+        };
+        let last = &self.stages[t_bar];
+        let (rows, m) = (h.h1.nrows(), last.fu.nrows());
+        let mut h1 = DMatrix::zeros(rows + m, self.r);
+        h1.rows_mut(0, rows).copy_from(&h.h1);
+        h1.rows_mut(rows, m).copy_from(&last.pu);
+        let mut h2 = DMatrix::zeros(rows + m, self.n);
+        h2.rows_mut(0, rows).copy_from(&h.h2);
+        h2.rows_mut(rows, m).copy_from(&last.fu);
+        Recovery { h1, h2 }
+    }
+
     /// `H(t, 1), H(t, 2), …` in `form`.
     pub fn growth(&self, t: usize, form: Form) -> Growth<'_> {
         Growth {

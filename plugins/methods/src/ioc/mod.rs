@@ -6,12 +6,14 @@
 //! (`c = ωᵀφ(x, u)`: the `lqr`, and every environment's `cost = "features"`), `φ = ∂c/∂ω`, so
 //! `learn = [...]` picks the candidate set F and its true values are the true weights ω.
 
+pub mod distributed;
 pub mod incremental;
 pub mod matrix;
 pub mod multiphase;
 pub mod recovery;
 pub mod weights;
 
+pub use distributed::IocDistributed;
 pub use incremental::{IocIncremental, RankTest};
 pub use matrix::{
     compressed_recovery_matrices, recovery_matrices, Form, Growth, Jacobians, Recovery,
