@@ -16,7 +16,7 @@ pub use html::{esc, leaderboard_page, slug, table_html};
 pub use plot::{bar_chart_svg, line_chart_svg, run_metric_svg, Curve, LineChart};
 
 use crate::leaderboard::{
-    self, band, curve_metric, fmt_num, param_error_series, series, Entry, GroupBy, Leaderboard,
+    self, band, curve_metrics, fmt_num, param_error_series, series, Entry, GroupBy, Leaderboard,
     LeaderboardError, LeaderboardOptions,
 };
 use crate::store::{RunStatus, Store, StoreError};
@@ -86,7 +86,8 @@ fn env_plots(
     let keys: Vec<String> = rows.iter().flat_map(usable).collect();
     let key_refs: Vec<&str> = keys.iter().map(String::as_str).collect();
     let color_of = |e: &Entry| colors.get(&e.label(GroupBy::Env)).copied().unwrap_or(BLACK);
-    if let Some(metric) = curve_metric(store, &key_refs, &board.metric)? {
+    let learning_curve = |m: &str| m == board.metric || m == "loss";
+    for metric in curve_metrics(store, &key_refs, &board.metric)? {
         let mut curves = Vec::new();
         for e in rows {
             let all = usable(e)
@@ -103,17 +104,30 @@ fn env_plots(
         }
         if !curves.is_empty() {
             let chart = LineChart {
-                title: format!("{metric} over iterations — {env}"),
-                x_label: "iteration".into(),
+                title: match learning_curve(&metric) {
+                    true => format!("{metric} over iterations — {env}"),
+                    false => format!("{metric} by step — {env}"),
+                },
+                x_label: match learning_curve(&metric) {
+                    true => "iteration".into(),
+                    false => {
+                        "step (as the method logs it: iteration, start time t or length l)".into()
+                    }
+                },
                 y_label: metric.clone(),
                 curves,
             };
             plots.push((
                 line_chart_svg(&chart)?,
                 format!(
-                    "{} per iteration for each method: the line is the mean over seeds, the \
+                    "{} per {} for each method: the line is the mean over seeds, the \
                      shaded band spans the smallest to the largest seed.{}",
                     esc(&metric),
+                    if learning_curve(&metric) {
+                        "iteration"
+                    } else {
+                        "step"
+                    },
                     if metric != board.metric {
                         format!(
                             " (The ranking metric <code>{}</code> has a single value per run.)",

@@ -119,14 +119,19 @@ fn thin(steps: &[u64], max: usize) -> Vec<u64> {
     idx.into_iter().map(|i| steps[i]).collect()
 }
 
-/// The metric to draw as "the learning curve" of an entry set: the ranking metric if it has a
-/// series, else `loss`, else the first metric (alphabetically) with a series of at least two
-/// steps whose name ends in `cost`, else any such metric. `None` if no run has a series.
-pub fn curve_metric(
+/// Most metrics [`curve_metrics`] draws when the ranking metric has no series of its own.
+const MAX_CURVES: usize = 6;
+
+/// The metrics to draw as curves of an entry set: the ranking metric if it has a series (its
+/// learning curve), else `loss`; else every metric with a series of at least two steps — the
+/// per-start-time or per-length series of methods that rank by a summary, such as chapter 2's
+/// `l_min`, `kappa` and `theta/<feature>` — except `time/*`, with `theta/*` only when there are
+/// at most four, by name, at most six. Empty if no run has a series.
+pub fn curve_metrics(
     store: &Store,
     keys: &[&str],
     ranking: &str,
-) -> Result<Option<String>, StoreError> {
+) -> Result<Vec<String>, StoreError> {
     let mut lengths: BTreeMap<String, u64> = BTreeMap::new();
     for key in keys {
         for (name, n) in store.metric_step_counts(key)? {
@@ -136,21 +141,23 @@ pub fn curve_metric(
     }
     let has = |n: &str| lengths.get(n).is_some_and(|&l| l >= 2);
     if has(ranking) {
-        return Ok(Some(ranking.to_string()));
+        return Ok(vec![ranking.to_string()]);
     }
     if has("loss") {
-        return Ok(Some("loss".into()));
+        return Ok(vec!["loss".into()]);
     }
-    let curves: Vec<&String> = lengths
+    let series: Vec<&String> = lengths
         .iter()
-        .filter(|(n, &l)| l >= 2 && !n.starts_with("time/") && !n.starts_with("theta"))
+        .filter(|(n, &l)| l >= 2 && !n.starts_with("time/"))
         .map(|(n, _)| n)
         .collect();
-    Ok(curves
-        .iter()
-        .find(|n| n.ends_with("cost"))
-        .or(curves.first())
-        .map(|n| n.to_string()))
+    let weights = series.iter().filter(|n| n.starts_with("theta/")).count();
+    Ok(series
+        .into_iter()
+        .filter(|n| weights <= 4 || !n.starts_with("theta/"))
+        .take(MAX_CURVES)
+        .cloned()
+        .collect())
 }
 
 #[cfg(test)]

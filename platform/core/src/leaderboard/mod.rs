@@ -26,7 +26,7 @@ use crate::identity::run_id;
 use crate::manifest::leaderboard_of;
 use crate::store::{RunFilter, RunRow, RunStatus, Store, StoreError};
 use crate::suggest::did_you_mean;
-pub use curves::{band, curve_metric, param_error_series, series, Band};
+pub use curves::{band, curve_metrics, param_error_series, series, Band};
 pub use render::{fmt_num, render_csv, render_text};
 use serde::Serialize;
 use std::collections::BTreeMap;

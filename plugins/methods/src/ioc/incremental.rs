@@ -88,7 +88,8 @@ pub(crate) fn rank_test(settings: &Settings) -> Result<RankTest, MethodError> {
         zero_tolerance: settings.float("zero_tolerance"),
         exact_rank: (settings.text("accept") == "rank").then(|| settings.float("rank_tolerance")),
     };
-    if !(test.gamma > 0.0) || test.min_rows_factor == 0 || !(test.zero_tolerance >= 0.0) {
+    let positive = test.gamma > 0.0 && test.zero_tolerance >= 0.0; // false for NaN too
+    if !positive || test.min_rows_factor == 0 {
         return Err(failed(
             "settings.gamma must be positive, min_rows_factor at least 1 and zero_tolerance non-negative",
         ));

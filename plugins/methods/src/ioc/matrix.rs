@@ -171,7 +171,7 @@ impl Growth<'_> {
         };
         // · [I 0; Px Fx]: H1 ← H1 + H2 Px, H2 ← H2 Fx.
         let h2 = left.columns(r, n);
-        let h1 = left.columns(0, r) + &h2 * px_next;
+        let h1 = left.columns(0, r) + h2 * px_next;
         let h2 = h2 * fx_next;
         self.h = Recovery { h1, h2 };
         if self.form == Form::Compressed {
@@ -298,6 +298,11 @@ impl Jacobians {
     /// Number of stages (controls).
     pub fn len(&self) -> usize {
         self.stages.len()
+    }
+
+    /// Number of weights r (columns of H1).
+    pub fn weights(&self) -> usize {
+        self.r
     }
 
     /// Whether there are no stages.

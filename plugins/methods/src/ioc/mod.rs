@@ -18,7 +18,7 @@ pub use incremental::{IocIncremental, RankTest};
 pub use matrix::{
     compressed_recovery_matrices, recovery_matrices, Form, Growth, Jacobians, Recovery,
 };
-pub use multiphase::{detect_phases, IocMultiphase};
+pub use multiphase::{detect_phases, window_estimates, IocMultiphase, WindowEstimate, Windows};
 pub use recovery::IocRecovery;
 pub use weights::{weight_error, WeightSolver};
 

@@ -4,7 +4,9 @@
 //! and `ioc.kkt_window`, the windowed-KKT baseline beside it (E10, Table 2.3).
 
 use super::incremental::{rank_test, rank_test_settings};
-use super::{check_weights, common_settings, demo, failed, solver, Form, Jacobians};
+use super::{
+    check_weights, common_settings, demo, failed, solver, Form, Jacobians, RankTest, WeightSolver,
+};
 use nalgebra::DVector;
 use oclab_core::{Method, MethodError, RunContext, SettingSpec, Settings, Task};
 
@@ -131,56 +133,36 @@ impl Method for IocMultiphase {
             DVector::from_iterator(r, task.learn.iter().map(|&i| params[i]))
         };
 
-        let test = if self.windowed {
-            None
+        let windows = if self.windowed {
+            match settings.count("window") {
+                0 => return Err(failed("settings.window must be at least 1")),
+                length => Windows::Fixed { length },
+            }
         } else {
-            Some(rank_test(settings)?)
+            match settings.count("max_length") {
+                0 => return Err(failed("settings.max_length must be at least 1")),
+                max_length => Windows::Shortest {
+                    test: rank_test(settings)?,
+                    max_length,
+                },
+            }
         };
-        let (window, max_length) = if self.windowed {
-            (settings.count("window"), 0)
-        } else {
-            (0, settings.count("max_length"))
-        };
-        if (self.windowed && window == 0) || (!self.windowed && max_length == 0) {
-            return Err(failed(
-                "settings.window and settings.max_length must be at least 1",
-            ));
-        }
-
+        let found = window_estimates(&jacobians, windows, form, solver, m, |t| {
+            ctx.progress(t as u64 + 1, last as u64, 0.0);
+            ctx.check_cancel()
+        })?;
         let mut estimates: Vec<Option<DVector<f64>>> = vec![None; last + 1];
         let mut held = vec![true; last + 1];
         let mut lengths = Vec::new();
-        for t in 0..last {
-            ctx.check_cancel()?;
-            let step = t as u64;
-            let found = match &test {
-                Some(test) => {
-                    let growth = jacobians.growth(t, form).up_to(max_length);
-                    test.first_accepted(growth, m).ok().map(|(l, kappa, h)| {
-                        lengths.push(l as f64);
-                        (h.matrix(), Some((l, kappa)))
-                    })
-                }
-                // The window, shorter at the end of the data; H1 needs r − 1 rows at least.
-                None if m * window.min(jacobians.longest_segment(t)) + 1 >= r => jacobians
-                    .growth(t, form)
-                    .up_to(window)
-                    .last()
-                    .map(|h| (h.h1, None)),
-                None => None,
-            };
-            if let Some((h, length)) = found {
-                if let Some((l, kappa)) = length {
-                    ctx.metric("l_min", step, l as f64)?;
-                    ctx.metric("kappa", step, kappa)?;
-                }
-                let w = solver
-                    .solve(&h, r)
-                    .map_err(|why| MethodError::at(t, format!("start {t}: {why}")))?;
-                estimates[t] = Some(w);
-                held[t] = false;
+        for (t, e) in found.into_iter().enumerate() {
+            let Some(e) = e else { continue };
+            if let Some(kappa) = e.kappa {
+                ctx.metric("l_min", t as u64, e.length as f64)?;
+                ctx.metric("kappa", t as u64, kappa)?;
+                lengths.push(e.length as f64);
             }
-            ctx.progress(step + 1, last as u64, 0.0);
+            estimates[t] = Some(e.omega);
+            held[t] = false;
         }
         // Hold the previous estimate (eq. 2.81); starts before the first estimate take it.
         let Some(first) = estimates.iter().flatten().next().cloned() else {
@@ -248,6 +230,83 @@ impl Method for IocMultiphase {
         ))?;
         Ok(())
     }
+}
+
+/// How each start time's window is chosen.
+#[derive(Clone, Copy, Debug)]
+pub enum Windows {
+    /// Algorithm 2: the shortest window up to `max_length` that passes `test`.
+    Shortest {
+        /// The rank test.
+        test: RankTest,
+        /// l_max.
+        max_length: usize,
+    },
+    /// The windowed-KKT baseline: `H1` alone over the fixed window `length` (shorter at the
+    /// end of the data).
+    Fixed {
+        /// L.
+        length: usize,
+    },
+}
+
+/// One start time's estimate.
+#[derive(Clone, Debug)]
+pub struct WindowEstimate {
+    /// The window length l.
+    pub length: usize,
+    /// Its rank index κ ([`Windows::Shortest`] only).
+    pub kappa: Option<f64>,
+    /// ω̂(t), `Σ ω̂_i = 1`.
+    pub omega: DVector<f64>,
+}
+
+/// ω̂(t) for every start `t = 0 … K − 2` of the trajectory behind `jac` (`None` where no
+/// window qualifies); `each(t)` runs after every start (progress, cancellation).
+pub fn window_estimates(
+    jac: &Jacobians,
+    windows: Windows,
+    form: Form,
+    solver: WeightSolver,
+    m: usize,
+    mut each: impl FnMut(usize) -> Result<(), MethodError>,
+) -> Result<Vec<Option<WindowEstimate>>, MethodError> {
+    let r = jac.weights();
+    let mut out = Vec::with_capacity(jac.len());
+    for t in 0..jac.len().saturating_sub(1) {
+        let found = match windows {
+            Windows::Shortest { test, max_length } => {
+                let growth = jac.growth(t, form).up_to(max_length);
+                test.first_accepted(growth, m)
+                    .ok()
+                    .map(|(l, kappa, h)| (l, Some(kappa), h.matrix()))
+            }
+            // H1 needs r − 1 rows at least.
+            Windows::Fixed { length } => {
+                let l = length.min(jac.longest_segment(t));
+                (m * l + 1 >= r)
+                    .then(|| jac.growth(t, form).up_to(l).last())
+                    .flatten()
+                    .map(|h| (l, None, h.h1))
+            }
+        };
+        let estimate = match found {
+            Some((length, kappa, h)) => {
+                let omega = solver
+                    .solve(&h, r)
+                    .map_err(|why| MethodError::at(t, format!("start {t}: {why}")))?;
+                Some(WindowEstimate {
+                    length,
+                    kappa,
+                    omega,
+                })
+            }
+            None => None,
+        };
+        out.push(estimate);
+        each(t)?;
+    }
+    Ok(out)
 }
 
 /// Phase starts from the estimates ω̂(0), ω̂(1), …: a new phase begins where ω̂(t) is farther
