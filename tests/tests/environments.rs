@@ -448,8 +448,14 @@ fn every_registered_environment_has_exact_derivatives_with_every_option() {
                 .unwrap_or_else(|e| panic!("{what}: {e}"));
             let info = built.model.info();
             // Options that do not apply (a feature set without cost = "features") build the
-            // same model again: one check per parameter list.
-            if !checked.insert((env.name(), info.params.clone())) {
+            // same model again: one check per parameter list, state order and link inertia.
+            let inertia = settings.0.get("inertia").map(|v| format!("{v:?}"));
+            if !checked.insert((
+                env.name(),
+                info.params.clone(),
+                info.states.clone(),
+                inertia,
+            )) {
                 continue;
             }
             let p: Vec<f64> = built

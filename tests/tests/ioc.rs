@@ -782,3 +782,106 @@ fn e12_five_processors_agree_on_the_weights_at_the_computed_rate() {
     let (_, last) = ran.first_last("normalized", "weight_error");
     assert!(last <= 1e-10, "{last:e}");
 }
+
+#[test]
+fn ranks_and_weights_do_not_depend_on_the_state_order_the_scale_or_the_feature_order() {
+    // Spec T11. State order, on E5's noise-free arm: the interleaved state [q1, dq1, q2, dq2]
+    // (thesis §2.4) gives the same l_min(t) and ω̂(t) as [q1, q2, dq1, dq2].
+    let run = |order: &str, goal: &str| {
+        let text = format!(
+            r#"name = "ioc-t11"
+[leaderboard]
+metric = "mean_weight_error"
+[[env]]
+name = "arm"
+options = {{ inertia = "appendix_a2", cost = "features", features = "torque", state_order = "{order}" }}
+params = {{ g = 9.8 }}
+x0 = [0.0, 0.0, 0.0, 0.0]
+horizon = 101
+dt = 0.01
+learn = ["w_tau1_sq", "w_tau2_sq", "w_tau1_tau2"]
+[env.data]
+source = "optimal"
+goal = {goal}
+tolerance = 1e-12
+[[method]]
+name = "ioc.incremental"
+settings = {{ accept = "rank" }}
+"#
+        );
+        let ran = run_with(&registry(), &text, false);
+        let l = ran.series("ioc.incremental", "l_min");
+        let w = ran.series("ioc.incremental", "theta/w_tau1_sq");
+        (l, w)
+    };
+    let half_pi = std::f64::consts::FRAC_PI_2;
+    let (l_a, w_a) = run(
+        "joints_first",
+        &format!("[{half_pi}, {}, 0.0, 0.0]", -half_pi),
+    );
+    let (l_b, w_b) = run(
+        "interleaved",
+        &format!("[{half_pi}, 0.0, {}, 0.0]", -half_pi),
+    );
+    assert_eq!(l_a, l_b, "l_min(t), state order");
+    for (a, b) in w_a.iter().zip(&w_b) {
+        assert!(
+            (a.1 - b.1).abs() <= 1e-9,
+            "t = {}: ω̂1 {} vs {}",
+            a.0,
+            a.1,
+            b.1
+        );
+    }
+
+    // Scale: c·H has the same κ, ranks and ω̂.
+    let (problem, sol, weights) = e1();
+    let hs = recovery_matrices(
+        problem.model,
+        &problem.disc,
+        &problem.params,
+        &weights,
+        &sol.traj,
+        3,
+        12,
+    );
+    for h in &hs {
+        let scaled = oclab_methods::ioc::Recovery {
+            h1: &h.h1 * 7.3,
+            h2: &h.h2 * 7.3,
+        };
+        assert_eq!(h.rank(1e-10), scaled.rank(1e-10));
+        let (k, ks) = (h.rank_index(), scaled.rank_index());
+        assert!(k == ks || ((k - ks) / k).abs() <= 1e-9, "κ {k} vs {ks}");
+        let w = WeightSolver::LeastSquares.solve(&h.matrix(), 3);
+        let ws = WeightSolver::LeastSquares.solve(&scaled.matrix(), 3);
+        if let (Ok(w), Ok(ws)) = (w, ws) {
+            assert!((w - ws).amax() <= 1e-12);
+        }
+    }
+
+    // Feature order: learning [r, q1, q2] permutes ω̂.
+    let text = |learn: &str| {
+        format!(
+        "name = \"ioc-t11-order\"\n[leaderboard]\nmetric = \"weight_error\"\n[[env]]\nname = \"lqr\"\nlearn = {learn}\n[env.data]\nsource = \"optimal\"\ntolerance = 1e-13\n[[method]]\nname = \"ioc.recovery\"\n"
+    )
+    };
+    let a = run_with(&registry(), &text("[\"q1\", \"q2\", \"r\"]"), false);
+    let b = run_with(&registry(), &text("[\"r\", \"q1\", \"q2\"]"), false);
+    for name in ["theta/q1", "theta/q2", "theta/r", "rank"] {
+        let (x, y) = (
+            a.series("ioc.recovery", name),
+            b.series("ioc.recovery", name),
+        );
+        assert_eq!(x.len(), y.len(), "{name}");
+        for (p, q) in x.iter().zip(&y) {
+            assert!(
+                (p.1 - q.1).abs() <= 1e-12,
+                "{name} at l = {}: {} vs {}",
+                p.0,
+                p.1,
+                q.1
+            );
+        }
+    }
+}

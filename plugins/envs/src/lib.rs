@@ -12,6 +12,7 @@ pub mod pendulum;
 pub mod physics;
 pub mod plugins;
 pub mod quadrotor;
+pub mod reordered;
 pub mod rocket;
 pub mod urdf_arm;
 pub use arm_closed_form::ArmClosedForm;

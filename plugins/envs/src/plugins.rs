@@ -413,6 +413,7 @@ impl Environment for ArmEnv {
         let mut options = vec![
             SettingSpec::text("urdf", "", "URDF of a serial revolute chain (relative to the manifest); empty: plugins/envs/assets/two_link_arm.urdf"),
             SettingSpec::choice("gravity_axis", &["-y", "-z"], "world direction of gravity: -y (arm in a vertical x–y plane, as in the thesis) or -z (ROS convention)"),
+            SettingSpec::choice("state_order", &["joints_first", "interleaved"], "state vector order: `joints_first` [q1 … qk, dq1 … dqk] or `interleaved` [q1, dq1, q2, dq2, …] (thesis §2.4's); x0, goals and data follow it"),
             SettingSpec::choice("inertia", &["rod", "appendix_a2"], "the bundled two-link arm's link inertia: `rod` (thin rods, m l²/12 about the centre of mass, the chapter-3 reference code's) or `appendix_a2` (0.5 kg·m², thesis Appendix A.2 as chapter 2 uses it); with `urdf` set, the file's"),
         ];
         options.extend(cost_options_with(
@@ -484,7 +485,7 @@ impl Environment for ArmEnv {
             ],
             initial_guess: None,
         };
-        assemble(arm, parts, options, |name: &str| {
+        let env = assemble(arm, parts, options, |name: &str| {
             let family = ArmFamily::parse(name).ok_or_else(|| {
                 format!(
                     "unknown feature set `{name}` (allowed: {})",
@@ -497,6 +498,10 @@ impl Environment for ArmEnv {
                 ));
             }
             Ok(ArmFeatures { family, joints: k })
+        })?;
+        Ok(match option(options, "state_order", "joints_first") {
+            "interleaved" => crate::reordered::Order::interleaved(k).apply(env),
+            _ => env,
         })
     }
 }
