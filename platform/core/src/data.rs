@@ -9,9 +9,20 @@ use oclab_oc::{solve, solve_fixed_end, DdpOptions, FixedEndOptions, Problem, Tra
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
+use std::collections::BTreeMap;
+use std::sync::{Arc, Mutex, OnceLock};
 
 /// Random stream of data generation (methods use other streams of the same seed).
 const DATA_STREAM: u64 = 0xDA7A;
+
+/// A noise-free data set and the random stream after it (the noise continues from there).
+type Clean = (Vec<Demo>, ChaCha8Rng);
+
+/// Noise-free data sets made in this process, by everything they depend on (the env spec
+/// without its data's noise, and the seed): the runs of a sweep over the noise, or over
+/// methods, share one set of solves. Concurrent runs wanting the same set wait for one maker.
+static CLEAN: Mutex<BTreeMap<String, Arc<OnceLock<Result<Clean, String>>>>> =
+    Mutex::new(BTreeMap::new());
 
 /// Generates the data of `env` (empty when it asks for none), seeded by the data's own `seed`
 /// when the manifest fixes one, else by the run's `seed`.
@@ -25,13 +36,43 @@ pub fn generate(env: &EnvSpec, seed: u64) -> Result<Vec<Demo>, String> {
         }
         _ => seed,
     };
+    let (mut demos, mut rng) = match spec {
+        // A file may change between runs: read it every time.
+        DataSpec::Mcap { .. } => clean(env, spec, seed)?,
+        _ => {
+            let cell = CLEAN
+                .lock()
+                .unwrap_or_else(|poisoned| poisoned.into_inner())
+                .entry(clean_key(env, seed))
+                .or_default()
+                .clone();
+            cell.get_or_init(|| clean(env, spec, seed)).clone()?
+        }
+    };
+    add_noise(spec, &mut demos, &mut rng)?;
+    Ok(demos)
+}
+
+/// What a noise-free data set depends on: the env spec with its data's noise removed, and the
+/// seed.
+fn clean_key(env: &EnvSpec, seed: u64) -> String {
+    let mut value = serde_json::to_value(env).unwrap_or_default();
+    if let Some(data) = value.get_mut("data").and_then(|d| d.as_object_mut()) {
+        data.remove("noise");
+        data.remove("noise_controls");
+    }
+    format!("{seed} {value}")
+}
+
+/// The data of `spec` before noise, and the random stream after them.
+fn clean(env: &EnvSpec, spec: &DataSpec, seed: u64) -> Result<Clean, String> {
     let built = &env.built;
     let model = built.model.as_ref();
     let params = env.param_vector();
     let disc = env.discretization();
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     rng.set_stream(DATA_STREAM);
-    let mut demos = match spec {
+    let demos = match spec {
         DataSpec::Optimal {
             x0,
             horizon,
@@ -189,6 +230,11 @@ pub fn generate(env: &EnvSpec, seed: u64) -> Result<Vec<Demo>, String> {
             demos
         }
     };
+    Ok((demos, rng))
+}
+
+/// Adds the data's Gaussian noise (states after x_0, and controls if asked) from `rng`.
+fn add_noise(spec: &DataSpec, demos: &mut [Demo], rng: &mut ChaCha8Rng) -> Result<(), String> {
     let (noise, on_controls) = match spec {
         DataSpec::Optimal {
             noise,
@@ -204,19 +250,19 @@ pub fn generate(env: &EnvSpec, seed: u64) -> Result<Vec<Demo>, String> {
     };
     if noise > 0.0 {
         let normal = Normal::new(0.0, noise).map_err(|e| e.to_string())?;
-        for d in &mut demos {
+        for d in demos.iter_mut() {
             // x_0 stays exact: methods start their own solves from it.
             for x in d.traj.x.iter_mut().skip(1) {
-                x.iter_mut().for_each(|v| *v += normal.sample(&mut rng));
+                x.iter_mut().for_each(|v| *v += normal.sample(rng));
             }
             if on_controls {
                 for u in d.traj.u.iter_mut() {
-                    u.iter_mut().for_each(|v| *v += normal.sample(&mut rng));
+                    u.iter_mut().for_each(|v| *v += normal.sample(rng));
                 }
             }
         }
     }
-    Ok(demos)
+    Ok(())
 }
 
 /// The states the trajectories start from: as given, or drawn from `rng` (`n` components each).

@@ -8,7 +8,7 @@ use oclab_core::scene::{Body, Clearance, Geometry, PhysicsChecks, SceneObject};
 use oclab_core::BuiltEnv;
 use oclab_oc::{
     Discretization, DynModel, DynObservation, FinalDerivs, ModelInfo, ObservationJacobian, Stage,
-    StageDerivs, StageJacobian,
+    StageDerivs, StageExpansion, StageJacobian,
 };
 use std::sync::Arc;
 
@@ -186,6 +186,40 @@ impl DynModel for Reordered<Arc<dyn DynModel>, ModelInfo> {
             hup: d.hup,
         }
     }
+    fn stage_expansions(
+        &self,
+        disc: &Discretization,
+        x: &[DVector<f64>],
+        u: &[DVector<f64>],
+        p: &[f64],
+        dynamics_hessians: bool,
+        out: &mut [StageExpansion],
+    ) {
+        // The inner model's one-pass expansions at the original-order states, permuted: the
+        // trait's default would cost n + 1 derivative passes per stage.
+        let o = &self.order;
+        let original: Vec<DVector<f64>> = x
+            .iter()
+            .map(|x| DVector::from_vec(o.to_original(x.as_slice())))
+            .collect();
+        self.inner
+            .stage_expansions(disc, &original, u, p, dynamics_hessians, out);
+        let n = self.info.n();
+        let z = n + self.info.m();
+        // z index of new coordinate a: the permuted state, controls unchanged.
+        let zi = |a: usize| if a < n { o.0[a] } else { a };
+        for e in out.iter_mut() {
+            e.f = o.vector(&e.f);
+            e.fx = o.both(&e.fx);
+            e.fu = o.rows(&e.fu);
+            e.cx = o.vector(&e.cx);
+            e.czz = DVector::from_fn(z * z, |k, _| e.czz[zi(k % z) + z * zi(k / z)]);
+            if dynamics_hessians {
+                let fzz = &e.fzz;
+                e.fzz = DMatrix::from_fn(z * z, n, |k, i| fzz[(zi(k % z) + z * zi(k / z), o.0[i])]);
+            }
+        }
+    }
     fn final_derivs(&self, x: &[f64], p: &[f64], wrt: &[usize]) -> FinalDerivs {
         let o = &self.order;
         let d = self.inner.final_derivs(&o.to_original(x), p, wrt);
@@ -267,6 +301,73 @@ impl DynObservation for Reordered<Arc<dyn DynObservation>, ()> {
             y: j.y,
             gx: self.order.columns(&j.gx),
             gp: j.gp,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::UrdfArm;
+    use oclab_core::ParamSpec;
+
+    /// The permuted one-pass expansions equal the per-stage derivatives of the permuted model
+    /// (which the environment-walking test checks against finite differences): value, first
+    /// derivatives, the cost Hessian and each dynamics Hessian `H_zz(e_i) − H_zz(0)`.
+    #[test]
+    fn reordered_expansions_match_the_reordered_stage_derivatives() {
+        let arm = UrdfArm::two_link_appendix_a2();
+        let mut theta = arm.defaults().to_vec();
+        *theta.last_mut().unwrap() = 9.8;
+        let params = arm
+            .info()
+            .params
+            .iter()
+            .zip(&theta)
+            .map(|(n, v)| ParamSpec::new(n, *v, ""))
+            .collect();
+        let env = BuiltEnv::new(Arc::new(arm), params, vec![0.0; 4], 10, 0.01);
+        let env = Order::interleaved(2).apply(env);
+        let model = env.model.as_ref();
+        assert_eq!(model.info().states, ["q1", "dq1", "q2", "dq2"]);
+        let disc = Discretization::euler(0.01);
+        let x = vec![DVector::from_column_slice(&[0.3, -0.2, 1.1, 0.4])];
+        let u = vec![DVector::from_column_slice(&[2.0, -1.5])];
+        let mut out = vec![StageExpansion::zeros(4, 2)];
+        model.stage_expansions(&disc, &x, &u, &theta, true, &mut out);
+        let e = &out[0];
+        let s = disc.stage(0);
+        let hessian = |lam: &[f64]| {
+            let d =
+                model.stage_derivs(&disc, s, x[0].as_slice(), u[0].as_slice(), &theta, lam, &[]);
+            let mut h = DMatrix::zeros(6, 6);
+            h.view_mut((0, 0), (4, 4)).copy_from(&d.hxx);
+            h.view_mut((0, 4), (4, 2)).copy_from(&d.hxu);
+            h.view_mut((4, 0), (2, 4)).tr_copy_from(&d.hxu);
+            h.view_mut((4, 4), (2, 2)).copy_from(&d.huu);
+            (d, h)
+        };
+        let (d, h0) = hessian(&[0.0; 4]);
+        let close = |a: &[f64], b: &[f64]| {
+            a.iter()
+                .zip(b)
+                .all(|(p, q)| (p - q).abs() <= 1e-9 * (1.0 + q.abs()))
+        };
+        assert!(close(e.f.as_slice(), d.f.as_slice()));
+        assert!(close(e.fx.as_slice(), d.fx.as_slice()));
+        assert!(close(e.fu.as_slice(), d.fu.as_slice()));
+        assert!(close(e.cx.as_slice(), d.cx.as_slice()));
+        assert!(
+            close(e.czz.as_slice(), h0.as_slice()),
+            "{:?}\n{:?}",
+            e.czz,
+            h0
+        );
+        for i in 0..4 {
+            let mut lam = [0.0; 4];
+            lam[i] = 1.0;
+            let hi = hessian(&lam).1 - &h0;
+            assert!(close(e.fzz.column(i).as_slice(), hi.as_slice()), "∂²f_{i}");
         }
     }
 }
