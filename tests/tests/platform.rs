@@ -1959,3 +1959,42 @@ fn data_seed_gives_every_run_the_same_data_set() {
         &["applies to", "MCAP"],
     );
 }
+
+#[test]
+fn runs_that_differ_only_in_their_datas_noise_share_one_set_of_solves() {
+    // The noise-free demonstrations are made once per process (and the noise continues from
+    // the stream they leave): the noisy and noise-free runs see the same controls and x0, the
+    // states differ by the noise, and generating again gives the same data.
+    let text = r#"
+name = "shared-clean-data"
+[[env]]
+name = "lqr"
+learn = ["q1"]
+[env.data]
+source = "optimal"
+x0 = [[2.0, -2.0], [1.0, 0.5]]
+seed = 4
+[[method]]
+name = "ioc.recovery"
+[[sweep]]
+target = "lqr"
+setting = "data.noise"
+values = [0.0, 0.1]
+"#;
+    let m = manifest::parse(Path::new("/virtual/shared.toml"), text, &registry()).unwrap();
+    let data: Vec<_> = m
+        .runs
+        .iter()
+        .map(|r| oclab_core::data::generate(&r.env, r.seed).unwrap())
+        .collect();
+    let again = oclab_core::data::generate(&m.runs[1].env, m.runs[1].seed).unwrap();
+    for (clean, noisy) in data[0].iter().zip(&data[1]) {
+        assert_eq!(clean.traj.u, noisy.traj.u, "controls of one solve");
+        assert_eq!(clean.traj.x[0], noisy.traj.x[0], "x0 stays exact");
+        let moved = (&clean.traj.x[5] - &noisy.traj.x[5]).amax();
+        assert!(moved > 1e-3 && moved < 1.0, "noise of σ = 0.1: {moved}");
+    }
+    for (a, b) in data[1].iter().zip(&again) {
+        assert_eq!(a.traj.x, b.traj.x, "the same noise draws");
+    }
+}

@@ -18,11 +18,13 @@ const DATA_STREAM: u64 = 0xDA7A;
 /// A noise-free data set and the random stream after it (the noise continues from there).
 type Clean = (Vec<Demo>, ChaCha8Rng);
 
+/// A noise-free data set being made (or made) once, or why it could not be.
+type CleanCell = Arc<OnceLock<Result<Clean, String>>>;
+
 /// Noise-free data sets made in this process, by everything they depend on (the env spec
 /// without its data's noise, and the seed): the runs of a sweep over the noise, or over
 /// methods, share one set of solves. Concurrent runs wanting the same set wait for one maker.
-static CLEAN: Mutex<BTreeMap<String, Arc<OnceLock<Result<Clean, String>>>>> =
-    Mutex::new(BTreeMap::new());
+static CLEAN: Mutex<BTreeMap<String, CleanCell>> = Mutex::new(BTreeMap::new());
 
 /// Generates the data of `env` (empty when it asks for none), seeded by the data's own `seed`
 /// when the manifest fixes one, else by the run's `seed`.

@@ -39,7 +39,7 @@ impl Order {
     }
 
     /// The original-order vector of a new-order one.
-    fn to_original(&self, x: &[f64]) -> Vec<f64> {
+    fn original(&self, x: &[f64]) -> Vec<f64> {
         let mut out = vec![0.0; x.len()];
         for (i, &o) in self.0.iter().enumerate() {
             out[o] = x[i];
@@ -48,12 +48,12 @@ impl Order {
     }
 
     /// The new-order vector of an original-order one.
-    fn from_original(&self, x: &[f64]) -> Vec<f64> {
+    fn reorder(&self, x: &[f64]) -> Vec<f64> {
         self.0.iter().map(|&o| x[o]).collect()
     }
 
     fn vector(&self, v: &DVector<f64>) -> DVector<f64> {
-        DVector::from_vec(self.from_original(v.as_slice()))
+        DVector::from_vec(self.reorder(v.as_slice()))
     }
 
     /// Rows permuted (a state-indexed first axis).
@@ -74,7 +74,7 @@ impl Order {
     /// `env` with its states in this order: model, x0, geometry, physics and observations.
     pub fn apply(&self, env: BuiltEnv) -> BuiltEnv {
         let mut info = env.model.info().clone();
-        info.states = self.from_original_names(&info.states);
+        info.states = self.reorder_names(&info.states);
         let mut out = BuiltEnv::new(
             Arc::new(Reordered {
                 inner: env.model,
@@ -82,7 +82,7 @@ impl Order {
                 info,
             }),
             env.params,
-            self.from_original(&env.x0),
+            self.reorder(&env.x0),
             env.horizon,
             env.dt,
         );
@@ -114,7 +114,7 @@ impl Order {
         out
     }
 
-    fn from_original_names(&self, names: &[String]) -> Vec<String> {
+    fn reorder_names(&self, names: &[String]) -> Vec<String> {
         self.0.iter().map(|&o| names[o].clone()).collect()
     }
 }
@@ -131,7 +131,7 @@ impl DynModel for Reordered<Arc<dyn DynModel>, ModelInfo> {
         &self.info
     }
     fn dynamics(&self, s: Stage, x: &[f64], u: &[f64], p: &[f64]) -> DVector<f64> {
-        let dx = self.inner.dynamics(s, &self.order.to_original(x), u, p);
+        let dx = self.inner.dynamics(s, &self.order.original(x), u, p);
         self.order.vector(&dx)
     }
     fn step(
@@ -142,14 +142,14 @@ impl DynModel for Reordered<Arc<dyn DynModel>, ModelInfo> {
         u: &[f64],
         p: &[f64],
     ) -> DVector<f64> {
-        let next = self.inner.step(disc, s, &self.order.to_original(x), u, p);
+        let next = self.inner.step(disc, s, &self.order.original(x), u, p);
         self.order.vector(&next)
     }
     fn stage_cost(&self, s: Stage, x: &[f64], u: &[f64], p: &[f64]) -> f64 {
-        self.inner.stage_cost(s, &self.order.to_original(x), u, p)
+        self.inner.stage_cost(s, &self.order.original(x), u, p)
     }
     fn final_cost(&self, x: &[f64], p: &[f64]) -> f64 {
-        self.inner.final_cost(&self.order.to_original(x), p)
+        self.inner.final_cost(&self.order.original(x), p)
     }
     fn stage_derivs(
         &self,
@@ -162,15 +162,9 @@ impl DynModel for Reordered<Arc<dyn DynModel>, ModelInfo> {
         wrt: &[usize],
     ) -> StageDerivs {
         let o = &self.order;
-        let d = self.inner.stage_derivs(
-            disc,
-            s,
-            &o.to_original(x),
-            u,
-            p,
-            &o.to_original(lam_next),
-            wrt,
-        );
+        let d = self
+            .inner
+            .stage_derivs(disc, s, &o.original(x), u, p, &o.original(lam_next), wrt);
         StageDerivs {
             f: o.vector(&d.f),
             cost: d.cost,
@@ -200,7 +194,7 @@ impl DynModel for Reordered<Arc<dyn DynModel>, ModelInfo> {
         let o = &self.order;
         let original: Vec<DVector<f64>> = x
             .iter()
-            .map(|x| DVector::from_vec(o.to_original(x.as_slice())))
+            .map(|x| DVector::from_vec(o.original(x.as_slice())))
             .collect();
         self.inner
             .stage_expansions(disc, &original, u, p, dynamics_hessians, out);
@@ -222,7 +216,7 @@ impl DynModel for Reordered<Arc<dyn DynModel>, ModelInfo> {
     }
     fn final_derivs(&self, x: &[f64], p: &[f64], wrt: &[usize]) -> FinalDerivs {
         let o = &self.order;
-        let d = self.inner.final_derivs(&o.to_original(x), p, wrt);
+        let d = self.inner.final_derivs(&o.original(x), p, wrt);
         FinalDerivs {
             cost: d.cost,
             hx: o.vector(&d.hx),
@@ -242,7 +236,7 @@ impl DynModel for Reordered<Arc<dyn DynModel>, ModelInfo> {
         let o = &self.order;
         let d = self
             .inner
-            .stage_jacobian(disc, s, &o.to_original(x), u, p, wrt);
+            .stage_jacobian(disc, s, &o.original(x), u, p, wrt);
         StageJacobian {
             f: o.vector(&d.f),
             cost: d.cost,
@@ -257,7 +251,7 @@ impl DynModel for Reordered<Arc<dyn DynModel>, ModelInfo> {
 
 impl Geometry for Reordered<Arc<dyn Geometry>, ()> {
     fn bodies(&self, x: &[f64], u: Option<&[f64]>, p: &[f64]) -> Vec<Body> {
-        self.inner.bodies(&self.order.to_original(x), u, p)
+        self.inner.bodies(&self.order.original(x), u, p)
     }
     fn up(&self) -> oclab_core::scene::Axis {
         self.inner.up()
@@ -274,8 +268,8 @@ impl PhysicsChecks for Reordered<Arc<dyn PhysicsChecks>, ()> {
     ) -> Result<Vec<Vec<f64>>, String> {
         let states = self
             .inner
-            .simulate(&self.order.to_original(x0), controls, params, dt)?;
-        Ok(states.iter().map(|x| self.order.from_original(x)).collect())
+            .simulate(&self.order.original(x0), controls, params, dt)?;
+        Ok(states.iter().map(|x| self.order.reorder(x)).collect())
     }
     fn clearance(
         &self,
@@ -283,7 +277,7 @@ impl PhysicsChecks for Reordered<Arc<dyn PhysicsChecks>, ()> {
         params: &[f64],
         scene: &[SceneObject],
     ) -> Result<Clearance, String> {
-        let original: Vec<Vec<f64>> = states.iter().map(|x| self.order.to_original(x)).collect();
+        let original: Vec<Vec<f64>> = states.iter().map(|x| self.order.original(x)).collect();
         self.inner.clearance(&original, params, scene)
     }
 }
@@ -293,10 +287,10 @@ impl DynObservation for Reordered<Arc<dyn DynObservation>, ()> {
         self.inner.names()
     }
     fn observe(&self, x: &[f64], p: &[f64]) -> DVector<f64> {
-        self.inner.observe(&self.order.to_original(x), p)
+        self.inner.observe(&self.order.original(x), p)
     }
     fn jacobian(&self, x: &[f64], p: &[f64]) -> ObservationJacobian {
-        let j = self.inner.jacobian(&self.order.to_original(x), p);
+        let j = self.inner.jacobian(&self.order.original(x), p);
         ObservationJacobian {
             y: j.y,
             gx: self.order.columns(&j.gx),
