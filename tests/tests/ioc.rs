@@ -11,6 +11,13 @@ use oclab_oc::{solve, DdpOptions, Discretization, DynModel, Problem};
 use rand::{Rng, SeedableRng};
 use std::sync::OnceLock;
 
+/// The weights of the kernel's null vector (the authors' solver), Σω = 1.
+fn null_vector(h: &oclab_methods::ioc::Recovery) -> nalgebra::DVector<f64> {
+    WeightSolver::NullVector
+        .solve(&h.matrix(), h.h1.ncols())
+        .unwrap()
+}
+
 fn registry() -> Registry {
     let mut registry = Registry::new();
     oclab_envs::register(&mut registry);
@@ -61,12 +68,12 @@ fn e1_recovery_rank_reaches_r_plus_n_minus_1_at_l_4_and_the_kernel_holds_the_wei
     let s = hs[3].normalized_singular_values();
     println!("normalized singular values of H(0, 4): {s:?}");
     for l in [4, 5, 10, 25, 50] {
-        let w = hs[l - 1].kernel_weights();
+        let w = null_vector(&hs[l - 1]);
         let err = (&w - nalgebra::DVector::from_column_slice(&[0.1, 0.3, 0.6])).amax();
         assert!(err <= 1e-8, "ω̂ at l = {l}: {w:?}");
     }
     // Below the bound the kernel has dimension ≥ 2: one kernel vector is not the weights.
-    let w = hs[2].kernel_weights();
+    let w = null_vector(&hs[2]);
     assert!((&w - nalgebra::DVector::from_column_slice(&[0.1, 0.3, 0.6])).amax() > 1e-3);
 }
 
@@ -130,7 +137,7 @@ fn the_compressed_recovery_matrix_has_the_plain_ones_spectrum_and_kernel() {
         assert_eq!(h.rank(1e-10), s.rank(1e-10), "l {l}");
         // (Below l = 4 two singular values are at rounding level, and κ is their ratio.)
         if l >= 4 {
-            let d = (h.kernel_weights() - s.kernel_weights()).amax();
+            let d = (null_vector(h) - null_vector(s)).amax();
             assert!(d <= 1e-9, "l {l}: kernels differ by {d:e}");
             assert!(s.rank_index() > 1e6, "l {l}: κ {}", s.rank_index());
         }

@@ -7,7 +7,7 @@
 //! derivatives with respect to the weight parameters, so any environment whose cost is linear
 //! in its weights (the `lqr`, the `weights` and `features` cost families) provides them.
 
-use nalgebra::{DMatrix, DVector};
+use nalgebra::DMatrix;
 use oclab_oc::{Discretization, DynModel, Trajectory};
 
 /// The recovery matrix `H(t, l) = [H1 H2]` of one segment.
@@ -77,24 +77,6 @@ impl Recovery {
             .iter()
             .filter(|&&v| v > tolerance)
             .count()
-    }
-
-    /// The weights in the kernel, normalized to sum to one: the first `r` entries of the right
-    /// singular vector of the smallest singular value (the kernel when `rank = r + n − 1`).
-    pub fn kernel_weights(&self) -> DVector<f64> {
-        let h = self.matrix();
-        let r = self.h1.ncols();
-        let (rows, cols) = h.shape();
-        let mut square = DMatrix::zeros(rows.max(cols), cols);
-        square.rows_mut(0, rows).copy_from(&h);
-        let svd = square.svd(false, true);
-        let v_t = svd.v_t.expect("asked for V");
-        let smallest = (0..cols)
-            .min_by(|&a, &b| svd.singular_values[a].total_cmp(&svd.singular_values[b]))
-            .expect("at least one column");
-        let omega = v_t.row(smallest).columns(0, r).transpose();
-        let sum = omega.sum();
-        omega / sum
     }
 }
 
