@@ -4,7 +4,7 @@
 //! step-size-free iteration (2.99–2.100), one thread per processor, exchanging only their
 //! estimates with their neighbours through channels.
 
-use super::{check_weights, demo, failed, Jacobians, Recovery};
+use super::{demo, failed, record_weights, Jacobians, Recovery};
 use nalgebra::{DMatrix, DVector};
 use oclab_core::store::ParamKind;
 use oclab_core::{Method, MethodError, RunContext, SettingSpec, Settings, Task};
@@ -123,13 +123,6 @@ impl Network {
     pub fn degree(&self, i: usize) -> usize {
         self.neighbours[i].len() + 1
     }
-}
-
-/// The recovery matrix of segment `[t, t̄]` in convention B (spec §6.1): the u-equations of
-/// every point `t … t̄` and the x-equations of `t+1 … t̄`, unknown costate `λ_{t̄+1}` —
-/// `H^B(t, t̄) = [H(t, t̄ − t); Pu_t̄ Fu_t̄]`, the only reading that reproduces §2.5.3.
-pub fn segment_matrix(jac: &Jacobians, t: usize, t_bar: usize) -> Recovery {
-    jac.segment_b(t, t_bar)
 }
 
 /// `R̃ = Nᵀ H1` with `N` an orthonormal basis of `range(H2)^⊥` (Lemma 2.5.1: `R̃ᵀR̃ = RᵀR` for
@@ -319,7 +312,6 @@ impl Method for IocDistributed {
         ctx: &mut RunContext,
     ) -> Result<(), MethodError> {
         let traj = demo(task, settings)?;
-        check_weights(task, traj)?;
         let network =
             Network::parse(settings.text("segments"), settings.text("edges")).map_err(failed)?;
         let jac = Jacobians::new(task.model(), &task.disc, &task.params, &task.learn, traj);
@@ -362,7 +354,7 @@ impl Method for IocDistributed {
                         .up_to(t_bar - t)
                         .last()
                         .expect("t̄ > t"),
-                    _ => segment_matrix(&jac, t, t_bar),
+                    _ => jac.segment_b(t, t_bar),
                 };
                 let reduced = reduced_constraint(&h, tolerance);
                 ctx.metric(
@@ -385,10 +377,7 @@ impl Method for IocDistributed {
         let all = stack(&stacked, r);
         let rank = matrix_rank(&all, tolerance);
         ctx.metric("rank", 0, rank as f64)?;
-        let named = |v: &DVector<f64>| -> Vec<(String, f64)> {
-            names.iter().cloned().zip(v.iter().copied()).collect()
-        };
-        ctx.params(ParamKind::True, &named(&truth))?;
+        record_weights(ctx, ParamKind::True, task, truth.as_slice())?;
         if rank + 1 < r {
             ctx.stopped(&format!(
                 "not identifiable: the effective segments' stacked R has rank {rank} < r − 1 = {} (Theorem 2.5.1) — add segments or longer ones",
@@ -450,7 +439,7 @@ impl Method for IocDistributed {
             ctx.check_cancel()
         })?;
         let mean = finals.iter().fold(DVector::zeros(r), |a, s| a + &s.omega) / finals.len() as f64;
-        ctx.params(ParamKind::Final, &named(&mean))?;
+        record_weights(ctx, ParamKind::Final, task, mean.as_slice())?;
         let omegas: Vec<DVector<f64>> = finals.iter().map(|s| s.omega.clone()).collect();
         ctx.stopped(&format!(
             "{iterations} iterations: e_ω (2.107) = {:.3e}, ρ₂ = {rho:.6}; identifiable (rank R = r − 1 = {})",

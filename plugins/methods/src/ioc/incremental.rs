@@ -2,8 +2,8 @@
 //! until the rank index κ of `H(t, l)/‖H‖_F` reaches γ, then solve for the weights (E5–E9).
 
 use super::{
-    check_weights, common_settings, demo, failed, form, solver, true_weights, weight_error, Growth,
-    Jacobians,
+    common_settings, demo, failed, form, record_weights, solver, true_weights, weight_error,
+    Growth, Jacobians,
 };
 use nalgebra::DVector;
 use oclab_core::store::ParamKind;
@@ -151,7 +151,6 @@ impl Method for IocIncremental {
         ctx: &mut RunContext,
     ) -> Result<(), MethodError> {
         let traj = demo(task, settings)?;
-        check_weights(task, traj)?;
         let test = rank_test(settings)?;
         let (form, solver) = (form(settings), solver(settings));
         let signed = settings.flag("signed_error");
@@ -240,12 +239,9 @@ impl Method for IocIncremental {
                 ],
             )?;
             mean /= count as f64;
-            let named: Vec<(String, f64)> =
-                names.iter().cloned().zip(mean.iter().copied()).collect();
-            ctx.params(ParamKind::Final, &named)?;
+            record_weights(ctx, ParamKind::Final, task, mean.as_slice())?;
         }
-        let named: Vec<(String, f64)> = names.iter().cloned().zip(truth.iter().copied()).collect();
-        ctx.params(ParamKind::True, &named)?;
+        record_weights(ctx, ParamKind::True, task, truth.as_slice())?;
         ctx.stopped(&reason)?;
         Ok(())
     }

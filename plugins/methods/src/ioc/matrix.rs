@@ -32,12 +32,11 @@ impl Recovery {
     /// Singular values of `H`, smallest first (`n + r` of them, the structural zeros of a
     /// wide `H` included).
     pub fn singular_values(&self) -> Vec<f64> {
-        let h = self.matrix();
-        let (rows, cols) = h.shape();
-        // Pad to a square matrix so that all r + n singular values (zeros too) come out.
-        let mut square = DMatrix::zeros(rows.max(cols), cols);
-        square.rows_mut(0, rows).copy_from(&h);
-        let mut s: Vec<f64> = square.singular_values().iter().copied().collect();
+        let mut s: Vec<f64> = super::padded_square(&self.matrix())
+            .singular_values()
+            .iter()
+            .copied()
+            .collect();
         s.sort_by(f64::total_cmp);
         s
     }

@@ -22,8 +22,9 @@ pub use multiphase::{detect_phases, window_estimates, IocMultiphase, WindowEstim
 pub use recovery::IocRecovery;
 pub use weights::{weight_error, WeightSolver};
 
-use nalgebra::DVector;
-use oclab_core::{MethodError, SettingSpec, Settings, Task};
+use nalgebra::{DMatrix, DVector};
+use oclab_core::store::ParamKind;
+use oclab_core::{MethodError, RunContext, SettingSpec, Settings, Task};
 use oclab_oc::Trajectory;
 
 /// The settings every chapter-2 method shares: which trajectory, the form of H, the rank
@@ -62,15 +63,43 @@ fn form(settings: &Settings) -> Form {
     }
 }
 
-/// The trajectory the settings' `demo` picks.
+/// The trajectory the settings' `demo` picks, once [`check_weights`] accepts the learned
+/// parameters as cost weights.
 fn demo<'a>(task: &'a Task, settings: &Settings) -> Result<&'a Trajectory, MethodError> {
     let i = settings.count("demo");
-    task.data.get(i).map(|d| &d.traj).ok_or_else(|| {
+    let traj = task.data.get(i).map(|d| &d.traj).ok_or_else(|| {
         failed(format!(
             "settings.demo = {i}: the data hold {} trajectories",
             task.data.len()
         ))
-    })
+    })?;
+    check_weights(task, traj)?;
+    Ok(traj)
+}
+
+/// Records `values` of the learned parameters (in `learn` order) as the run's `kind`
+/// parameters.
+fn record_weights(
+    ctx: &mut RunContext,
+    kind: ParamKind,
+    task: &Task,
+    values: &[f64],
+) -> Result<(), MethodError> {
+    let named: Vec<(String, f64)> = task
+        .learned_names()
+        .into_iter()
+        .zip(values.iter().copied())
+        .collect();
+    ctx.params(kind, &named)
+}
+
+/// The padded square `[h; 0]` (at least as many rows as columns), whose SVD has all `cols`
+/// singular values — the structural zeros of a wide `h` included.
+pub(crate) fn padded_square(h: &DMatrix<f64>) -> DMatrix<f64> {
+    let (rows, cols) = h.shape();
+    let mut square = DMatrix::zeros(rows.max(cols), cols);
+    square.rows_mut(0, rows).copy_from(h);
+    square
 }
 
 /// The true weights ω (the learned parameters' true values) as a vector.

@@ -4,9 +4,7 @@
 //! and `ioc.kkt_window`, the windowed-KKT baseline beside it (E10, Table 2.3).
 
 use super::incremental::{rank_test, rank_test_settings};
-use super::{
-    check_weights, common_settings, demo, failed, solver, Form, Jacobians, RankTest, WeightSolver,
-};
+use super::{common_settings, demo, failed, solver, Form, Jacobians, RankTest, WeightSolver};
 use nalgebra::DVector;
 use oclab_core::{Method, MethodError, RunContext, SettingSpec, Settings, Task};
 
@@ -111,7 +109,6 @@ impl Method for IocMultiphase {
         ctx: &mut RunContext,
     ) -> Result<(), MethodError> {
         let traj = demo(task, settings)?;
-        check_weights(task, traj)?;
         let phases = &task.data[settings.count("demo")].phases;
         let form = match settings.text("form") {
             "plain" => Form::Plain,

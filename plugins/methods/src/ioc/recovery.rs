@@ -2,7 +2,7 @@
 //! inverse-KKT method on the same segment, which ignores the unseen future, eq. 2.61).
 
 use super::{
-    check_weights, common_settings, demo, failed, form, solver, true_weights, weight_error,
+    common_settings, demo, failed, form, record_weights, solver, true_weights, weight_error,
     Jacobians, Recovery,
 };
 use nalgebra::DMatrix;
@@ -85,7 +85,6 @@ impl Method for IocRecovery {
         ctx: &mut RunContext,
     ) -> Result<(), MethodError> {
         let traj = demo(task, settings)?;
-        check_weights(task, traj)?;
         let t = settings.count("start");
         let jacobians = Jacobians::new(task.model(), &task.disc, &task.params, &task.learn, traj);
         let longest = jacobians.longest_segment(t);
@@ -163,12 +162,9 @@ impl Method for IocRecovery {
             ctx.metric("l_min", t as u64, l_min as f64)?;
         }
         ctx.metric("lower_bound", t as u64, verdict.lower_bound() as f64)?;
-        let named = |v: &[f64]| -> Vec<(String, f64)> {
-            names.iter().cloned().zip(v.iter().copied()).collect()
-        };
-        ctx.params(ParamKind::True, &named(truth.as_slice()))?;
+        record_weights(ctx, ParamKind::True, task, truth.as_slice())?;
         if let Some(w) = last_estimate {
-            ctx.params(ParamKind::Final, &named(w.as_slice()))?;
+            record_weights(ctx, ParamKind::Final, task, w.as_slice())?;
         }
         ctx.stopped(&verdict.describe(max_l, if self.future { "r + n" } else { "r" }))?;
         Ok(())
@@ -177,20 +173,20 @@ impl Method for IocRecovery {
 
 /// What the ranks over l say about identifiability (Lemmas 2.2.1 and 2.2.4, eq. 2.48).
 #[derive(Debug)]
-pub(crate) struct Verdict {
+struct Verdict {
     /// `r + n − 1` (or `r − 1` for H1 alone): the rank of a one-dimensional kernel.
     bound: usize,
     /// Control dimension (rows per step).
     m: usize,
     /// First l at the bound.
-    pub(crate) l_min: Option<usize>,
+    l_min: Option<usize>,
     /// First l of full column rank, and the largest rank seen.
     full_from: Option<usize>,
     max_rank: usize,
 }
 
 impl Verdict {
-    pub(crate) fn new(bound: usize, m: usize) -> Self {
+    fn new(bound: usize, m: usize) -> Self {
         Self {
             bound,
             m,
@@ -201,11 +197,11 @@ impl Verdict {
     }
 
     /// The necessary length ⌈(r + n − 1)/m⌉ (eq. 2.48).
-    pub(crate) fn lower_bound(&self) -> usize {
+    fn lower_bound(&self) -> usize {
         self.bound.div_ceil(self.m)
     }
 
-    pub(crate) fn observe(&mut self, l: usize, rank: usize) {
+    fn observe(&mut self, l: usize, rank: usize) {
         self.max_rank = self.max_rank.max(rank);
         if rank == self.bound && self.l_min.is_none() {
             self.l_min = Some(l);
@@ -216,7 +212,7 @@ impl Verdict {
     }
 
     /// The verdict after lengths 1 … `max_l`; `cols` names the column count (`r + n`).
-    pub(crate) fn describe(&self, max_l: usize, cols: &str) -> String {
+    fn describe(&self, max_l: usize, cols: &str) -> String {
         let bound = self.bound;
         let mut out = match (self.l_min, self.full_from) {
             (Some(l), _) => format!(

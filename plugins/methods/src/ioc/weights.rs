@@ -86,10 +86,8 @@ fn normalized(v: DVector<f64>) -> Result<DVector<f64>, String> {
 /// The right singular vectors of `h` (columns, by decreasing singular value) and the singular
 /// values, all `cols` of them (a wide `h` is padded with zero rows).
 fn right_singular_vectors(h: &DMatrix<f64>) -> (DMatrix<f64>, Vec<f64>) {
-    let (rows, cols) = h.shape();
-    let mut square = DMatrix::zeros(rows.max(cols), cols);
-    square.rows_mut(0, rows).copy_from(h);
-    let svd = square.svd(false, true);
+    let cols = h.ncols();
+    let svd = super::padded_square(h).svd(false, true);
     let v_t = svd.v_t.expect("asked for V");
     let mut order: Vec<usize> = (0..cols).collect();
     order.sort_by(|&a, &b| svd.singular_values[b].total_cmp(&svd.singular_values[a]));
