@@ -892,3 +892,88 @@ settings = {{ accept = "rank" }}
         }
     }
 }
+
+/// The final value of `metric` of every run of `method`, with the run's sweep point.
+fn finals(ran: &Ran, method: &str, metric: &str) -> Vec<(String, f64)> {
+    ran.manifest
+        .runs
+        .iter()
+        .filter(|r| r.method.label == method)
+        .map(|run| {
+            let key = run.key(oclab_core::identity::CODE_VERSION);
+            let rows = ran.store.metrics(&key, Some(metric)).unwrap();
+            let value = rows.last().map_or(f64::NAN, |r| r.value);
+            (run.sweep.join(", "), value)
+        })
+        .collect()
+}
+
+#[test]
+fn e13_synthetic_squats_segment_at_their_phase_boundaries_with_their_weights() {
+    let ran = run_file(&registry(), "experiments/ioc/e13_squat_segmentation.toml");
+    // Noise-free (the first sweep point): every phase start found to within 3 steps, and inside
+    // every phase (away from the windows that reach into the next) the phase's weights.
+    let label = "multiphase.0.8";
+    let truth = [0, 100, 200, 280, 380, 480, 560, 660, 760];
+    assert_eq!(ran.series(label, "phases_detected")[0].1, 9.0);
+    for (j, want) in truth.iter().enumerate() {
+        let got = ran.series(label, &format!("phase_start/{}", j + 1))[0].1;
+        assert!(
+            (got - *want as f64).abs() <= 3.0,
+            "phase {j}: {got} vs {want}"
+        );
+    }
+    let w = ran.series(label, "theta/w_acceleration");
+    for (j, start) in truth.iter().enumerate() {
+        let end = truth.get(j + 1).copied().unwrap_or(840);
+        let want = if j % 3 == 2 { 0.58 } else { 0.98 };
+        for &(t, got) in &w[start + 2..end - 62] {
+            assert!(
+                (got - want).abs() <= 1e-6,
+                "ω̂_acc({t}) = {got}, phase {want}"
+            );
+        }
+    }
+    let accuracy = finals(&ran, label, "segmentation_accuracy");
+    let balanced = finals(&ran, label, "balanced_accuracy");
+    let kkt = finals(&ran, "kkt_window.0.8", "segmentation_accuracy");
+    println!("E13: accuracy {accuracy:?}, balanced {balanced:?}, windowed KKT {kkt:?}");
+    assert!(accuracy[0].1 >= 0.95 && balanced[0].1 >= 0.95);
+    // The windowed KKT baseline segments worse; noise makes both formulas drop.
+    assert!(kkt[0].1 + 0.1 <= accuracy[0].1);
+    assert!(accuracy.windows(2).all(|w| w[1].1 < w[0].1), "{accuracy:?}");
+    let active = ran.series(label, "mean_theta_active/w_acceleration")[0].1;
+    assert!((active - 0.98).abs() <= 0.01, "{active}");
+}
+
+#[test]
+fn e14_the_rest_of_a_synthetic_motion_is_predicted_from_its_first_steps() {
+    let ran = run_file(&registry(), "experiments/ioc/e14_squat_prediction.toml");
+    let runs = |metric| finals(&ran, "ioc.predict", metric);
+    let (l_min, error, weights) = (
+        runs("l_min"),
+        runs("prediction_error"),
+        runs("weight_error"),
+    );
+    assert_eq!(l_min.len(), 24);
+    for ((point, l), ((_, e), (_, w))) in l_min.iter().zip(error.iter().zip(&weights)) {
+        if point.ends_with("data.noise = 0.0") {
+            // Exact data: T_c = ⌈(r + n)/m⌉ = ⌈13/3⌉ (the first square H), the weights to
+            // rounding and the prediction to the solves' tolerance.
+            assert_eq!(*l, 5.0, "{point}");
+            assert!(*w <= 1e-10 && *e <= 1e-6, "{point}: e_ω {w:e}, e {e:e}");
+        } else {
+            assert!(*w <= 0.1 && *e <= 0.05, "{point}: e_ω {w:e}, e {e:e}");
+        }
+    }
+    // The final trajectory: the observed start, then the prediction, as long as the data.
+    let key = ran.key("ioc.predict");
+    let path = ran
+        .results
+        .join("runs")
+        .join(oclab_core::identity::run_id(&key))
+        .join("trajectories.mcap");
+    let file = oclab_core::trajlog::read_trajectories(&path).unwrap();
+    let last = file.on(oclab_core::trajlog::Channel::Final).last().unwrap();
+    assert_eq!(last.x.len(), 25);
+}

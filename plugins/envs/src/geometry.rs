@@ -213,6 +213,34 @@ impl Geometry for ArmGeometry {
     }
 }
 
+/// The squat human ([`crate::squat::Squat`]): its shank, thigh and head-arms-trunk as
+/// capsules placed by the body's forward kinematics at the model's θ, in the x–y plane with
+/// y up.
+#[derive(Clone, Debug)]
+pub struct SquatGeometry {
+    /// The model.
+    pub squat: Arc<crate::squat::Squat>,
+}
+
+impl Geometry for SquatGeometry {
+    fn bodies(&self, x: &[f64], _: Option<&[f64]>, p: &[f64]) -> Vec<Body> {
+        if x.len() < 3 || p.len() < oclab_oc::Model::info(self.squat.as_ref()).params.len() {
+            return Vec::new();
+        }
+        let chain = self.squat.body();
+        chain
+            .link_segments(&x[..3], &self.squat.body_params(p))
+            .into_iter()
+            .zip(chain.link_names())
+            .zip([0.05, 0.07, 0.12])
+            .map(|(((from, to), name), radius)| body(name, Shape::Capsule { from, to, radius }))
+            .collect()
+    }
+    fn up(&self) -> Axis {
+        Axis::Y
+    }
+}
+
 /// The quadrotor: a flat `hub` cuboid at `r` rotated by the state quaternion, four rotor arms
 /// `arm1..arm4` (capsules from the centre to the rotors) and rotor discs `rotor1..rotor4`
 /// (cylinders about body z). Rotor i sits on body +x, −y, −x, +y (i = 1..4) at `l/2` from the

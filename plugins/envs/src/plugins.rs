@@ -9,6 +9,7 @@ use crate::features::{
 };
 use crate::geometry::{
     ArmGeometry, CartPoleGeometry, PendulumGeometry, QuadrotorGeometry, RocketGeometry,
+    SquatGeometry,
 };
 use crate::neural_cost::NeuralCostModel;
 use crate::neural_dynamics::NeuralDynamicsModel;
@@ -31,6 +32,7 @@ pub fn register(registry: &mut Registry) {
     registry.add_env(QuadrotorEnv);
     registry.add_env(RocketEnv);
     registry.add_env(LqrEnv);
+    registry.add_env(SquatEnv);
 }
 
 /// The options every environment has: which dynamics and which cost family (the feature sets
@@ -352,6 +354,61 @@ impl Environment for LqrEnv {
             crate::Lqr::HORIZON,
             1.0,
         ))
+    }
+}
+
+/// `squat`: the planar three-segment human of chapter 2's squat experiments (E13, E14).
+struct SquatEnv;
+
+impl Environment for SquatEnv {
+    fn name(&self) -> &'static str {
+        "squat"
+    }
+    fn summary(&self) -> &'static str {
+        "planar human (ankle, knee, hip; Winter's anthropometrics) with the joint jerk as control and a weighted-feature cost (thesis §2.6, E13–E14); states [q, dq, ddq]"
+    }
+    fn options(&self) -> Vec<SettingSpec> {
+        vec![SettingSpec::choice(
+            "features",
+            &crate::SquatFeatures::NAMES,
+            "the weighted features: `segmentation` = [Σq̈², Σq⃛², Σ(τq̇/m)²] (Table 2.5, E13) or `prediction` = [Σq̈², Σq⃛², shoulder ẍ² + ÿ², Σ(τq̇/m)²] (Table 2.7, E14); τ from the body's inverse dynamics",
+        )]
+    }
+    fn build(&self, options: &Settings) -> Result<BuiltEnv, String> {
+        let features = crate::SquatFeatures::parse(option(options, "features", "segmentation"))
+            .ok_or("unknown features")?;
+        let squat = crate::Squat::new(features);
+        let mut params: Vec<ParamSpec> = features
+            .specs()
+            .iter()
+            .map(|(name, formula, w)| {
+                ParamSpec::new(&format!("w_{name}"), *w, &format!("weight of {formula}"))
+            })
+            .collect();
+        params.extend([
+            ParamSpec::new(
+                "body_mass",
+                crate::Squat::NOMINAL_MASS,
+                "body mass [kg] (scales every segment's mass)",
+            ),
+            ParamSpec::new(
+                "body_height",
+                crate::Squat::NOMINAL_HEIGHT,
+                "body height [m] (scales every segment's length)",
+            ),
+            ParamSpec::new("g", 9.81, "gravity [m/s²]"),
+        ]);
+        let squat = Arc::new(squat);
+        let joints = StateComponents::leading(squat.info(), 3);
+        Ok(BuiltEnv::new(
+            squat.clone(),
+            params,
+            crate::Squat::STANDING.to_vec(),
+            100,
+            0.01,
+        )
+        .with_geometry(Arc::new(SquatGeometry { squat }))
+        .with_observation("joints", Arc::new(EnvObservation::State(joints))))
     }
 }
 

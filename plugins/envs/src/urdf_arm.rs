@@ -231,6 +231,15 @@ impl UrdfArm {
         )
     }
 
+    /// The bundled planar human of the squat experiments (`assets/squat_human.urdf`): shank,
+    /// thigh and head-arms-trunk of a 75 kg, 1.75 m person after Winter's anthropometric table.
+    pub fn squat_human() -> UrdfArm {
+        Self::bundled(
+            include_str!("../assets/squat_human.urdf"),
+            "squat_human.urdf",
+        )
+    }
+
     fn bundled(text: &str, name: &str) -> UrdfArm {
         let path = concat!(env!("CARGO_MANIFEST_DIR"), "/assets/");
         match Self::from_str(text, &format!("{path}{name}")) {

@@ -28,6 +28,7 @@ pub fn register(registry: &mut Registry) {
     registry.add_method(ioc::IocRecovery::KKT);
     registry.add_method(ioc::IocIncremental);
     registry.add_method(ioc::IocMultiphase::RECOVERY);
+    registry.add_method(ioc::IocPredict);
     registry.add_method(ioc::IocMultiphase::KKT_WINDOW);
     registry.add_method(ioc::IocDistributed);
 }

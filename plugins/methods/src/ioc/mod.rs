@@ -10,6 +10,7 @@ pub mod distributed;
 pub mod incremental;
 pub mod matrix;
 pub mod multiphase;
+pub mod prediction;
 pub mod recovery;
 pub mod weights;
 
@@ -18,7 +19,10 @@ pub use incremental::{IocIncremental, RankTest};
 pub use matrix::{
     compressed_recovery_matrices, recovery_matrices, Form, Growth, Jacobians, Recovery,
 };
-pub use multiphase::{detect_phases, window_estimates, IocMultiphase, WindowEstimate, Windows};
+pub use multiphase::{
+    detect_phases, window_estimates, IocMultiphase, Segmentation, WindowEstimate, Windows,
+};
+pub use prediction::IocPredict;
 pub use recovery::IocRecovery;
 pub use weights::{weight_error, WeightSolver};
 

@@ -43,6 +43,16 @@ fn shared_settings() -> Vec<SettingSpec> {
             10,
             "detected phases shorter than this are merged into the next (transient estimates around a switch)",
         ),
+        SettingSpec::text(
+            "segment_feature",
+            "",
+            "label each step `active` where ω̂ of this learned weight (e.g. `w_acceleration`, thesis §2.6.1) exceeds `segment_threshold`, and score the labels against the data's phase weights; empty: no segmentation",
+        ),
+        SettingSpec::float(
+            "segment_threshold",
+            0.8,
+            "ω_th of the segmentation (thesis: 0.8 and 0.9)",
+        ),
     ]);
     s
 }
@@ -75,7 +85,13 @@ impl Method for IocMultiphase {
          (from the data's `phases`), and for ioc.multiphase `l_min`, `kappa`. At step 0: `mean_weight_error` (eq. \
          2.82 literally: the T + 1 terms t = 0 … T summed and divided by T; starts before the first estimate take \
          the first one), `mean_l_min`, `phases_detected`; `phase_start/<j>` (j = 1, 2, …) the detected starts and \
-         `true_phase_start/<j>` the data's. The stop reason lists both."
+         `true_phase_start/<j>` the data's. The stop reason lists both. With `segment_feature` set (thesis §2.6.1, \
+         E13): `active` per t (1 where ω̂_f(t) > `segment_threshold`), and at step 0 `segmentation_accuracy` (the \
+         thesis's formula as written, ½(TAS/(TAS+FBS) + TBS/(TBS+FAS)), TAS = active steps labelled active, FBS = \
+         between-phase steps labelled active, …), `balanced_accuracy` (½(TAS/(TAS+FAS) + TBS/(TBS+FBS)), spec \
+         §10.16), `mean_theta_active/<feature>` and `mean_theta_between/<feature>` (ω̂ averaged over the steps \
+         labelled each way); a step is truly active where its phase's true weights, normalized to Σω = 1, put more \
+         than the threshold on f."
     }
     fn settings(&self) -> Vec<SettingSpec> {
         let mut s = if self.windowed {
@@ -208,6 +224,46 @@ impl Method for IocMultiphase {
         for (j, p) in phases.iter().enumerate() {
             ctx.metric(&format!("true_phase_start/{}", j + 1), 0, p.start as f64)?;
         }
+        let segment = settings.text("segment_feature");
+        if !segment.is_empty() {
+            let f = names.iter().position(|n| n == segment).ok_or_else(|| {
+                failed(format!(
+                    "settings.segment_feature: `{segment}` is not a learned weight (learned: {})",
+                    names.join(", ")
+                ))
+            })?;
+            let threshold = settings.float("segment_threshold");
+            let active = |w: &DVector<f64>| w[f] / w.sum() > threshold;
+            let labels: Vec<bool> = omega.iter().map(active).collect();
+            let truth: Vec<bool> = (0..omega.len()).map(|t| active(&truth_at(t))).collect();
+            let scores = Segmentation::score(&labels, &truth).ok_or_else(|| {
+                failed(format!(
+                    "settings.segment_feature: the data's phases are all {} at ω_th = {threshold}: nothing to segment",
+                    if truth[0] { "active" } else { "between" }
+                ))
+            })?;
+            for (t, &a) in labels.iter().enumerate() {
+                ctx.metric("active", t as u64, f64::from(u8::from(a)))?;
+            }
+            ctx.metric("segmentation_accuracy", 0, scores.as_written)?;
+            ctx.metric("balanced_accuracy", 0, scores.balanced)?;
+            for (class, wanted) in [("active", true), ("between", false)] {
+                let steps: Vec<&DVector<f64>> = omega
+                    .iter()
+                    .zip(&labels)
+                    .filter(|(_, &a)| a == wanted)
+                    .map(|(w, _)| w)
+                    .collect();
+                if steps.is_empty() {
+                    continue;
+                }
+                let mean =
+                    steps.iter().fold(DVector::zeros(r), |acc, w| acc + *w) / steps.len() as f64;
+                for (name, v) in names.iter().zip(mean.iter()) {
+                    ctx.metric(&format!("mean_theta_{class}/{name}"), 0, *v)?;
+                }
+            }
+        }
         let list = |v: &[usize]| {
             v.iter()
                 .map(usize::to_string)
@@ -306,6 +362,40 @@ pub fn window_estimates(
     Ok(out)
 }
 
+/// The scores of a segmentation into active and between-phase steps (thesis §2.6.1).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Segmentation {
+    /// The thesis's accuracy as written: `½(TAS/(TAS+FBS) + TBS/(TBS+FAS))`, the mean of the two
+    /// classes' precisions (a class never labelled scores 0).
+    pub as_written: f64,
+    /// The balanced accuracy `½(TAS/(TAS+FAS) + TBS/(TBS+FBS))`, the mean of the two classes'
+    /// recalls.
+    pub balanced: f64,
+}
+
+impl Segmentation {
+    /// Scores `labels` (true: active) against `truth`; `None` when the truth has one class only.
+    pub fn score(labels: &[bool], truth: &[bool]) -> Option<Self> {
+        let count = |l: bool, t: bool| {
+            labels
+                .iter()
+                .zip(truth)
+                .filter(|&(&a, &b)| a == l && b == t)
+                .count() as f64
+        };
+        let (tas, tbs) = (count(true, true), count(false, false));
+        let (fas, fbs) = (count(false, true), count(true, false));
+        if tas + fas == 0.0 || tbs + fbs == 0.0 {
+            return None;
+        }
+        let ratio = |a: f64, b: f64| if a + b > 0.0 { a / (a + b) } else { 0.0 };
+        Some(Self {
+            as_written: 0.5 * (ratio(tas, fbs) + ratio(tbs, fas)),
+            balanced: 0.5 * (ratio(tas, fas) + ratio(tbs, fbs)),
+        })
+    }
+}
+
 /// Phase starts from the estimates ω̂(0), ω̂(1), …: a new phase begins where ω̂(t) is farther
 /// than `jump` from the estimate the current phase began with; phases shorter than
 /// `min_length` are merged into the next one (their start is dropped).
@@ -340,5 +430,23 @@ mod tests {
         omega.extend((0..50).map(|i| w(0.2 + 1e-4 * i as f64))); // small drift within a phase
         assert_eq!(detect_phases(&omega, 0.05, 10), vec![0, 103, 203]);
         assert_eq!(detect_phases(&omega[..100], 0.05, 10), vec![0]);
+    }
+
+    /// 6 truly active steps of which 4 are labelled so, 4 between steps of which 1 is labelled
+    /// active: TAS = 4, FAS = 2, TBS = 3, FBS = 1.
+    #[test]
+    fn segmentation_scores_follow_the_thesis_formula_and_the_balanced_one() {
+        let truth = [
+            true, true, true, true, true, true, false, false, false, false,
+        ];
+        let labels = [
+            true, true, true, true, false, false, true, false, false, false,
+        ];
+        let s = Segmentation::score(&labels, &truth).unwrap();
+        assert!((s.as_written - 0.5 * (4.0 / 5.0 + 3.0 / 5.0)).abs() < 1e-15);
+        assert!((s.balanced - 0.5 * (4.0 / 6.0 + 3.0 / 4.0)).abs() < 1e-15);
+        assert_eq!(Segmentation::score(&labels, &[true; 10]), None);
+        let perfect = Segmentation::score(&truth, &truth).unwrap();
+        assert_eq!((perfect.as_written, perfect.balanced), (1.0, 1.0));
     }
 }
