@@ -2,7 +2,8 @@
 //! for l = 1 … L by the iterative update (compressed and plain) against rebuilding it from
 //! scratch for every l, and Algorithm 2 (`ioc::window_estimates`) over E10's size — 3 000
 //! steps, l_max = 1 000 — on data where no window passes the rank test, so every start grows
-//! its window to l_max (the worst case; optimal data stop far earlier).
+//! its window to l_max (the worst case; optimal data stop far earlier); and one of E10's
+//! fixed-end data solves.
 //!
 //! Run: `cargo bench -p oclab-benches --bench ioc`.
 
@@ -11,7 +12,7 @@ use nalgebra::DVector;
 use oclab_envs::features::{ArmFamily, ArmFeatures, FeatureModel};
 use oclab_envs::UrdfArm;
 use oclab_methods::ioc::{window_estimates, Form, Jacobians, RankTest, WeightSolver, Windows};
-use oclab_oc::{DynModel, Problem, Trajectory};
+use oclab_oc::{solve_fixed_end, DdpOptions, DynModel, FixedEndOptions, Problem, Trajectory};
 use std::hint::black_box;
 
 /// The chapter-2 arm with the features [τ1², τ2²] (E10's), its θ and the weights' indices.
@@ -124,9 +125,42 @@ fn multiphase_worst_case(c: &mut Criterion) {
     group.finish();
 }
 
+/// E10's data: the first of its three fixed-end phases (1 000 steps of 1 ms from rest to
+/// [−π/6, −π/3] at rest, ω = [0.75, 0.25], g = 9.8) solved to E10's tolerance 1e-12, cold.
+fn fixed_end_phase(c: &mut Criterion) {
+    let (model, mut theta, weights) = arm();
+    theta[weights[0] - 1] = 9.8; // g, the last physical parameter kept
+    theta[weights[0]] = 0.75;
+    theta[weights[1]] = 0.25;
+    let problem = Problem::new(
+        &model,
+        oclab_oc::Discretization::euler(0.001),
+        theta,
+        vec![0.0; 4],
+        1000,
+    )
+    .unwrap();
+    let third = std::f64::consts::FRAC_PI_3;
+    let goal = [-0.5 * third, -third, 0.0, 0.0];
+    let opts = DdpOptions {
+        tolerance: 1e-12,
+        ..DdpOptions::default()
+    };
+    let mut group = c.benchmark_group("fixed_end");
+    group.sample_size(10);
+    group.bench_function("e10_phase_1000_steps", |b| {
+        b.iter(|| {
+            let sol =
+                solve_fixed_end(&problem, &goal, None, &opts, &FixedEndOptions::default()).unwrap();
+            black_box(sol.constraint_residual)
+        })
+    });
+    group.finish();
+}
+
 criterion_group! {
     name = ioc;
     config = Criterion::default().sample_size(20).measurement_time(std::time::Duration::from_secs(3));
-    targets = recovery_growth, multiphase_worst_case
+    targets = recovery_growth, multiphase_worst_case, fixed_end_phase
 }
 criterion_main!(ioc);

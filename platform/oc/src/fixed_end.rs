@@ -3,11 +3,14 @@
 //!
 //! Each outer iteration solves the unconstrained problem whose final cost is
 //! `h(x_T) + νᵀ(x_T − x*) + ρ/2 ‖x_T − x*‖²` with the engine's DDP (warm-started from the
-//! previous controls), then updates `ν ← ν + ρ (x_T − x*)` and raises ρ when the constraint
-//! residual did not shrink enough. At the end the trajectory satisfies the constrained
-//! problem's PMP conditions with multiplier ν: `λ_T = ∂h/∂x_T + ν`, every stage's as before.
+//! previous controls), then updates `ν ← ν + ρ (x_T − x*)` and raises ρ, by as much as the
+//! observed contraction asks for, when the constraint residual did not shrink enough. Until the
+//! constraint is met the inner solves are inexact Gauss–Newton ones; then one exact solve to
+//! the caller's tolerance polishes the result. At the end the trajectory satisfies the
+//! constrained problem's PMP conditions with multiplier ν: `λ_T = ∂h/∂x_T + ν`, every stage's as
+//! before.
 
-use crate::ddp::{solve, DdpOptions, Solution};
+use crate::ddp::{solve, DdpOptions, Hessian, Solution};
 use crate::derivs::StageJacobian;
 use crate::derivs::{DynModel, FinalDerivs, ParamBlocks, StageDerivs, StageExpansion};
 use crate::discretize::Discretization;
@@ -80,6 +83,13 @@ pub fn solve_fixed_end(
     let mut rho = fixed.rho_init;
     let mut controls = warm.map(<[_]>::to_vec);
     let mut previous = f64::INFINITY;
+    // While the constraint is far from met, the inner solves are inexact Gauss–Newton ones
+    // (an exact DDP iteration costs the dynamics' second derivatives, several times a
+    // Gauss–Newton one, and its quadratic convergence is wasted on a problem the next
+    // multiplier update changes); once the residual is within tolerance, a warm exact solve
+    // to `opts.tolerance` polishes the answer, so the returned trajectory has the exact
+    // expansion and the full PMP certificate.
+    let mut polishing = opts.hessian == Hessian::GaussNewton;
     for update in 1..=fixed.max_updates {
         let pinned = Pinned {
             inner: problem.model,
@@ -91,9 +101,24 @@ pub fn solve_fixed_end(
             model: &pinned,
             ..problem.clone()
         };
-        let solution = solve(&augmented, controls.as_deref(), opts)?;
+        let inner = if polishing {
+            opts.clone()
+        } else {
+            DdpOptions {
+                hessian: Hessian::GaussNewton,
+                tolerance: opts.tolerance.max(INEXACT * previous.min(1.0)),
+                ..opts.clone()
+            }
+        };
+        let solution = solve(&augmented, controls.as_deref(), &inner)?;
         let gap = &solution.traj.x[problem.horizon] - &target;
         let residual = gap.amax();
+        if residual <= fixed.tolerance && !polishing {
+            // Polish at the same multipliers before judging the result.
+            polishing = true;
+            controls = Some(solution.traj.u);
+            continue;
+        }
         nu += &gap * rho;
         if residual <= fixed.tolerance {
             return Ok(FixedEndSolution {
@@ -105,7 +130,7 @@ pub fn solve_fixed_end(
             });
         }
         if residual > 0.25 * previous {
-            rho = (rho * fixed.rho_growth).min(fixed.rho_max);
+            rho = (rho * penalty_growth(residual / previous, fixed.rho_growth)).min(fixed.rho_max);
         }
         previous = residual;
         controls = Some(solution.traj.u);
@@ -115,6 +140,27 @@ pub fn solve_fixed_end(
         residual: previous,
         tolerance: fixed.tolerance,
     })
+}
+
+/// The inexact inner solves stop at this fraction of the last constraint residual (as a
+/// scaled PMP residual; never below the caller's tolerance).
+const INEXACT: f64 = 1e-3;
+
+/// The factor ρ grows by after an update that shrank the residual only by `ratio` (> 1/4).
+///
+/// On a linear-quadratic problem an update contracts the residual by `1/(1 + ρσ)` along each
+/// eigenvector of the final state's compliance (σ its eigenvalue), so `ρσ ≈ (1 − ratio)/ratio`
+/// for the slowest one, and the factor that would make the next contraction 1/20 follows. It
+/// is at least `base` (the residual may have grown: nothing to extrapolate from) and at most
+/// 1000: a stiff penalty ill-conditions the inner solves, so ρ never leaps past what the
+/// observed rate asks for.
+fn penalty_growth(ratio: f64, base: f64) -> f64 {
+    const TARGET: f64 = 1.0 / 20.0;
+    if ratio.is_nan() || ratio >= 1.0 {
+        return base;
+    }
+    let wanted = (1.0 - TARGET) / TARGET / ((1.0 - ratio) / ratio);
+    wanted.clamp(base, 1e3)
 }
 
 /// `inner` with the augmented-Lagrangian terminal cost `νᵀ(x − x*) + ρ/2 ‖x − x*‖²` added.
@@ -222,5 +268,23 @@ impl DynModel for Pinned<'_> {
         out: &mut [ParamBlocks],
     ) {
         self.inner.param_blocks(disc, x, u, p, lam_next, wrt, out)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::penalty_growth;
+
+    /// A slow contraction asks for the ρ that would contract by 1/20: ratio q means
+    /// ρσ = (1 − q)/q, so the factor is 19 q/(1 − q), between the base and 1000.
+    #[test]
+    fn the_penalty_grows_by_what_the_observed_contraction_asks_for() {
+        assert!((penalty_growth(0.5, 10.0) - 19.0).abs() < 1e-12);
+        assert!((penalty_growth(0.9, 10.0) - 171.0).abs() < 1e-9);
+        assert_eq!(penalty_growth(0.3, 10.0), 10.0);
+        assert_eq!(penalty_growth(0.9999, 10.0), 1e3);
+        // A residual that grew (or is not a number) says nothing: the base factor.
+        assert_eq!(penalty_growth(1.2, 10.0), 10.0);
+        assert_eq!(penalty_growth(f64::NAN, 10.0), 10.0);
     }
 }

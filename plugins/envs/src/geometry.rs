@@ -465,6 +465,28 @@ mod tests {
     }
 
     #[test]
+    fn the_standing_human_is_upright_and_a_taller_one_longer() {
+        use crate::{Squat, SquatFeatures};
+        let squat = Arc::new(Squat::new(SquatFeatures::Segmentation));
+        let g = SquatGeometry {
+            squat: squat.clone(),
+        };
+        let mut p = squat.defaults();
+        let b = g.bodies(&Squat::STANDING, None, &p);
+        let names: Vec<&str> = b.iter().map(|b| b.name.as_str()).collect();
+        assert_eq!(names, ["shank", "thigh", "hat"]);
+        // Winter's segment lengths for 1.75 m: 0.246, 0.245 and 0.288 of the height.
+        let (_, shoulder, _) = capsule(&b[2].shape);
+        let height = (0.246 + 0.245 + 0.288) * 1.75;
+        assert!(close(shoulder, [0.0, height, 0.0], 1e-12), "{shoulder:?}");
+        p[4] = 1.9; // body_height
+        let (_, taller, _) = capsule(&g.bodies(&Squat::STANDING, None, &p)[2].shape);
+        assert!((taller[1] - height * 1.9 / 1.75).abs() < 1e-12);
+        assert_eq!(g.up(), Axis::Y);
+        assert!(g.bodies(&Squat::STANDING, None, &p[..2]).is_empty());
+    }
+
+    #[test]
     fn quadrotor_rotors_sit_at_half_the_arm_length() {
         let g = QuadrotorGeometry::default();
         let p = Quadrotor::DEFAULTS;
