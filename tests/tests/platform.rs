@@ -1998,3 +1998,95 @@ values = [0.0, 0.1]
         assert_eq!(a.traj.x, b.traj.x, "the same noise draws");
     }
 }
+
+// ---------------------------------------------------------------------------------------------
+// 7. Concurrent `oclab run`s on one results folder.
+
+/// Set (to a results folder) in the children of [`concurrent_runs_execute_every_run_once`].
+const CONCURRENT_RESULTS: &str = "OCLAB_TEST_CONCURRENT_RESULTS";
+
+/// Six short runs that log a trajectory and a metric every iteration.
+const SHARED: &str = r#"name = "concurrent"
+seeds = [0, 1, 2, 3, 4, 5]
+
+[[env]]
+name = "pendulum"
+horizon = 5
+
+[[method]]
+name = "test.slow"
+settings = { sleep_ms = 2, max_iterations = 60, flush_every = 1 }
+"#;
+
+/// A child of the concurrency test; does nothing unless run by it.
+#[test]
+#[ignore = "run by concurrent_runs_execute_every_run_once in child processes"]
+fn child_for_concurrency() {
+    let Some(results) = std::env::var_os(CONCURRENT_RESULTS) else {
+        return;
+    };
+    let report = run_manifest(
+        &parse_ok(SHARED),
+        &opts(Path::new(&results)),
+        &AtomicBool::new(false),
+    )
+    .unwrap();
+    assert!(report.failed.is_empty(), "{:?}", report.failed);
+    println!(
+        "finished {} skipped {} elsewhere {}",
+        report.finished, report.skipped, report.elsewhere
+    );
+}
+
+#[test]
+fn concurrent_runs_execute_every_run_once() {
+    // Issue 22, defect 1: three processes started together on a fresh folder, then three
+    // more on the same folder. Each run is executed by exactly one of them, with one set of
+    // rows and a complete log, and no process sees a lock or schema error.
+    let dir = tempfile::tempdir().unwrap();
+    let results = dir.path().join("results");
+    let m = parse_ok(SHARED);
+    for round in 0..2 {
+        let children: Vec<_> = (0..3)
+            .map(|i| {
+                let log = dir.path().join(format!("child{round}{i}.log"));
+                let child = Command::new(std::env::current_exe().unwrap())
+                    .args([
+                        "platform::child_for_concurrency",
+                        "--exact",
+                        "--nocapture",
+                        "--ignored",
+                    ])
+                    .env(CONCURRENT_RESULTS, &results)
+                    .stdout(std::fs::File::create(&log).unwrap())
+                    .stderr(Stdio::null())
+                    .spawn()
+                    .unwrap();
+                (child, log)
+            })
+            .collect();
+        let mut finished = 0;
+        for (mut child, log) in children {
+            let status = child.wait().unwrap();
+            let out = std::fs::read_to_string(&log).unwrap_or_default();
+            assert!(status.success(), "a child failed:\n{out}");
+            let line = out.lines().find(|l| l.starts_with("finished ")).unwrap();
+            finished += line.split(' ').nth(1).unwrap().parse::<usize>().unwrap();
+        }
+        let want = if round == 0 { m.runs.len() } else { 0 };
+        assert_eq!(finished, want, "round {round}: runs executed");
+    }
+    let store = Store::open(&results.join("oclab.db")).unwrap();
+    for run in &m.runs {
+        let key = run.key(CODE_VERSION);
+        assert_eq!(store.run_status(&key).unwrap(), Some(RunStatus::Finished));
+        assert_eq!(
+            store.metrics(&key, Some("loss")).unwrap().len(),
+            60,
+            "{key}"
+        );
+        let file = read_trajectories(&mcap_path(&results, &key)).unwrap();
+        assert!(file.complete, "{key}: log complete");
+        assert_eq!(file.on(Channel::Iterate).count(), 60);
+    }
+}

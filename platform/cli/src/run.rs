@@ -83,6 +83,12 @@ pub fn run(args: RunArgs) -> Result<(), Failure> {
             String::new()
         }
     );
+    if report.elsewhere > 0 {
+        println!(
+            "  {} run(s) left to another `oclab run` that is running them on this results folder; run this again when it is done to pick up any it did not finish",
+            report.elsewhere
+        );
+    }
     for (id, env, method, seed, error) in &report.failed {
         println!("  failed {id} {env} × {method} seed {seed}: {error}");
     }

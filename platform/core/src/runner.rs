@@ -7,7 +7,9 @@ use crate::data;
 use crate::identity::{run_id, CODE_VERSION};
 use crate::manifest::{Manifest, RunSpec};
 use crate::plugin::Task;
-use crate::store::{host_name, sha256_file, NewRun, ParamKind, RunStatus, Store, StoreError};
+use crate::store::{
+    host_name, sha256_file, Claim, NewRun, ParamKind, RunStatus, Store, StoreError,
+};
 use crate::trajlog::{Channel, TrajMeta, TrajectoryWriter};
 use indicatif::{MultiProgress, ProgressBar, ProgressDrawTarget, ProgressStyle};
 use rayon::prelude::*;
@@ -44,6 +46,8 @@ pub struct RunReport {
     pub not_started: usize,
     /// Runs found `running` from a killed process and marked interrupted.
     pub stale: usize,
+    /// Runs left alone because another live process is running them.
+    pub elsewhere: usize,
 }
 
 /// A problem with the results folder or store, before any run started.
@@ -135,7 +139,7 @@ pub fn run_manifest(
                 spec.method.label,
                 spec.seed
             ));
-            let outcome = execute(key, spec, &store, &opts.results, cancel, bar);
+            let outcome = execute(key, spec, &store, &opts.results, opts.force, cancel, bar);
             overall.inc(1);
             outcomes.lock().unwrap().push(outcome);
         })
@@ -144,6 +148,8 @@ pub fn run_manifest(
     for o in outcomes.into_inner().unwrap() {
         match o {
             Outcome::Finished => report.finished += 1,
+            Outcome::Skipped => report.skipped += 1,
+            Outcome::Elsewhere => report.elsewhere += 1,
             Outcome::Interrupted => report.interrupted += 1,
             Outcome::NotStarted => report.not_started += 1,
             Outcome::Failed(id, env, method, seed, e) => {
@@ -163,6 +169,10 @@ fn style(template: &str) -> ProgressStyle {
 
 enum Outcome {
     Finished,
+    /// Finished by another process since the run list was made.
+    Skipped,
+    /// Running in another process.
+    Elsewhere,
     Interrupted,
     NotStarted,
     Failed(String, String, String, u64, String),
@@ -174,6 +184,7 @@ fn execute(
     spec: &RunSpec,
     store: &Store,
     results: &Path,
+    force: bool,
     cancel: &AtomicBool,
     bar: ProgressBar,
 ) -> Outcome {
@@ -197,8 +208,11 @@ fn execute(
         host: host_name(),
         pid: std::process::id(),
     };
-    if let Err(e) = store.begin_run(&begin) {
-        return failed(format!("could not record the run: {e}"));
+    match store.claim_run(&begin, force) {
+        Ok(Claim::Started) => {}
+        Ok(Claim::Finished) => return Outcome::Skipped,
+        Ok(Claim::Running { .. }) => return Outcome::Elsewhere,
+        Err(e) => return failed(format!("could not record the run: {e}")),
     }
     let result = catch_unwind(AssertUnwindSafe(|| {
         run_body(key, spec, store, results, cancel, bar)

@@ -34,7 +34,7 @@ use sha2::{Digest, Sha256};
 pub use error::{ParseNameError, StoreError};
 pub use schema::SCHEMA_VERSION;
 pub use types::{
-    ArtifactRow, ExperimentRow, MetricRow, NewRun, ParamKind, RunFilter, RunRow, RunStatus,
+    ArtifactRow, Claim, ExperimentRow, MetricRow, NewRun, ParamKind, RunFilter, RunRow, RunStatus,
 };
 
 /// How long a statement waits for another process's lock before giving up.
@@ -96,8 +96,13 @@ impl Store {
 
         // Everything up to here only reads; the checks must pass before the
         // first write (switching to WAL rewrites the file header).
-        let found = schema::read_version(&conn, path)?;
-        schema::check_version(&conn, path, found, migrations.len() as i64)?;
+        // One read transaction: another process creating the schema of a fresh file at the
+        // same moment is seen either before (empty) or after (its version), never between.
+        {
+            let snapshot = conn.transaction().map_err(cannot_open)?;
+            let found = schema::read_version(&snapshot, path)?;
+            schema::check_version(&snapshot, path, found, migrations.len() as i64)?;
+        }
 
         // The result is ignored: a file system without WAL support keeps the
         // old journal mode, which is slower under concurrency but correct.

@@ -56,6 +56,10 @@ fn plot_err(title: &str) -> impl Fn(String) -> DashboardError + '_ {
     }
 }
 
+/// Widest span of a logarithmic y axis drawn by plotters' own log scale; wider spans (a
+/// diverged baseline beside a converged run) plot log10 y on a linear axis.
+const MAX_LOG_AXIS_DECADES: f64 = 30.0;
+
 /// Draws a line chart as an SVG document (log y axis when every value is positive and they
 /// span more than two decades).
 pub fn line_chart_svg(chart: &LineChart) -> Result<String, DashboardError> {
@@ -76,32 +80,59 @@ pub fn line_chart_svg(chart: &LineChart) -> Result<String, DashboardError> {
     if x1 <= x0 {
         x1 = x0 + 1.0;
     }
-    let log = y0 > 0.0 && y1 / y0 > 100.0;
+    let decades = if y0 > 0.0 {
+        y1.log10() - y0.log10()
+    } else {
+        0.0
+    };
+    let linear = |v: f64| v;
     let mut svg = String::new();
     {
         let root = SVGBackend::with_string(&mut svg, PLOT).into_drawing_area();
         root.fill(&WHITE).map_err(|e| err(e.to_string()))?;
-        if log {
+        if decades > MAX_LOG_AXIS_DECADES {
+            // plotters' logarithmic axis does not return on such spans: plot log10 y on a
+            // linear axis labelled with the powers of ten.
+            let (lo, hi) = (y0.log10(), y1.log10());
+            let pad = 0.04 * (hi - lo);
+            let power = |v: &f64| fmt_num(10f64.powf(*v));
+            draw_lines(
+                &root,
+                chart,
+                x0..x1,
+                (lo - pad)..(hi + pad),
+                f64::log10,
+                &power,
+            )
+            .map_err(&err)?;
+        } else if decades > 2.0 {
             let (lo, hi) = (y0 / 1.5, y1 * 1.5);
-            draw_lines(&root, chart, x0..x1, (lo..hi).log_scale()).map_err(&err)?;
+            let y_fmt = |v: &f64| fmt_num(*v);
+            draw_lines(&root, chart, x0..x1, (lo..hi).log_scale(), linear, &y_fmt).map_err(&err)?;
         } else {
             let pad = if y1 > y0 {
                 0.06 * (y1 - y0)
             } else {
                 0.5 * y0.abs().max(1.0)
             };
-            draw_lines(&root, chart, x0..x1, (y0 - pad)..(y1 + pad)).map_err(&err)?;
+            let y_fmt = |v: &f64| fmt_num(*v);
+            draw_lines(&root, chart, x0..x1, (y0 - pad)..(y1 + pad), linear, &y_fmt)
+                .map_err(&err)?;
         }
         root.present().map_err(|e| err(e.to_string()))?;
     }
     Ok(svg)
 }
 
+/// Draws `chart` on axes `x`, `y`; every value is drawn at `map(value)`, and the y ticks are
+/// labelled by `y_fmt`.
 fn draw_lines<YR>(
     root: &DrawingArea<SVGBackend<'_>, Shift>,
     chart: &LineChart,
     x: Range<f64>,
     y: YR,
+    map: impl Fn(f64) -> f64,
+    y_fmt: &dyn Fn(&f64) -> String,
 ) -> Result<(), String>
 where
     YR: AsRangedCoord<Value = f64>,
@@ -115,13 +146,12 @@ where
         .y_label_area_size(72)
         .build_cartesian_2d(x, y)
         .map_err(e)?;
-    let y_fmt = |v: &f64| fmt_num(*v);
     let x_fmt = |v: &f64| format!("{v:.0}");
     ctx.configure_mesh()
         .x_desc(&chart.x_label)
         .y_desc(&chart.y_label)
         .x_label_formatter(&x_fmt)
-        .y_label_formatter(&y_fmt)
+        .y_label_formatter(y_fmt)
         .x_labels(8)
         .y_labels(7)
         .label_style(("sans-serif", 15))
@@ -138,14 +168,14 @@ where
                 .steps
                 .iter()
                 .zip(&b.hi)
-                .map(|(&s, &v)| (s as f64, v))
+                .map(|(&s, &v)| (s as f64, map(v)))
                 .collect();
             outline.extend(
                 b.steps
                     .iter()
                     .zip(&b.lo)
                     .rev()
-                    .map(|(&s, &v)| (s as f64, v)),
+                    .map(|(&s, &v)| (s as f64, map(v))),
             );
             ctx.draw_series(std::iter::once(Polygon::new(outline, color.mix(0.18))))
                 .map_err(e)?;
@@ -154,7 +184,7 @@ where
             .steps
             .iter()
             .zip(&b.mean)
-            .map(|(&s, &v)| (s as f64, v))
+            .map(|(&s, &v)| (s as f64, map(v)))
             .collect();
         let name = if b.runs > 1 {
             format!("{} ({} seeds)", c.name, b.runs)
@@ -325,5 +355,28 @@ mod tests {
         assert!(single.contains("\nonly\n"), "{single}");
         let one = run_metric_svg("x", "cost", &[(0, 3.0)]).unwrap();
         assert!(one.contains("<circle"));
+    }
+
+    /// A diverged run beside a converged one (issue 22: 300 decades made the dashboard hang):
+    /// every span of positive values renders, in bounded time, with its extremes on the axis.
+    #[test]
+    fn metrics_spanning_hundreds_of_decades_render() {
+        let (tx, rx) = std::sync::mpsc::channel();
+        std::thread::spawn(move || {
+            for (lo, hi) in [(7e-30, 5.8e289), (1e-300, 1e300), (1e-3, 1e25), (0.5, 2e3)] {
+                let svg = run_metric_svg("x", "loss", &[(0, hi), (1, 1.0), (2, lo)]);
+                tx.send((lo, hi, svg)).unwrap();
+            }
+        });
+        for _ in 0..4 {
+            let (lo, hi, svg) = rx
+                .recv_timeout(std::time::Duration::from_secs(20))
+                .expect("a chart did not render within 20 s");
+            let svg = svg.unwrap_or_else(|e| panic!("[{lo:e}, {hi:e}]: {e}"));
+            assert!(
+                svg.starts_with("<svg") && svg.contains("<polyline"),
+                "[{lo:e}, {hi:e}]"
+            );
+        }
     }
 }

@@ -132,6 +132,22 @@ macro_rules! sql_name {
 sql_name!(RunStatus);
 sql_name!(ParamKind);
 
+/// What [`Store::claim_run`](super::Store::claim_run) found.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Claim {
+    /// The run is now `running` in this process.
+    Started,
+    /// It had finished (and was not to be replaced).
+    Finished,
+    /// A live process holds it.
+    Running {
+        /// Its host.
+        host: String,
+        /// Its process id.
+        pid: i64,
+    },
+}
+
 /// What [`Store::begin_run`](super::Store::begin_run) records about a run that is starting.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct NewRun {

@@ -1,9 +1,9 @@
 //! Everything that changes the store. Each method is one transaction.
 
-use rusqlite::{params, TransactionBehavior};
+use rusqlite::{params, OptionalExtension, TransactionBehavior};
 
 use super::{finite, host_name, is_foreign_key_violation, now, process_alive};
-use super::{MetricRow, NewRun, ParamKind, RunStatus, Store, StoreError};
+use super::{Claim, MetricRow, NewRun, ParamKind, RunStatus, Store, StoreError};
 
 /// Error recorded on runs whose process vanished.
 const STALE_ERROR: &str = "the process running it stopped (killed?) before it finished";
@@ -47,13 +47,55 @@ impl Store {
     /// deleted, in the same transaction.
     pub fn begin_run(&self, rec: &NewRun) -> Result<(), StoreError> {
         self.writable("start a run")?;
+        let err = self.sql_err("starting the run");
+        let mut conn = self.conn();
+        let tx = conn.transaction_with_behavior(WRITE).map_err(&err)?;
+        self.insert_run(&tx, rec)?;
+        tx.commit().map_err(&err)?;
+        Ok(())
+    }
+
+    /// Starts a run unless another process holds it: the check and the start are one
+    /// write transaction, so of several `oclab run` on one store exactly one starts each run.
+    /// A run `running` in a live process (this one included; on another host, any) is left
+    /// alone ([`Claim::Running`]); a `finished` one too unless `replace_finished`
+    /// ([`Claim::Finished`]); anything else is replaced as by [`Store::begin_run`].
+    pub fn claim_run(&self, rec: &NewRun, replace_finished: bool) -> Result<Claim, StoreError> {
+        self.writable("start a run")?;
+        let err = self.sql_err("starting the run");
+        let mut conn = self.conn();
+        let tx = conn.transaction_with_behavior(WRITE).map_err(&err)?;
+        let existing: Option<(RunStatus, String, i64)> = tx
+            .query_row(
+                "SELECT status, host, pid FROM runs WHERE key = ?1",
+                [&rec.key],
+                |r| Ok((r.get(0)?, r.get(1)?, r.get(2)?)),
+            )
+            .optional()
+            .map_err(&err)?;
+        match existing {
+            Some((RunStatus::Running, host, pid)) => {
+                let alive = host != host_name()
+                    || u32::try_from(pid).is_ok_and(|pid| process_alive(pid) != Some(false));
+                if alive {
+                    return Ok(Claim::Running { host, pid });
+                }
+            }
+            Some((RunStatus::Finished, _, _)) if !replace_finished => return Ok(Claim::Finished),
+            _ => {}
+        }
+        self.insert_run(&tx, rec)?;
+        tx.commit().map_err(&err)?;
+        Ok(Claim::Started)
+    }
+
+    /// Replaces the run under `rec.key` (cascading to its params, metrics and artifacts) by a
+    /// new `running` one, inside `tx`.
+    fn insert_run(&self, tx: &rusqlite::Transaction<'_>, rec: &NewRun) -> Result<(), StoreError> {
         let seed = self.to_i64(rec.seed, || {
             format!("seed {} of run `{}`", rec.seed, rec.key)
         })?;
         let err = self.sql_err("starting the run");
-        let mut conn = self.conn();
-        let tx = conn.transaction_with_behavior(WRITE).map_err(&err)?;
-        // Cascades to params, metrics and artifacts.
         tx.execute("DELETE FROM runs WHERE key = ?1", [&rec.key])
             .map_err(&err)?;
         tx.execute(
@@ -85,7 +127,6 @@ impl Store {
                 err(e)
             }
         })?;
-        tx.commit().map_err(&err)?;
         Ok(())
     }
 
