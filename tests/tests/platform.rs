@@ -1533,7 +1533,10 @@ settings = { sleep_ms = 10, max_iterations = 1000, flush_every = 4 }
 
     let run = store.find_run(&first).unwrap();
     assert_eq!(run.status, RunStatus::Interrupted);
-    assert_eq!(run.error.as_deref(), Some("interrupted by Ctrl-C"));
+    assert_eq!(
+        run.error.as_deref(),
+        Some("interrupted (Ctrl-C or SIGTERM)")
+    );
     let steps: Vec<u64> = store
         .metrics(&first, Some("loss"))
         .unwrap()
@@ -2089,4 +2092,76 @@ fn concurrent_runs_execute_every_run_once() {
         assert!(file.complete, "{key}: log complete");
         assert_eq!(file.on(Channel::Iterate).count(), 60);
     }
+}
+
+/// Set (to a folder) in the child of [`sigterm_interrupts_runs_as_ctrl_c_does`].
+const SIGTERM_DIR: &str = "OCLAB_TEST_SIGTERM_DIR";
+
+/// A long learning run (stopped long before its last iteration).
+const LONG: &str = r#"name = "sigterm"
+
+[[env]]
+name = "pendulum"
+horizon = 20
+learn = ["wq", "wdq"]
+x0 = [[1.0, 0.0]]
+
+[env.data]
+source = "optimal"
+
+[[method]]
+name = "pdp.ioc"
+settings = { lr = 1e-6, iterations = 1000000 }
+"#;
+
+/// The child of the SIGTERM test: `oclab run` through the CLI, which installs the handlers.
+#[test]
+#[ignore = "run by sigterm_interrupts_runs_as_ctrl_c_does in a child process"]
+fn child_for_sigterm() {
+    let Some(dir) = std::env::var_os(SIGTERM_DIR) else {
+        return;
+    };
+    let dir = Path::new(&dir);
+    let manifest = write_manifest(dir, "long.toml", LONG);
+    let results = dir.join("results");
+    std::process::exit(cli(&["run", s(&manifest), "--results", s(&results), "--quiet"]).into());
+}
+
+#[test]
+fn sigterm_interrupts_runs_as_ctrl_c_does() {
+    // Issue 22, defect 8: a scheduler's SIGTERM left runs `running`.
+    let dir = tempfile::tempdir().unwrap();
+    let db = dir.path().join("results").join("oclab.db");
+    let key = parse_ok(LONG).runs[0].key(CODE_VERSION);
+    let mut child = Command::new(std::env::current_exe().unwrap())
+        .args(["platform::child_for_sigterm", "--exact", "--ignored"])
+        .env(SIGTERM_DIR, dir.path())
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let mut poll: Option<Store> = None;
+    let going = wait_for(Duration::from_secs(60), || {
+        if poll.is_none() && db.exists() {
+            poll = Store::open_read_only(&db).ok();
+        }
+        poll.as_ref()
+            .is_some_and(|store| store.metrics(&key, Some("loss")).map_or(0, |m| m.len()) >= 20)
+    });
+    drop(poll);
+    let sent = Command::new("kill")
+        .args(["-TERM", &child.id().to_string()])
+        .status()
+        .unwrap();
+    let status = child.wait().unwrap();
+    assert!(going && sent.success(), "the child did not get going");
+    let store = Store::open(&db).unwrap();
+    let run = store.find_run(&key).unwrap();
+    assert_eq!(run.status, RunStatus::Interrupted, "{status:?}");
+    assert!(run.ended_at.is_some(), "ended by the process itself");
+    assert!(
+        read_trajectories(&mcap_path(&dir.path().join("results"), &key))
+            .unwrap()
+            .complete
+    );
 }

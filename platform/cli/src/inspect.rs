@@ -62,7 +62,8 @@ pub struct ExportArgs {
     results: PathBuf,
 }
 
-/// Opens an existing store and marks runs of killed processes as interrupted.
+/// Opens an existing store and marks runs of killed processes as interrupted; a store this
+/// user cannot write (a shared or archived results folder) is opened read-only, as is.
 pub fn open_store(results: &Path) -> Result<Store, Failure> {
     let path = results.join("oclab.db");
     if !path.exists() {
@@ -71,7 +72,16 @@ pub fn open_store(results: &Path) -> Result<Store, Failure> {
             path.display()
         )));
     }
-    let store = Store::open(&path).map_err(Failure::input)?;
+    let store = match Store::open(&path) {
+        Ok(store) => store,
+        Err(e) => match Store::open_read_only(&path) {
+            Ok(store) => {
+                eprintln!("note: {} opened read-only ({e})", path.display());
+                return Ok(store);
+            }
+            Err(_) => return Err(Failure::input(e)),
+        },
+    };
     if let Ok(n) = store.mark_stale_runs() {
         if n > 0 {
             eprintln!("note: {n} run(s) of a process that stopped before they finished are now marked interrupted");

@@ -117,7 +117,7 @@ pub fn run_manifest(
     ));
     overall.set_prefix(manifest.name.clone());
     let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(opts.jobs.max(1))
+        .num_threads(opts.jobs.clamp(1, todo.len().max(1)))
         .build()
         .map_err(|e| RunnerError::Results {
             path: opts.results.clone(),
@@ -221,7 +221,7 @@ fn execute(
         Ok(Ok(())) => (RunStatus::Finished, None),
         Ok(Err(MethodError::Interrupted)) => (
             RunStatus::Interrupted,
-            Some("interrupted by Ctrl-C".to_string()),
+            Some("interrupted (Ctrl-C or SIGTERM)".to_string()),
         ),
         Ok(Err(e)) => (RunStatus::Failed, Some(e.to_string())),
         Err(panic) => (
