@@ -2165,3 +2165,48 @@ fn sigterm_interrupts_runs_as_ctrl_c_does() {
             .complete
     );
 }
+
+#[test]
+fn replacing_an_mcap_data_file_makes_new_runs() {
+    // Issue 22, defect 4: the run key ignored the content of `source = "mcap"` data, so a
+    // replaced file kept results computed from the old one.
+    let dir = tempfile::tempdir().unwrap();
+    let made = |seed: u64| {
+        let m = parse_ok(&random_input_pendulum(&format!("seed = {seed}")));
+        let results = dir.path().join(format!("made{seed}"));
+        run_manifest(&m, &opts(&results), &AtomicBool::new(false)).unwrap();
+        mcap_path(&results, &m.runs[0].key(CODE_VERSION))
+    };
+    let (first, second) = (made(1), made(2));
+    let data = dir.path().join("data.mcap");
+    std::fs::copy(&first, &data).unwrap();
+    let text = format!(
+        "name = \"from-file\"\n[[env]]\nname = \"pendulum\"\nlearn = [\"l\"]\n[env.data]\nsource = \"mcap\"\npath = {:?}\n[[method]]\nname = \"pdp.sysid\"\nsettings = {{ iterations = 3 }}\n",
+        data.display().to_string()
+    );
+    let results = dir.path().join("results");
+    let run = || run_manifest(&parse_ok(&text), &opts(&results), &AtomicBool::new(false)).unwrap();
+    assert_eq!((run().finished, run().skipped), (1, 1));
+    let old_key = parse_ok(&text).runs[0].key(CODE_VERSION);
+    std::fs::copy(&second, &data).unwrap();
+    let new_key = parse_ok(&text).runs[0].key(CODE_VERSION);
+    assert_ne!(old_key, new_key, "the key follows the file's content");
+    let again = run();
+    assert_eq!((again.finished, again.skipped), (1, 0));
+    // A file replaced between reading the manifest and running it is refused, not used.
+    let m = parse_ok(&text);
+    std::fs::copy(&first, &data).unwrap();
+    let forced = RunOptions {
+        force: true,
+        ..opts(&results)
+    };
+    let report = run_manifest(&m, &forced, &AtomicBool::new(false)).unwrap();
+    assert_eq!(report.failed.len(), 1);
+    assert!(
+        report.failed[0]
+            .4
+            .contains("changed after the manifest was read"),
+        "{:?}",
+        report.failed
+    );
+}

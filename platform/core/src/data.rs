@@ -198,7 +198,15 @@ fn clean(env: &EnvSpec, spec: &DataSpec, seed: u64) -> Result<Clean, String> {
                 })
                 .collect::<Result<Vec<_>, String>>()?
         }
-        DataSpec::Mcap { path } => {
+        DataSpec::Mcap { path, sha256 } => {
+            let now =
+                crate::store::sha256_file(path).map_err(|e| format!("{}: {e}", path.display()))?;
+            if &now.0 != sha256 {
+                return Err(format!(
+                    "{}: the file changed after the manifest was read; run again to use its new content",
+                    path.display()
+                ));
+            }
             let file = read_trajectories(path).map_err(|e| e.to_string())?;
             let info = model.info();
             if file.meta.states != info.states || file.meta.controls != info.controls {

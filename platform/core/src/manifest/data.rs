@@ -171,7 +171,18 @@ pub(super) fn resolve_data(
                 );
                 return None;
             }
-            Some(DataSpec::Mcap { path })
+            // The content is part of the run's identity: a replaced file makes new runs.
+            match crate::store::sha256_file(&path) {
+                Ok((sha256, _)) => Some(DataSpec::Mcap { path, sha256 }),
+                Err(e) => {
+                    report.at(
+                        Some(p.span()),
+                        format!("{field}.path"),
+                        format!("cannot read {}: {e}", path.display()),
+                    );
+                    None
+                }
+            }
         }
         other => {
             let allowed = ["optimal", "random_inputs", "mcap"];

@@ -70,6 +70,8 @@ pub enum DataSpec {
     Mcap {
         /// Path to the file (absolute, resolved against the manifest's folder).
         path: PathBuf,
+        /// SHA-256 of its content when the manifest was read (part of the run key).
+        sha256: String,
     },
 }
 
