@@ -2210,3 +2210,21 @@ fn replacing_an_mcap_data_file_makes_new_runs() {
         report.failed
     );
 }
+
+#[test]
+fn a_horizon_that_cannot_fit_in_memory_is_refused_before_any_run() {
+    // Issue 22, defect 3: a horizon of 1e9 validated, then aborted on a 32 GB allocation.
+    let text = "name = \"big\"\n[[env]]\nname = \"pendulum\"\nhorizon = 1000000000\n[[method]]\nname = \"oc.ddp\"\n";
+    assert_error(
+        &only_error(text),
+        text,
+        "horizon = 1000000000",
+        "env[0].horizon",
+        &["GB", "available", "shorter horizon"],
+    );
+    assert_eq!(
+        cli(&["solve", "pendulum", "--horizon", "1000000000"]),
+        2,
+        "the solve command refuses it too"
+    );
+}

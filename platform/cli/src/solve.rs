@@ -178,6 +178,11 @@ fn solved(args: &SolveArgs) -> Result<Solved, Failure> {
         Some(t) if t >= 1 => t as usize,
         Some(t) => return Err(Failure::input(format!("--horizon {t}: must be at least 1"))),
     };
+    if let Some(bytes) = oclab_core::budget::available_bytes() {
+        let info = built.model.info();
+        oclab_core::budget::check_horizon(info.n(), info.m(), horizon, bytes)
+            .map_err(|why| Failure::input(format!("--horizon: {why}")))?;
+    }
     let integrator = Integrator::parse(&args.integrator).ok_or_else(|| {
         Failure::input(format!(
             "--integrator {}: expected euler or rk4",

@@ -10,6 +10,7 @@
 //! * [`learning`] — the one learning loop every learner runs on, and the gradient optimizers;
 //! * [`leaderboard`] — methods ranked over seeds; [`dashboard`] — the static HTML/SVG site.
 
+pub mod budget;
 pub mod context;
 pub mod dashboard;
 pub mod data;

@@ -23,19 +23,23 @@ pub fn esc(s: &str) -> String {
     out
 }
 
-/// The page file name of an experiment.
+/// The page file name of an experiment: the name itself where it is made of ASCII letters,
+/// digits, `-` and `_`; otherwise those characters with `_` for the others and a hash of the
+/// whole name, so that names differing only in punctuation ("col x", "col.x") get their own
+/// pages.
 pub fn slug(name: &str) -> String {
+    let plain = |c: char| c.is_ascii_alphanumeric() || c == '-' || c == '_';
     let s: String = name
         .chars()
-        .map(|c| {
-            if c.is_ascii_alphanumeric() || c == '-' || c == '_' {
-                c
-            } else {
-                '_'
-            }
-        })
+        .map(|c| if plain(c) { c } else { '_' })
         .collect();
-    format!("exp-{s}")
+    if name.chars().all(plain) {
+        return format!("exp-{s}");
+    }
+    use sha2::{Digest, Sha256};
+    let digest = Sha256::digest(name.as_bytes());
+    let tag: String = digest[..4].iter().map(|b| format!("{b:02x}")).collect();
+    format!("exp-{s}-{tag}")
 }
 
 const CSS: &str = r#"
@@ -269,6 +273,13 @@ mod tests {
     #[test]
     fn escapes_and_slugs() {
         assert_eq!(esc("<a & 'b'>"), "&lt;a &amp; &#39;b&#39;&gt;");
-        assert_eq!(slug("pdp cart/pole"), "exp-pdp_cart_pole");
+        assert_eq!(slug("pdp-cart_pole"), "exp-pdp-cart_pole");
+        let (a, b) = (slug("col x"), slug("col.x"));
+        assert!(
+            a.starts_with("exp-col_x-") && b.starts_with("exp-col_x-"),
+            "{a} {b}"
+        );
+        assert_ne!(a, b);
+        assert_ne!(slug("col_x"), a);
     }
 }

@@ -274,7 +274,15 @@ pub(super) fn resolve_env(
     };
     let horizon = match &raw.horizon {
         None => built.horizon,
-        Some(v) => positive_int(v, &format!("{field}.horizon"), report).unwrap_or(1),
+        Some(v) => {
+            let horizon = positive_int(v, &format!("{field}.horizon"), report).unwrap_or(1);
+            let budget = crate::budget::available_bytes()
+                .map(|bytes| crate::budget::check_horizon(n, info.m(), horizon, bytes));
+            if let Some(Err(why)) = budget {
+                report.at(Some(v.span()), format!("{field}.horizon"), why);
+            }
+            horizon
+        }
     };
     let dt = match &raw.dt {
         None => built.dt,
