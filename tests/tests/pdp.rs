@@ -45,17 +45,18 @@ settings = {{ init = "explicit", init_values = {theta:?}, iterations = {iteratio
 #[test]
 fn the_dense_kkt_baseline_takes_pdp_ioc_s_steps() {
     // Same loop, backward pass by one dense KKT solve instead of the Riccati sweep: the θ path
-    // must agree to rounding, step after step.
+    // must agree to rounding, step after step (at a rate that keeps the rod's length positive:
+    // 1e-3 drove it to −21 by the third step, which the executor now refuses).
     let theta = [8.0, 1.5, 1.2];
     let registry = registry();
     let pdp = run_with(
         &registry,
-        &pendulum_imitation("pdp.ioc", &theta, 5, 1e-3),
+        &pendulum_imitation("pdp.ioc", &theta, 5, 1e-5),
         false,
     );
     let kkt = run_with(
         &registry,
-        &pendulum_imitation("baseline.diff_mpc", &theta, 5, 1e-3),
+        &pendulum_imitation("baseline.diff_mpc", &theta, 5, 1e-5),
         false,
     );
     for name in ["theta/wq", "theta/wdq", "theta/l", "loss"] {

@@ -2228,3 +2228,41 @@ fn a_horizon_that_cannot_fit_in_memory_is_refused_before_any_run() {
         "the solve command refuses it too"
     );
 }
+
+#[test]
+fn physical_sizes_must_stay_positive_in_manifests_and_in_learning() {
+    // Issue 22, defect 6: pdp.ioc at lr 1e6 ended `finished` with negative masses and lengths.
+    let text = "name = \"neg\"\n[[env]]\nname = \"pendulum\"\nparams = { m = -1.0 }\n[[method]]\nname = \"oc.ddp\"\n";
+    assert_error(
+        &only_error(text),
+        text,
+        "params =",
+        "env[0].params.m",
+        &["physical size", "positive", "-1"],
+    );
+    let text = r#"name = "huge-lr"
+[[env]]
+name = "pendulum"
+horizon = 20
+learn = ["l", "m", "damping", "wq", "wdq"]
+x0 = [[0.0, 0.0], [1.0, 0.0]]
+[env.data]
+source = "optimal"
+[[method]]
+name = "pdp.ioc"
+settings = { lr = 1e6, iterations = 100 }
+"#;
+    let dir = tempfile::tempdir().unwrap();
+    let report = run_manifest(&parse_ok(text), &opts(dir.path()), &AtomicBool::new(false)).unwrap();
+    assert_eq!(report.finished, 0);
+    let why = &report.failed[0].4;
+    assert!(
+        why.contains("must stay positive") && why.contains("smaller lr"),
+        "{why}"
+    );
+    // The same learner at a sane rate is not stopped.
+    let sane = text.replace("lr = 1e6", "lr = 1e-5");
+    let report =
+        run_manifest(&parse_ok(&sane), &opts(dir.path()), &AtomicBool::new(false)).unwrap();
+    assert_eq!(report.finished, 1, "{:?}", report.failed);
+}

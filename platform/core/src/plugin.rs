@@ -18,6 +18,9 @@ pub struct ParamSpec {
     pub default: f64,
     /// What it is, with its unit.
     pub help: String,
+    /// A physical size that must stay positive (a mass, a length, an inertia): a manifest
+    /// value or a learned one ≤ 0 is refused.
+    pub positive: bool,
 }
 
 impl ParamSpec {
@@ -27,7 +30,13 @@ impl ParamSpec {
             name: name.into(),
             default,
             help: help.into(),
+            positive: false,
         }
+    }
+    /// The same, marked as a physical size that must stay positive.
+    pub fn positive(mut self) -> Self {
+        self.positive = true;
+        self
     }
 }
 

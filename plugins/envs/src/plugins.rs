@@ -259,13 +259,24 @@ fn components(model: &impl Model, names: &[&str]) -> EnvObservation {
     EnvObservation::State(obs)
 }
 
-fn specs(names: &[&str], defaults: &[f64], help: &[&str]) -> Vec<ParamSpec> {
+/// Parameter specs from parallel lists; those named in `sizes` are physical sizes (masses,
+/// lengths, inertias) that must stay positive.
+fn specs(names: &[&str], defaults: &[f64], help: &[&str], sizes: &[&str]) -> Vec<ParamSpec> {
     names
         .iter()
         .zip(defaults)
         .zip(help)
-        .map(|((n, d), h)| ParamSpec::new(n, *d, h))
+        .map(|((n, d), h)| sized(ParamSpec::new(n, *d, h), sizes.contains(n)))
         .collect()
+}
+
+/// `spec`, marked positive when it is a physical size.
+fn sized(spec: ParamSpec, size: bool) -> ParamSpec {
+    if size {
+        spec.positive()
+    } else {
+        spec
+    }
 }
 
 /// `pendulum`: the rod pendulum of the reference code.
@@ -293,7 +304,7 @@ impl Environment for PendulumEnv {
         ];
         let model = Pendulum::new();
         let parts = Parts {
-            params: specs(&Pendulum::PARAMS, &Pendulum::DEFAULTS, &help),
+            params: specs(&Pendulum::PARAMS, &Pendulum::DEFAULTS, &help, &["l", "m"]),
             x0: vec![0.0, 0.0],
             horizon: 20,
             dt: 0.1,
@@ -338,7 +349,7 @@ impl Environment for LqrEnv {
             "cost weight on x2² (ω2)",
             "cost weight on u² (ω3)",
         ];
-        let mut params = specs(&crate::Lqr::PARAMS, &crate::Lqr::DEFAULTS, &help);
+        let mut params = specs(&crate::Lqr::PARAMS, &crate::Lqr::DEFAULTS, &help, &[]);
         if let Some(name) = extra.param() {
             params.push(ParamSpec::new(
                 name,
@@ -390,12 +401,14 @@ impl Environment for SquatEnv {
                 "body_mass",
                 crate::Squat::NOMINAL_MASS,
                 "body mass [kg] (scales every segment's mass)",
-            ),
+            )
+            .positive(),
             ParamSpec::new(
                 "body_height",
                 crate::Squat::NOMINAL_HEIGHT,
                 "body height [m] (scales every segment's length)",
-            ),
+            )
+            .positive(),
             ParamSpec::new("g", 9.81, "gravity [m/s²]"),
         ]);
         let squat = Arc::new(squat);
@@ -439,7 +452,12 @@ impl Environment for CartPoleEnv {
         ];
         let model = CartPole::new();
         let parts = Parts {
-            params: specs(&CartPole::PARAMS, &CartPole::DEFAULTS, &help),
+            params: specs(
+                &CartPole::PARAMS,
+                &CartPole::DEFAULTS,
+                &help,
+                &["mc", "mp", "l"],
+            ),
             x0: vec![0.0; 4],
             horizon: 30,
             dt: 0.1,
@@ -512,10 +530,16 @@ impl Environment for ArmEnv {
                 _ => String::new(),
             }
         };
+        // Link lengths l<i> and masses m<i> are physical sizes.
+        let size = |n: &str| {
+            n.len() > 1
+                && matches!(&n[..1], "l" | "m")
+                && n[1..].chars().all(|c| c.is_ascii_digit())
+        };
         let params = names
             .iter()
             .zip(&defaults)
-            .map(|(n, d)| ParamSpec::new(n, *d, &help(n)))
+            .map(|(n, d)| sized(ParamSpec::new(n, *d, &help(n)), size(n)))
             .collect();
         let mut x0 = vec![0.0; 2 * k];
         x0[0] = -FRAC_PI_2;
@@ -563,6 +587,9 @@ impl Environment for ArmEnv {
     }
 }
 
+/// The physical sizes of the rigid bodies (quadrotor, rocket).
+const RIGID_SIZES: [&str; 5] = ["Jx", "Jy", "Jz", "mass", "l"];
+
 /// `quadrotor`: the 6-DoF quadrotor with four rotor thrusts.
 struct QuadrotorEnv;
 
@@ -607,7 +634,12 @@ impl Environment for QuadrotorEnv {
         x0[6] = 1.0;
         let model = Quadrotor::new();
         let parts = Parts {
-            params: specs(&Quadrotor::PARAMS, &Quadrotor::DEFAULTS, &help),
+            params: specs(
+                &Quadrotor::PARAMS,
+                &Quadrotor::DEFAULTS,
+                &help,
+                &RIGID_SIZES,
+            ),
             x0,
             horizon: 35,
             dt: 0.1,
@@ -655,7 +687,7 @@ impl Environment for RocketEnv {
         x0[6..10].copy_from_slice(&quaternion_from_axis_angle(1.0, [0.0, 1.0, -1.0]));
         let model = Rocket::new();
         let parts = Parts {
-            params: specs(&Rocket::PARAMS, &Rocket::DEFAULTS, &help),
+            params: specs(&Rocket::PARAMS, &Rocket::DEFAULTS, &help, &RIGID_SIZES),
             x0,
             horizon: 40,
             dt: 0.1,

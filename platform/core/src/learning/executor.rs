@@ -119,6 +119,9 @@ pub struct Plan {
     /// True values of the named entries, when known: `theta_error` = ‖θ − θ*‖ / ‖θ*‖ is logged
     /// at every iteration and as `final/theta_error`.
     pub truth: Option<Vec<f64>>,
+    /// Which named entries are physical sizes that must stay positive: a step that makes one
+    /// ≤ 0 ends the run with an error naming it (missing entries: unconstrained).
+    pub positive: Vec<bool>,
 }
 
 impl Plan {
@@ -128,6 +131,7 @@ impl Plan {
             iterations,
             names,
             truth: None,
+            positive: Vec::new(),
         }
     }
     /// Values named `p0`, `p1`, … (network weights, plans).
@@ -136,7 +140,13 @@ impl Plan {
     }
     /// The plan of a learner of `task`'s learned parameters: their names and true values.
     pub fn learned(task: &Task, iterations: usize) -> Self {
-        Self::new(iterations, task.learned_names()).truth(task.learned_truth())
+        let mut plan = Self::new(iterations, task.learned_names()).truth(task.learned_truth());
+        plan.positive = task
+            .learn
+            .iter()
+            .map(|&i| task.env.params[i].positive)
+            .collect();
+        plan
     }
     /// With the true values of the named entries.
     pub fn truth(mut self, truth: Vec<f64>) -> Self {
@@ -277,6 +287,17 @@ fn iterate<S>(
                             .get(i)
                             .map_or(String::new(), |n| format!(" (`{n}`)")),
                         step.hint()
+                    ),
+                ));
+            }
+            if let Some(i) =
+                (0..next.len()).find(|&i| plan.positive.get(i) == Some(&true) && next[i] <= 0.0)
+            {
+                return Err(MethodError::at(
+                    k,
+                    format!(
+                        "the step made `{}` = {:.4e}, but it is a physical size and must stay positive{}",
+                        plan.names[i], next[i], step.hint()
                     ),
                 ));
             }

@@ -213,7 +213,13 @@ pub(super) fn resolve_env(
             );
             continue;
         }
+        let positive = built.params.iter().any(|p| &p.name == key && p.positive);
         match number(value.get_ref()) {
+            Some(v) if positive && v <= 0.0 => report.at(
+                Some(value.span()),
+                f,
+                format!("`{key}` is a physical size and must be positive, got {v}"),
+            ),
             Some(v) if v.is_finite() => {
                 params.insert(key.clone(), v);
             }
