@@ -46,7 +46,7 @@ settings = {{ init = "explicit", init_values = {theta:?}, iterations = {iteratio
 fn the_dense_kkt_baseline_takes_pdp_ioc_s_steps() {
     // Same loop, backward pass by one dense KKT solve instead of the Riccati sweep: the θ path
     // must agree to rounding, step after step (at a rate that keeps the rod's length positive:
-    // 1e-3 drove it to −21 by the third step, which the executor now refuses).
+    // 1e-3 drove it to −21 by the third step, and a run may not end on a negative length).
     let theta = [8.0, 1.5, 1.2];
     let registry = registry();
     let pdp = run_with(

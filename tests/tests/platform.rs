@@ -2257,7 +2257,7 @@ settings = { lr = 1e6, iterations = 100 }
     assert_eq!(report.finished, 0);
     let why = &report.failed[0].4;
     assert!(
-        why.contains("must stay positive") && why.contains("smaller lr"),
+        why.contains("must be positive") && why.contains("smaller lr"),
         "{why}"
     );
     // The same learner at a sane rate is not stopped.

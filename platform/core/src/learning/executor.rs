@@ -119,8 +119,8 @@ pub struct Plan {
     /// True values of the named entries, when known: `theta_error` = ‖θ − θ*‖ / ‖θ*‖ is logged
     /// at every iteration and as `final/theta_error`.
     pub truth: Option<Vec<f64>>,
-    /// Which named entries are physical sizes that must stay positive: a step that makes one
-    /// ≤ 0 ends the run with an error naming it (missing entries: unconstrained).
+    /// Which named entries are physical sizes that must be positive: a run that ends with one
+    /// ≤ 0 fails with an error naming it (missing entries: unconstrained).
     pub positive: Vec<bool>,
 }
 
@@ -221,6 +221,20 @@ pub fn learn<S>(
     let ended = iterate(ctx, plan, &mut theta, &mut evaluate, step);
     ctx.params(ParamKind::Final, &named(&theta))?;
     let stop = ended?;
+    // Iterates may pass through non-physical values (the reference code's runs do, and come
+    // back); a run may not end on one.
+    let non_physical = |i: &usize| plan.positive.get(*i) == Some(&true) && theta[*i] <= 0.0;
+    if let Some(i) = (0..theta.len()).find(non_physical) {
+        return Err(MethodError::Failed {
+            iteration: None,
+            reason: format!(
+                "it ended with `{}` = {:.4e}, but that is a physical size and must be positive{}",
+                plan.names[i],
+                theta[i],
+                step.hint()
+            ),
+        });
+    }
     if let Some(truth) = &plan.truth {
         ctx.metric("final/theta_error", 0, relative_error(truth, &theta))?;
     }
@@ -287,17 +301,6 @@ fn iterate<S>(
                             .get(i)
                             .map_or(String::new(), |n| format!(" (`{n}`)")),
                         step.hint()
-                    ),
-                ));
-            }
-            if let Some(i) =
-                (0..next.len()).find(|&i| plan.positive.get(i) == Some(&true) && next[i] <= 0.0)
-            {
-                return Err(MethodError::at(
-                    k,
-                    format!(
-                        "the step made `{}` = {:.4e}, but it is a physical size and must stay positive{}",
-                        plan.names[i], next[i], step.hint()
                     ),
                 ));
             }
