@@ -226,43 +226,9 @@ impl Method for IocMultiphase {
         }
         let segment = settings.text("segment_feature");
         if !segment.is_empty() {
-            let f = names.iter().position(|n| n == segment).ok_or_else(|| {
-                failed(format!(
-                    "settings.segment_feature: `{segment}` is not a learned weight (learned: {})",
-                    names.join(", ")
-                ))
-            })?;
+            let truth: Vec<DVector<f64>> = (0..omega.len()).map(truth_at).collect();
             let threshold = settings.float("segment_threshold");
-            let active = |w: &DVector<f64>| w[f] / w.sum() > threshold;
-            let labels: Vec<bool> = omega.iter().map(active).collect();
-            let truth: Vec<bool> = (0..omega.len()).map(|t| active(&truth_at(t))).collect();
-            let scores = Segmentation::score(&labels, &truth).ok_or_else(|| {
-                failed(format!(
-                    "settings.segment_feature: the data's phases are all {} at ω_th = {threshold}: nothing to segment",
-                    if truth[0] { "active" } else { "between" }
-                ))
-            })?;
-            for (t, &a) in labels.iter().enumerate() {
-                ctx.metric("active", t as u64, f64::from(u8::from(a)))?;
-            }
-            ctx.metric("segmentation_accuracy", 0, scores.as_written)?;
-            ctx.metric("balanced_accuracy", 0, scores.balanced)?;
-            for (class, wanted) in [("active", true), ("between", false)] {
-                let steps: Vec<&DVector<f64>> = omega
-                    .iter()
-                    .zip(&labels)
-                    .filter(|(_, &a)| a == wanted)
-                    .map(|(w, _)| w)
-                    .collect();
-                if steps.is_empty() {
-                    continue;
-                }
-                let mean =
-                    steps.iter().fold(DVector::zeros(r), |acc, w| acc + *w) / steps.len() as f64;
-                for (name, v) in names.iter().zip(mean.iter()) {
-                    ctx.metric(&format!("mean_theta_{class}/{name}"), 0, *v)?;
-                }
-            }
+            log_segmentation(ctx, &names, &omega, &truth, segment, threshold)?;
         }
         let list = |v: &[usize]| {
             v.iter()
@@ -283,6 +249,58 @@ impl Method for IocMultiphase {
         ))?;
         Ok(())
     }
+}
+
+/// Labels each step active where ω̂'s share of the learned weight `feature` exceeds `threshold`,
+/// scores the labels against the true weights `truth` (per step) and logs `active`,
+/// `segmentation_accuracy`, `balanced_accuracy` and the mean ω̂ of each class.
+fn log_segmentation(
+    ctx: &mut RunContext,
+    names: &[String],
+    omega: &[DVector<f64>],
+    truth: &[DVector<f64>],
+    feature: &str,
+    threshold: f64,
+) -> Result<(), MethodError> {
+    let f = names.iter().position(|n| n == feature).ok_or_else(|| {
+        failed(format!(
+            "settings.segment_feature: `{feature}` is not a learned weight (learned: {})",
+            names.join(", ")
+        ))
+    })?;
+    let active = |w: &DVector<f64>| w[f] / w.sum() > threshold;
+    let labels: Vec<bool> = omega.iter().map(active).collect();
+    let truth: Vec<bool> = truth.iter().map(active).collect();
+    let scores = Segmentation::score(&labels, &truth).ok_or_else(|| {
+        failed(format!(
+            "settings.segment_feature: the data's phases are all {} at ω_th = {threshold}: nothing to segment",
+            if truth[0] { "active" } else { "between" }
+        ))
+    })?;
+    for (t, &a) in labels.iter().enumerate() {
+        ctx.metric("active", t as u64, f64::from(u8::from(a)))?;
+    }
+    ctx.metric("segmentation_accuracy", 0, scores.as_written)?;
+    ctx.metric("balanced_accuracy", 0, scores.balanced)?;
+    for (class, wanted) in [("active", true), ("between", false)] {
+        let steps: Vec<&DVector<f64>> = omega
+            .iter()
+            .zip(&labels)
+            .filter(|(_, &a)| a == wanted)
+            .map(|(w, _)| w)
+            .collect();
+        if steps.is_empty() {
+            continue;
+        }
+        let mean = steps
+            .iter()
+            .fold(DVector::zeros(names.len()), |acc, w| acc + *w)
+            / steps.len() as f64;
+        for (name, v) in names.iter().zip(mean.iter()) {
+            ctx.metric(&format!("mean_theta_{class}/{name}"), 0, *v)?;
+        }
+    }
+    Ok(())
 }
 
 /// How each start time's window is chosen.
