@@ -2,6 +2,7 @@
 //! `dyn DynModel`, its parameters, initial states and data.
 
 pub mod baselines;
+pub mod corrections;
 pub mod ioc;
 pub mod learning;
 pub mod pdp;
@@ -31,4 +32,5 @@ pub fn register(registry: &mut Registry) {
     registry.add_method(ioc::IocPredict);
     registry.add_method(ioc::IocMultiphase::KKT_WINDOW);
     registry.add_method(ioc::IocDistributed);
+    registry.add_method(corrections::Corrections);
 }
