@@ -151,9 +151,16 @@ fn framed(
 
 /// The maximum-volume ellipsoid inscribed in `poly`, computed in the coordinates of `frame`
 /// (the previous ellipsoid; `None`: the polytope's Chebyshev ball).
+///
+/// Two passes: a rough one (duality gap [`Barrier::ROUGH`]) in the given frame, then an exact
+/// one in the frame of the rough ellipsoid, where the answer is nearly the unit ball — however
+/// thin the polytope looked in the first frame (an off-centre cut of the Chebyshev or analytic
+/// rules leaves one).
 pub fn mve(poly: &Polytope, frame: Option<&Ellipsoid>) -> Result<Ellipsoid, CentreError> {
     let (local, frame, start) = framed(poly, frame)?;
-    Ok(frame.map(&Barrier::new(&local).solve(start)?))
+    let rough = frame.map(&Barrier::new(&local).solve(start, Barrier::ROUGH)?);
+    let (local, frame, start) = framed(poly, Some(&rough))?;
+    Ok(frame.map(&Barrier::new(&local).solve(start, Barrier::GAP)?))
 }
 
 /// The analytic centre `argmin −Σ log(c_i − a_iᵀθ)` of `poly` (Newton, in `frame`'s
@@ -177,10 +184,14 @@ pub fn analytic(poly: &Polytope, frame: Option<&Ellipsoid>) -> Result<DVector<f6
             .ok_or_else(|| CentreError::Solver("the analytic centre's Hessian is singular".into()))?
             .solve(&-&grad);
         let decrement = -grad.dot(&step);
-        if decrement < 1e-20 {
-            return Ok(&frame.b * z + &frame.d);
-        }
         let (f0, mut alpha) = (value(&s), 1.0);
+        // In the quadratic region the full step squares the error, and the objective's rounding
+        // would hide any further decrease from the line search.
+        if decrement <= 1e-12 * (1.0 + f0.abs()) || at_rounding(&step, &z) {
+            let next = &z + &step;
+            let inside = slacks(&next).iter().all(|&v| v > 0.0);
+            return Ok(&frame.b * if inside { next } else { z } + &frame.d);
+        }
         loop {
             let next = &z + &step * alpha;
             let sn = slacks(&next);
@@ -234,6 +245,11 @@ pub fn gravity(
     Ok(&frame.b * (sum / samples.max(1) as f64) + &frame.d)
 }
 
+/// Whether a Newton `step` from `z` is at the level of `z`'s rounding errors.
+fn at_rounding(step: &DVector<f64>, z: &DVector<f64>) -> bool {
+    step.amax() <= 1e-13 * (1.0 + z.amax())
+}
+
 /// The barrier method for the MVE of a polytope with unit normals: minimizes
 /// `t·(−log det B) − Σ log(c_i − a_iᵀd − ‖B a_i‖)` over `(β = vech B, d)` for t growing tenfold
 /// until the duality gap `M/t` is below [`Barrier::GAP`].
@@ -246,7 +262,9 @@ struct Barrier<'a> {
 
 impl<'a> Barrier<'a> {
     /// The central path is followed until `M/t` is below this (in the frame's units).
-    const GAP: f64 = 1e-10;
+    const GAP: f64 = 1e-9;
+    /// The gap of the first, rough pass.
+    const ROUGH: f64 = 1e-3;
 
     fn new(poly: &'a Polytope) -> Self {
         let r = poly.dim();
@@ -337,8 +355,8 @@ impl<'a> Barrier<'a> {
         (grad, hess)
     }
 
-    /// Follows the central path from the interior ellipsoid `start`.
-    fn solve(&self, start: Ellipsoid) -> Result<Ellipsoid, CentreError> {
+    /// Follows the central path from the interior ellipsoid `start` until the gap is `gap`.
+    fn solve(&self, start: Ellipsoid, gap: f64) -> Result<Ellipsoid, CentreError> {
         let (p, r) = (self.pairs.len(), self.r);
         let mut z = DVector::zeros(p + r);
         for (i, &(j, k)) in self.pairs.iter().enumerate() {
@@ -349,7 +367,7 @@ impl<'a> Barrier<'a> {
         let mut t = 1.0;
         loop {
             self.centre(t, &mut z)?;
-            if rows / t < Self::GAP {
+            if rows / t < gap {
                 break;
             }
             t *= 10.0;
@@ -374,7 +392,7 @@ impl<'a> Barrier<'a> {
             let f0 = self.value(t, z).expect("the iterate is interior");
             // Inside the quadratic region: take the full step (its error is the square of
             // this one's) and stop; the objective's rounding hides any further decrease.
-            if decrement <= 1e-10 * (1.0 + f0.abs()) {
+            if decrement <= 1e-10 * (1.0 + f0.abs()) || at_rounding(&step, z) {
                 let next = &*z + &step;
                 if self.value(t, &next).is_some() {
                     *z = next;
@@ -391,6 +409,10 @@ impl<'a> Barrier<'a> {
                     }
                 }
                 alpha *= 0.5;
+                if alpha < 1e-14 && decrement <= 1e-6 * (1.0 + f0.abs()) {
+                    // Close to the centre, the barrier's conditioning hides the last digits.
+                    return Ok(());
+                }
                 if alpha < 1e-14 {
                     return Err(CentreError::Solver(format!(
                         "the MVE barrier's line search stalled at t = {t:.1e} (Newton decrement {decrement:.2e})"

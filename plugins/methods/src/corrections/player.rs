@@ -105,10 +105,12 @@ pub fn parse_script(
                 let expected = rounds.len() + 1;
                 match num.trim().parse::<usize>() {
                     Ok(k) if k == expected => rest.trim(),
-                    _ => return Err(at(format!(
+                    _ => {
+                        return Err(at(format!(
                         "`{}` should be the round number {expected} (rounds are listed in order)",
                         num.trim()
-                    ))),
+                    )))
+                    }
                 }
             }
             None => line,
