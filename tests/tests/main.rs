@@ -2,6 +2,7 @@
 
 mod baselines;
 mod compare;
+mod corrections;
 mod engine_errors;
 mod environments;
 mod fixed_end;

@@ -75,8 +75,24 @@ const EMPTY_RADIUS: f64 = 1e-12;
 
 /// The largest ball inside `poly`: its centre and radius, by the LP
 /// `max ρ` s.t. `a_iᵀθ + ρ‖a_i‖ ≤ c_i` (clarabel). Not affine-invariant: it depends on the
-/// scaling of θ's coordinates.
-pub fn chebyshev(poly: &Polytope) -> Result<(DVector<f64>, f64), CentreError> {
+/// scaling of θ's coordinates. With `near` (an ellipsoid inside, e.g. the MVE), the LP is solved
+/// about its centre in units of its largest semi-axis — a translation and a uniform scaling,
+/// which move balls to balls — so that tiny polytopes stay well-conditioned.
+pub fn chebyshev(
+    poly: &Polytope,
+    near: Option<&Ellipsoid>,
+) -> Result<(DVector<f64>, f64), CentreError> {
+    let Some(near) = near else {
+        return largest_ball(poly);
+    };
+    let scale = near.b.clone().symmetric_eigenvalues().max();
+    let frame = Ellipsoid::ball(near.d.clone(), scale);
+    let (z, radius) = largest_ball(&poly.in_frame(&frame))?;
+    Ok((&frame.b * z + &frame.d, radius * scale))
+}
+
+/// [`chebyshev`] in the polytope's own coordinates.
+fn largest_ball(poly: &Polytope) -> Result<(DVector<f64>, f64), CentreError> {
     use clarabel::algebra::CscMatrix;
     use clarabel::solver::{
         DefaultSettingsBuilder, DefaultSolver, IPSolver, NonnegativeConeT, SolverStatus,
@@ -131,7 +147,7 @@ fn framed(
     let frame = match frame {
         Some(f) => f.clone(),
         None => {
-            let (centre, radius) = chebyshev(poly)?;
+            let (centre, radius) = largest_ball(poly)?;
             if radius <= 0.0 {
                 return Err(CentreError::Empty { radius });
             }
@@ -139,7 +155,7 @@ fn framed(
         }
     };
     let local = poly.in_frame(&frame);
-    let (centre, radius) = chebyshev(&local)?;
+    let (centre, radius) = largest_ball(&local)?;
     if radius <= EMPTY_RADIUS {
         // In the frame's units; in θ, about radius × the frame's size.
         return Err(CentreError::Empty {
@@ -622,7 +638,7 @@ mod tests {
     fn the_other_centres_on_closed_form_cases() {
         // Spec T5-12. A 4 × 1 rectangle: every centre is its centre; the Chebyshev radius is ½.
         let rect = Polytope::boxed(&[0.0, 0.0], &[4.0, 1.0]).unwrap();
-        let (c, radius) = chebyshev(&rect).unwrap();
+        let (c, radius) = chebyshev(&rect, None).unwrap();
         assert!(
             (radius - 0.5).abs() < 1e-8 && (c[1] - 0.5).abs() < 1e-8,
             "{c} {radius}"
@@ -637,9 +653,12 @@ mod tests {
         t.push(v(&[1.0, 1.0]), 1.0);
         let g = gravity(&t, None, 20_000, &mut rng).unwrap();
         assert!(close(&g, &[1.0 / 3.0, 1.0 / 3.0], 0.03), "{g}");
-        let (c, radius) = chebyshev(&t).unwrap();
         let inradius = 1.0 / (2.0 + 2f64.sqrt());
-        assert!((radius - inradius).abs() < 1e-8 && (c[0] - inradius).abs() < 1e-8);
+        let mve_t = mve(&t, None).unwrap();
+        for near in [None, Some(&mve_t)] {
+            let (c, radius) = chebyshev(&t, near).unwrap();
+            assert!((radius - inradius).abs() < 1e-8 && (c[0] - inradius).abs() < 1e-8);
+        }
     }
 
     #[test]

@@ -483,7 +483,7 @@ impl Setup {
     ) -> Result<DVector<f64>, MethodError> {
         let found = match self.rule {
             CentreRule::Mve => Ok(ellipsoid.d.clone()),
-            CentreRule::Chebyshev => centre::chebyshev(poly).map(|(c, _)| c),
+            CentreRule::Chebyshev => centre::chebyshev(poly, Some(ellipsoid)).map(|(c, _)| c),
             CentreRule::Analytic => centre::analytic(poly, Some(ellipsoid)),
             CentreRule::Gravity => centre::gravity(
                 poly,
