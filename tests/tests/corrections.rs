@@ -323,3 +323,26 @@ fn bad_settings_and_scripts_fail_with_the_field_or_line() {
         assert!(error.contains(reason), "{settings}:\n{error}");
     }
 }
+
+#[test]
+fn cutting_planes_beat_trajectory_deformation_from_the_same_corrections() {
+    // Spec T5-11 (Fig. 5.9): after 40 rounds the cutting plane is far closer to θ* than the
+    // deformation update with the thesis's α = 6e-4, which does not converge; its `minus`
+    // sign lowers e_θ at first, the printed `plus` raises it.
+    let ran = run_file(
+        &registry(),
+        "experiments/corrections/pendulum_comparison.toml",
+    );
+    let mve = finals(&ran, "corrections", "theta_error");
+    let minus = finals(&ran, "deformation.minus", "theta_error");
+    let plus = finals(&ran, "deformation.plus", "theta_error");
+    println!("e_θ after 40 rounds: MVE {mve:?}, deformation − {minus:?}, + {plus:?}");
+    for ((m, d), p) in mve.iter().zip(&minus).zip(&plus) {
+        assert!(
+            *m * 10.0 < *d && *d < *p,
+            "MVE {m}, deformation {d} (−) {p} (+)"
+        );
+    }
+    let first = |label| ran.series(label, "theta_error")[1].1;
+    assert!(first("deformation.minus") < 4.0 && first("deformation.plus") > 4.0);
+}

@@ -33,4 +33,5 @@ pub fn register(registry: &mut Registry) {
     registry.add_method(ioc::IocMultiphase::KKT_WINDOW);
     registry.add_method(ioc::IocDistributed);
     registry.add_method(corrections::Corrections);
+    registry.add_method(corrections::Deformation);
 }
