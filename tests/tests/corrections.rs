@@ -346,3 +346,92 @@ fn cutting_planes_beat_trajectory_deformation_from_the_same_corrections() {
     let first = |label| ran.series(label, "theta_error")[1].1;
     assert!(first("deformation.minus") < 4.0 && first("deformation.plus") > 4.0);
 }
+
+fn cli(args: &[&str]) -> u8 {
+    oclab_cli::run(std::iter::once("oclab").chain(args.iter().copied()))
+}
+
+/// The runs of experiment `name` in `results`, in the order they were started.
+fn game_runs(results: &std::path::Path, name: &str) -> Vec<oclab_core::store::RunRow> {
+    let store = oclab_core::store::Store::open(&results.join("oclab.db")).unwrap();
+    let filter = oclab_core::store::RunFilter {
+        experiment: Some(name.into()),
+        ..Default::default()
+    };
+    let mut runs = store.list_runs(&filter).unwrap();
+    runs.sort_by(|a, b| a.started_at.total_cmp(&b.started_at));
+    runs
+}
+
+#[test]
+fn the_games_are_played_from_scripts_one_run_per_round() {
+    // Spec T5-10 and the games of §5.6 driven by recorded key strokes: the arm (Table 5.2's
+    // strokes) clears the block after two rounds of corrections, as θ_3 of the table does; the
+    // quadrotor's two `up` strokes (Table 5.4, round 1, summed into one cut) take it through
+    // the gate with θ_2's θ6 = −4.0 (T5-8b).
+    let dir = tempfile::tempdir().unwrap();
+    let results = dir.path().join("results");
+    let r = results.to_str().unwrap();
+    let keys = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../experiments/corrections/table_5_2.keys"
+    );
+    assert_eq!(cli(&["play", "arm", "--script", keys, "--results", r]), 0);
+    let runs = game_runs(&results, "corrections-game-arm");
+    assert_eq!(runs.len(), 3, "rounds 1–3 are runs");
+    let store = oclab_core::store::Store::open(&results.join("oclab.db")).unwrap();
+    let last = |key: &str, name: &str| {
+        let rows = store.metrics(key, Some(name)).unwrap();
+        rows.iter().max_by_key(|r| r.step).map(|r| r.value).unwrap()
+    };
+    assert_eq!(last(&runs[0].key, "collision/collides"), 1.0);
+    assert_eq!(last(&runs[2].key, "collision/collides"), 0.0);
+    assert!((last(&runs[2].key, "theta/w_q2") + 2.03).abs() < 0.005);
+
+    let quad = dir.path().join("quadrotor.keys");
+    std::fs::write(&quad, "up@8 up@20\n").unwrap();
+    assert_eq!(
+        cli(&[
+            "play",
+            "quadrotor",
+            "--script",
+            quad.to_str().unwrap(),
+            "--results",
+            r
+        ]),
+        0
+    );
+    let runs = game_runs(&results, "corrections-game-quadrotor");
+    assert_eq!(runs.len(), 2);
+    assert_eq!(last(&runs[0].key, "collision/gates_passed"), 0.0);
+    assert_eq!(last(&runs[1].key, "collision/gates_passed"), 1.0);
+    let rz = last(&runs[1].key, "theta/w_rz");
+    assert!((rz + 4.0).abs() < 0.05, "θ6 = {rz}");
+    for (name, value) in [
+        ("w_rx_sq", 0.5),
+        ("w_rx", 0.0),
+        ("w_rz_sq", 0.5),
+        ("w_u_sq", 0.25),
+    ] {
+        assert!(
+            (last(&runs[1].key, &format!("theta/{name}")) - value).abs() < 0.01,
+            "{name}"
+        );
+    }
+
+    // A malformed script is refused before any round, naming its line; the help exits 0.
+    std::fs::write(&quad, "up@8\nhover@3\n").unwrap();
+    assert_eq!(
+        cli(&[
+            "play",
+            "quadrotor",
+            "--script",
+            quad.to_str().unwrap(),
+            "--results",
+            r
+        ]),
+        2
+    );
+    assert_eq!(game_runs(&results, "corrections-game-quadrotor").len(), 2);
+    assert_eq!(cli(&["play", "--help"]), 0);
+}

@@ -4,12 +4,13 @@
 
 mod inspect;
 mod leaderboard;
+mod play;
 mod plugins;
 mod replay;
 mod run;
 mod solve;
 
-use clap::{Parser, Subcommand};
+use clap::{CommandFactory, FromArgMatches, Parser, Subcommand};
 use std::ffi::OsString;
 use std::path::PathBuf;
 
@@ -85,6 +86,14 @@ enum Command {
     ///
     /// Example: oclab replay 37f0 --spawn
     Replay(replay::ReplayArgs),
+    /// Play a human–robot game of thesis §5.6: correct the robot's motion with key strokes
+    /// until it learns a cost that clears the obstacles and passes the gates.
+    ///
+    /// Every round is a run of experiments/corrections/game_<GAME>.toml in the results folder
+    /// (oclab runs, oclab replay); --script replays a recorded game.
+    ///
+    /// Example: oclab play arm
+    Play(play::PlayArgs),
 }
 
 /// A failure to report: message and exit code.
@@ -122,7 +131,12 @@ pub fn registry() -> oclab_core::Registry {
 
 /// Runs the command line `args` (the first is the program name) and returns the exit code.
 pub fn run(args: impl IntoIterator<Item = impl Into<OsString> + Clone>) -> u8 {
-    let cli = match Cli::try_parse_from(args) {
+    // The key maps of `oclab play --help` come from the method's tables.
+    let command = Cli::command().mut_subcommand("play", |c| c.after_help(play::keys_help()));
+    let cli = match command
+        .try_get_matches_from(args)
+        .and_then(|m| Cli::from_arg_matches(&m))
+    {
         Ok(cli) => cli,
         Err(e) => {
             let _ = e.print();
@@ -141,6 +155,7 @@ pub fn run(args: impl IntoIterator<Item = impl Into<OsString> + Clone>) -> u8 {
         Command::Dashboard(args) => leaderboard::dashboard(args),
         Command::Plot(args) => leaderboard::plot(args),
         Command::Replay(args) => replay::replay(args),
+        Command::Play(args) => play::play(args),
     };
     match result {
         Ok(()) => 0,
