@@ -67,6 +67,23 @@ pub struct SiteReport {
     pub plots: usize,
 }
 
+/// A vertical line at the iteration bound of runs that log one as the metric `K` (the
+/// correction methods' eq. 5.39), when every such run logs the same value.
+fn iteration_bound(store: &Store, keys: &[&str]) -> Result<Vec<(f64, String)>, DashboardError> {
+    let mut bound = None;
+    for key in keys {
+        for row in store.metrics(key, Some("K"))? {
+            if bound.is_some_and(|b| b != row.value) {
+                return Ok(Vec::new());
+            }
+            bound = Some(row.value);
+        }
+    }
+    Ok(bound
+        .map(|k| vec![(k, format!("bound K = {k}"))])
+        .unwrap_or_default())
+}
+
 /// The plots of one environment's entries.
 fn env_plots(
     store: &Store,
@@ -116,6 +133,10 @@ fn env_plots(
                 },
                 y_label: metric.clone(),
                 curves,
+                marks: match learning_curve(&metric) {
+                    true => iteration_bound(store, &key_refs)?,
+                    false => Vec::new(),
+                },
             };
             plots.push((
                 line_chart_svg(&chart)?,
@@ -161,6 +182,7 @@ fn env_plots(
                 x_label: "iteration".into(),
                 y_label: "‖θ − θ*‖ / ‖θ*‖".into(),
                 curves,
+                marks: iteration_bound(store, &key_refs)?,
             })?,
             "Relative error of the learned parameters against the true ones over iterations \
              (mean over seeds, min–max band)."

@@ -47,6 +47,8 @@ pub struct LineChart {
     pub y_label: String,
     /// Curves.
     pub curves: Vec<Curve>,
+    /// Vertical lines at these x with their labels (an iteration bound).
+    pub marks: Vec<(f64, String)>,
 }
 
 fn plot_err(title: &str) -> impl Fn(String) -> DashboardError + '_ {
@@ -77,6 +79,9 @@ pub fn line_chart_svg(chart: &LineChart) -> Result<String, DashboardError> {
     if !(x0.is_finite() && y0.is_finite() && y1.is_finite()) {
         return Err(err("no finite values to draw".into()));
     }
+    for (x, _) in &chart.marks {
+        x1 = x1.max(*x);
+    }
     if x1 <= x0 {
         x1 = x0 + 1.0;
     }
@@ -101,6 +106,7 @@ pub fn line_chart_svg(chart: &LineChart) -> Result<String, DashboardError> {
                 chart,
                 x0..x1,
                 (lo - pad)..(hi + pad),
+                (y0, y1),
                 f64::log10,
                 &power,
             )
@@ -108,7 +114,17 @@ pub fn line_chart_svg(chart: &LineChart) -> Result<String, DashboardError> {
         } else if decades > 2.0 {
             let (lo, hi) = (y0 / 1.5, y1 * 1.5);
             let y_fmt = |v: &f64| fmt_num(*v);
-            draw_lines(&root, chart, x0..x1, (lo..hi).log_scale(), linear, &y_fmt).map_err(&err)?;
+            let span = (y0, y1);
+            draw_lines(
+                &root,
+                chart,
+                x0..x1,
+                (lo..hi).log_scale(),
+                span,
+                linear,
+                &y_fmt,
+            )
+            .map_err(&err)?;
         } else {
             let pad = if y1 > y0 {
                 0.06 * (y1 - y0)
@@ -116,21 +132,32 @@ pub fn line_chart_svg(chart: &LineChart) -> Result<String, DashboardError> {
                 0.5 * y0.abs().max(1.0)
             };
             let y_fmt = |v: &f64| fmt_num(*v);
-            draw_lines(&root, chart, x0..x1, (y0 - pad)..(y1 + pad), linear, &y_fmt)
-                .map_err(&err)?;
+            let span = (y0, y1);
+            draw_lines(
+                &root,
+                chart,
+                x0..x1,
+                (y0 - pad)..(y1 + pad),
+                span,
+                linear,
+                &y_fmt,
+            )
+            .map_err(&err)?;
         }
         root.present().map_err(|e| err(e.to_string()))?;
     }
     Ok(svg)
 }
 
-/// Draws `chart` on axes `x`, `y`; every value is drawn at `map(value)`, and the y ticks are
-/// labelled by `y_fmt`.
+/// Draws `chart` on axes `x`, `y`; every value is drawn at `map(value)`, the marks span the
+/// values `span`, and the y ticks are labelled by `y_fmt`.
+#[allow(clippy::too_many_arguments)]
 fn draw_lines<YR>(
     root: &DrawingArea<SVGBackend<'_>, Shift>,
     chart: &LineChart,
     x: Range<f64>,
     y: YR,
+    span: (f64, f64),
     map: impl Fn(f64) -> f64,
     y_fmt: &dyn Fn(&f64) -> String,
 ) -> Result<(), String>
@@ -200,6 +227,16 @@ where
         }
         .label(name)
         .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(3)));
+    }
+    let grey = RGBColor(0x55, 0x55, 0x55);
+    for (at, label) in &chart.marks {
+        let line = vec![(*at, map(span.0)), (*at, map(span.1))];
+        ctx.draw_series(DashedLineSeries::new(line, 6, 4, grey.stroke_width(2)))
+            .map_err(e)?
+            .label(label.clone())
+            .legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 20, y)], grey.stroke_width(2))
+            });
     }
     ctx.configure_series_labels()
         .position(SeriesLabelPosition::UpperRight)
@@ -309,6 +346,7 @@ pub fn run_metric_svg(
             color: PALETTE[0],
             band: b,
         }],
+        marks: Vec::new(),
     })
 }
 
@@ -335,10 +373,17 @@ mod tests {
                 color: PALETTE[0],
                 band: b,
             }],
+            marks: vec![(5.0, "K = 5".into())],
         })
         .unwrap();
         assert!(svg.starts_with("<svg"), "{}", &svg[..80]);
-        for text in ["iteration", "loss", "pdp.ioc (2 seeds)", "<polygon"] {
+        for text in [
+            "iteration",
+            "loss",
+            "pdp.ioc (2 seeds)",
+            "<polygon",
+            "K = 5",
+        ] {
             assert!(svg.contains(text), "missing {text}");
         }
         let bars = bar_chart_svg(

@@ -168,15 +168,20 @@ fn framed(
 /// The maximum-volume ellipsoid inscribed in `poly`, computed in the coordinates of `frame`
 /// (the previous ellipsoid; `None`: the polytope's Chebyshev ball).
 ///
-/// Two passes: a rough one (duality gap [`Barrier::ROUGH`]) in the given frame, then an exact
-/// one in the frame of the rough ellipsoid, where the answer is nearly the unit ball — however
-/// thin the polytope looked in the first frame (an off-centre cut of the Chebyshev or analytic
-/// rules leaves one).
+/// Two passes along one central path: a rough one (duality gap [`Barrier::ROUGH`]) in the given
+/// frame, then on to the exact gap in the frame of the rough ellipsoid — where the iterate is the
+/// unit ball, however thin the polytope looked in the first frame (an off-centre cut of the
+/// Chebyshev or analytic rules leaves one).
 pub fn mve(poly: &Polytope, frame: Option<&Ellipsoid>) -> Result<Ellipsoid, CentreError> {
     let (local, frame, start) = framed(poly, frame)?;
-    let rough = frame.map(&Barrier::new(&local).solve(start, Barrier::ROUGH)?);
-    let (local, frame, start) = framed(poly, Some(&rough))?;
-    Ok(frame.map(&Barrier::new(&local).solve(start, Barrier::GAP)?))
+    let (rough, t) = Barrier::new(&local).solve(start, 1.0, Barrier::ROUGH)?;
+    let frame = frame.map(&rough);
+    let local = poly.in_frame(&frame);
+    let unit = Ellipsoid::ball(DVector::zeros(poly.dim()), 1.0);
+    // In its own frame the rough ellipsoid is the unit ball, on the path at t (the barrier
+    // changes by constants only under the change of coordinates and the rows' scaling).
+    let (exact, _) = Barrier::new(&local).solve(unit, t, Barrier::GAP)?;
+    Ok(frame.map(&exact))
 }
 
 /// The analytic centre `argmin −Σ log(c_i − a_iᵀθ)` of `poly` (Newton, in `frame`'s
@@ -274,6 +279,8 @@ struct Barrier<'a> {
     r: usize,
     /// `(j, k)`, `j ≤ k`, of each entry of `β`.
     pairs: Vec<(usize, usize)>,
+    /// Per row, `M_i = ∂(B a_i)/∂β` and `M_iᵀM_i` (constant: B a_i is linear in β).
+    jacobians: Vec<(DMatrix<f64>, DMatrix<f64>)>,
 }
 
 impl<'a> Barrier<'a> {
@@ -281,11 +288,30 @@ impl<'a> Barrier<'a> {
     const GAP: f64 = 1e-9;
     /// The gap of the first, rough pass.
     const ROUGH: f64 = 1e-3;
+    /// Factor of t between centring steps.
+    const GROWTH: f64 = 10.0;
 
     fn new(poly: &'a Polytope) -> Self {
         let r = poly.dim();
-        let pairs = (0..r).flat_map(|j| (j..r).map(move |k| (j, k))).collect();
-        Self { poly, r, pairs }
+        let pairs: Vec<(usize, usize)> = (0..r).flat_map(|j| (j..r).map(move |k| (j, k))).collect();
+        let jacobian = |a: &DVector<f64>| {
+            let mut m = DMatrix::zeros(r, pairs.len());
+            for (col, &(j, k)) in pairs.iter().enumerate() {
+                m[(j, col)] += a[k];
+                if j != k {
+                    m[(k, col)] += a[j];
+                }
+            }
+            let gram = m.tr_mul(&m);
+            (m, gram)
+        };
+        let jacobians = poly.rows().map(|(a, _)| jacobian(a)).collect();
+        Self {
+            poly,
+            r,
+            pairs,
+            jacobians,
+        }
     }
 
     fn shape(&self, beta: &[f64]) -> DMatrix<f64> {
@@ -295,18 +321,6 @@ impl<'a> Barrier<'a> {
             b[(k, j)] = v;
         }
         b
-    }
-
-    /// `∂(B a)/∂β`, r × p: column (j, k) is `E_jk a`.
-    fn jacobian(&self, a: &DVector<f64>) -> DMatrix<f64> {
-        let mut m = DMatrix::zeros(self.r, self.pairs.len());
-        for (col, &(j, k)) in self.pairs.iter().enumerate() {
-            m[(j, col)] += a[k];
-            if j != k {
-                m[(k, col)] += a[j];
-            }
-        }
-        m
     }
 
     /// The barrier objective at (β, d), or `None` outside the domain (B not positive definite
@@ -351,47 +365,57 @@ impl<'a> Barrier<'a> {
                 hess[(ia, ib)] += t * twice(l, m) * wewv;
             }
         }
-        for (a, c) in self.poly.rows() {
-            let jac = self.jacobian(a);
+        let mut dg = DVector::zeros(p + r);
+        for ((a, c), (jac, gram)) in self.poly.rows().zip(&self.jacobians) {
             let v = &b * a;
             let norm = v.norm();
             let s = c - a.dot(&d) - norm;
             // g = aᵀd + ‖Ba‖: ∇g = (Mᵀv/‖v‖, a), ∇²g = Mᵀ(I − uuᵀ)M/‖v‖ in the β block.
-            let u = &v / norm;
-            let mut dg = DVector::zeros(p + r);
-            dg.rows_mut(0, p).copy_from(&(jac.transpose() * &u));
+            let mu = jac.tr_mul(&(&v / norm));
+            dg.rows_mut(0, p).copy_from(&mu);
             dg.rows_mut(p, r).copy_from(a);
-            grad += &dg / s;
-            hess += &dg * dg.transpose() / (s * s);
-            let proj = DMatrix::identity(r, r) - &u * u.transpose();
-            let curv = jac.transpose() * proj * &jac / (norm * s);
+            grad.axpy(1.0 / s, &dg, 1.0);
+            hess.ger(1.0 / (s * s), &dg, &dg, 1.0);
             let mut block = hess.view_mut((0, 0), (p, p));
-            block += curv;
+            let scale = 1.0 / (norm * s);
+            block.zip_apply(gram, |x, g| *x += scale * g);
+            block.ger(-scale, &mu, &mu, 1.0);
         }
         (grad, hess)
     }
 
-    /// Follows the central path from the interior ellipsoid `start` until the gap is `gap`.
-    fn solve(&self, start: Ellipsoid, gap: f64) -> Result<Ellipsoid, CentreError> {
+    /// Follows the central path from the interior ellipsoid `start` at `t` until the gap is
+    /// `gap`; returns the ellipsoid and the last t.
+    fn solve(
+        &self,
+        start: Ellipsoid,
+        mut t: f64,
+        gap: f64,
+    ) -> Result<(Ellipsoid, f64), CentreError> {
         let (p, r) = (self.pairs.len(), self.r);
         let mut z = DVector::zeros(p + r);
         for (i, &(j, k)) in self.pairs.iter().enumerate() {
             z[i] = start.b[(j, k)];
         }
         z.rows_mut(p, r).copy_from(&start.d);
+        if self.value(t, &z).is_none() {
+            return Err(CentreError::Solver(
+                "the MVE barrier's start is not strictly inside the polytope".into(),
+            ));
+        }
         let rows = self.poly.len() as f64;
-        let mut t = 1.0;
         loop {
             self.centre(t, &mut z)?;
             if rows / t < gap {
                 break;
             }
-            t *= 10.0;
+            t *= Self::GROWTH;
         }
-        Ok(Ellipsoid {
+        let e = Ellipsoid {
             b: self.shape(&z.as_slice()[..p]),
             d: z.rows(p, r).into_owned(),
-        })
+        };
+        Ok((e, t))
     }
 
     /// Newton's method on the barrier objective at `t` (damped, staying in the domain).
@@ -544,6 +568,91 @@ mod tests {
                 "r = {r}"
             );
             assert!((e2.log_det() - e.log_det() - tm.determinant().abs().ln()).abs() < 1e-6);
+        }
+    }
+
+    /// The KKT residual of an MVE `e` of `poly` (Lemma 5.4.1's problem): multipliers λ ≥ 0 on
+    /// the touching faces with `Σ λ_i a_i = 0` and `B⁻¹ = Σ λ_i (u_i a_iᵀ + a_i u_iᵀ)/2`,
+    /// `u_i = B a_i/‖B a_i‖`, fitted by least squares; returns the residual relative to
+    /// ‖B⁻¹‖ and the smallest λ relative to the largest.
+    fn kkt_residual(poly: &Polytope, e: &Ellipsoid) -> (f64, f64) {
+        let r = poly.dim();
+        let w = e.b.clone().try_inverse().unwrap();
+        let pairs: Vec<(usize, usize)> = (0..r).flat_map(|j| (j..r).map(move |k| (j, k))).collect();
+        let active: Vec<(&DVector<f64>, f64)> = poly
+            .rows()
+            .filter(|(a, c)| ((&e.b * *a).norm() + a.dot(&e.d) - c).abs() <= 1e-6 * a.norm())
+            .collect();
+        let rows = r + pairs.len();
+        let mut m = DMatrix::zeros(rows, active.len());
+        let mut rhs = DVector::zeros(rows);
+        for (col, (a, _)) in active.iter().enumerate() {
+            let u = &e.b * *a / (&e.b * *a).norm();
+            for i in 0..r {
+                m[(i, col)] = a[i];
+            }
+            for (p, &(j, k)) in pairs.iter().enumerate() {
+                m[(r + p, col)] = 0.5 * (u[j] * a[k] + a[j] * u[k]);
+            }
+        }
+        for (p, &(j, k)) in pairs.iter().enumerate() {
+            rhs[r + p] = w[(j, k)];
+        }
+        let lambda = m.clone().svd(true, true).solve(&rhs, 1e-14).unwrap();
+        let residual = (&m * &lambda - &rhs).norm() / rhs.norm();
+        (residual, lambda.min() / lambda.max())
+    }
+
+    #[test]
+    fn the_mve_satisfies_its_optimality_conditions_on_random_polytopes() {
+        // The optimality certificate of Lemma 5.4.1's convex program, independent of how the
+        // ellipsoid was found (spec T5-4 (f) asks for a reference conic solver; the KKT
+        // conditions are what such a solver certifies).
+        let mut rng = rand::rngs::StdRng::seed_from_u64(11);
+        let (mut worst, mut solved): (f64, usize) = (0.0, 0);
+        for r in 2..=7 {
+            for _ in 0..10 {
+                let p = random_polytope(r, r + 3, &mut rng);
+                // Random cuts may leave nothing: those are the empty-polytope test's.
+                let Ok(e) = mve(&p, None) else { continue };
+                solved += 1;
+                let (residual, min_lambda) = kkt_residual(&p, &e);
+                assert!(residual < 1e-6, "r = {r}: KKT residual {residual:e}");
+                assert!(
+                    min_lambda > -1e-8,
+                    "r = {r}: a negative multiplier ({min_lambda})"
+                );
+                worst = worst.max(residual);
+            }
+        }
+        assert!(solved >= 30, "{solved} of 60 random polytopes non-empty");
+        eprintln!(
+            "largest relative KKT residual of the MVE, r = 2 … 7: {worst:.1e} ({solved} polytopes)"
+        );
+    }
+
+    #[test]
+    fn long_runs_of_cuts_through_the_centre_stay_solvable() {
+        // As the cutting-plane loop cuts: 100 cuts through the successive MVE centres of the
+        // box [0, 4]⁵ (the arm's Ω₀), each solved in the previous ellipsoid's frame; the volume
+        // proxy falls every time.
+        let r = 5;
+        let mut poly = Polytope::boxed(&vec![0.0; r], &vec![4.0; r]).unwrap();
+        let mut e = mve(&poly, None).unwrap();
+        for k in 0..100 {
+            let a = DVector::from_fn(r, |i, _| ((k * 7 + i * 3) as f64 * 0.9).sin());
+            let c = a.dot(&e.d);
+            poly.push(a, c);
+            let next = mve(&poly, Some(&e)).unwrap_or_else(|err| panic!("cut {k}: {err}"));
+            assert!(next.log_det() < e.log_det(), "cut {k}");
+            // Inscribed, to 1e-9 of the ellipsoid's mean semi-axis (and θ's rounding, 1e-14).
+            let size = (next.log_det() / r as f64).exp();
+            let excess = next.excess(&poly);
+            assert!(
+                excess <= 1e-9 * size + 1e-14,
+                "cut {k}: {excess:e} of {size:e}"
+            );
+            e = next;
         }
     }
 
