@@ -62,6 +62,10 @@ pub struct PlayArgs {
     /// Most rounds of corrections.
     #[arg(long, default_value_t = 10)]
     rounds: usize,
+    /// Also write each round's rerun recording, results/runs/<run-id>/run.rrd (open it with
+    /// `rerun FILE`; needs a binary built with `--features rerun`).
+    #[arg(long)]
+    rerun: bool,
 }
 
 /// The key maps, for `oclab play --help`.
@@ -91,6 +95,9 @@ pub fn keys_help() -> String {
 
 /// Plays the game.
 pub fn play(args: PlayArgs) -> Result<(), Failure> {
+    if args.rerun && !cfg!(feature = "rerun") {
+        return Err(crate::replay::not_built("oclab play --rerun"));
+    }
     let registry = registry();
     let (path, text) = args.game.manifest();
     let path = Path::new(path);
@@ -119,6 +126,14 @@ pub fn play(args: PlayArgs) -> Result<(), Failure> {
             .collect::<Vec<_>>();
         let manifest = build(&script.join("\n"))?;
         let shown = run_round(&manifest, &args.results)?;
+        #[cfg(feature = "rerun")]
+        if args.rerun && crate::replay::after_run(&manifest, &registry, &args.results) > 0 {
+            println!(
+                "rerun: {}/runs/{}/run.rrd",
+                args.results.display(),
+                shown.id
+            );
+        }
         let verdict = verdict(&spec, &shown.states, &shown.params)?;
         println!(
             "\nround {round}: θ = [{}], cost {:.3}, {}",
