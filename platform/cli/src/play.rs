@@ -293,7 +293,7 @@ fn run_round(manifest: &manifest::Manifest, results: &Path) -> Result<Shown, Fai
             run.error.unwrap_or_default()
         )));
     }
-    let file = read_trajectories(&results.join("runs").join(&id).join("trajectories.mcap"))
+    let file = read_trajectories(&results.join("runs").join(id).join("trajectories.mcap"))
         .map_err(Failure::input)?;
     let last = file
         .on(Channel::Final)
@@ -457,7 +457,7 @@ pub fn sketch(
         let c = ((x - x0) / unit).round();
         let r = ((y1 - y) / (2.0 * unit)).round();
         (c >= 0.0 && r >= 0.0 && (c as usize) < COLS && (r as usize) < rows)
-            .then(|| (r as usize, c as usize))
+            .then_some((r as usize, c as usize))
     };
     for object in scene {
         let mark = match object.role {

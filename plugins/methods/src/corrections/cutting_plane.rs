@@ -150,7 +150,7 @@ impl Learner for CuttingPlane {
                 "the corrections give a zero cut normal h: the learned weights do not change the plan's gradient at those steps (features that vanish along the plan); correct at other steps",
             ));
         }
-        if !(residual <= self.cut_tolerance) {
+        if residual.is_nan() || residual > self.cut_tolerance {
             return Err(MethodError::at(
                 k,
                 format!(

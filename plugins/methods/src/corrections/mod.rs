@@ -106,7 +106,7 @@ enum Player {
         earliest: usize,
         latest: usize,
         per_round: usize,
-        rng: ChaCha8Rng,
+        rng: Box<ChaCha8Rng>,
     },
     /// A recorded game, round by round.
     Script(std::vec::IntoIter<Round>),
@@ -202,7 +202,7 @@ impl Session {
                     earliest,
                     latest,
                     per_round: settings.count("per_round").max(1),
-                    rng: ctx.rng(11),
+                    rng: Box::new(ctx.rng(11)),
                 };
                 (player, Some(truth), None)
             }
@@ -332,7 +332,7 @@ impl Session {
                 latest,
                 per_round,
                 rng,
-            } => player::simulated(&grad, truth, *earliest, *latest, *per_round, rng),
+            } => player::simulated(&grad, truth, *earliest, *latest, *per_round, &mut **rng),
             Player::Script(rounds) => match rounds.next() {
                 Some(Round::Correct(c)) => c,
                 Some(Round::Done) => {
