@@ -257,6 +257,65 @@ fn manifest_malformed_toml_is_located() {
 }
 
 #[test]
+fn settings_out_of_range_are_refused_at_their_field() {
+    // Negative counts and rates, NaN tolerances (TOML has `nan`) and lists with NaN.
+    let text = r#"name = "ranges"
+
+[[env]]
+name = "pendulum"
+learn = ["wq"]
+data = { source = "optimal" }
+
+[[method]]
+name = "oc.ddp"
+settings = { max_iterations = -5, tolerance = nan }
+
+[[method]]
+name = "pdp.ioc"
+settings = { lr = -1e-3, init = "explicit", init_values = [nan] }
+"#;
+    let e = errors(text);
+    assert_eq!(e.len(), 4, "{e:#?}");
+    let field = |f: &str| {
+        e.iter()
+            .find(|e| e.field == f)
+            .unwrap_or_else(|| panic!("no error at {f}: {e:#?}"))
+    };
+    assert!(field("method[0].settings.max_iterations")
+        .reason
+        .contains("must be at least 0, got -5"));
+    assert!(field("method[0].settings.tolerance").reason.contains("NaN"));
+    assert!(field("method[1].settings.lr")
+        .reason
+        .contains("must be at least 0, got -0.001"));
+    assert!(field("method[1].settings.init_values")
+        .reason
+        .contains("NaN"));
+    // Every plugin's own defaults are in range.
+    let registry = oclab_cli::registry();
+    let specs = registry
+        .methods()
+        .flat_map(|m| m.settings())
+        .chain(registry.envs().flat_map(|e| e.options()));
+    for spec in specs {
+        let value = match &spec.default {
+            oclab_core::SettingValue::Float(v) => toml::Value::Float(*v),
+            oclab_core::SettingValue::Int(v) => toml::Value::Integer(*v),
+            oclab_core::SettingValue::Bool(v) => toml::Value::Boolean(*v),
+            oclab_core::SettingValue::Text(v) => toml::Value::String(v.clone()),
+            oclab_core::SettingValue::FloatList(v) => {
+                toml::Value::Array(v.iter().map(|x| toml::Value::Float(*x)).collect())
+            }
+        };
+        assert!(
+            spec.accept(&value).is_ok(),
+            "the default of `{}` is refused",
+            spec.name
+        );
+    }
+}
+
+#[test]
 fn manifest_unknown_keys_suggest_the_right_one() {
     let text = r#"name = "typos"
 seed = [0]

@@ -49,7 +49,10 @@ fn settings_table(title: &str, specs: &[SettingSpec]) {
         println!(
             "      {:<16} {:<22} default {:<10} {}",
             s.name,
-            s.kind.to_string(),
+            match s.min {
+                Some(min) => format!("{} ≥ {min}", s.kind),
+                None => s.kind.to_string(),
+            },
             s.default.to_string(),
             s.help
         );

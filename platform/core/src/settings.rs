@@ -73,6 +73,8 @@ pub struct SettingSpec {
     pub default: SettingValue,
     /// One sentence on what it does.
     pub help: &'static str,
+    /// The smallest value a number (or each entry of a list) may take; `None`: any.
+    pub min: Option<f64>,
 }
 
 impl SettingSpec {
@@ -83,6 +85,7 @@ impl SettingSpec {
             kind: SettingKind::Float,
             default: SettingValue::Float(default),
             help,
+            min: None,
         }
     }
     /// An integer setting.
@@ -92,6 +95,7 @@ impl SettingSpec {
             kind: SettingKind::Int,
             default: SettingValue::Int(default),
             help,
+            min: None,
         }
     }
     /// A boolean setting.
@@ -101,6 +105,7 @@ impl SettingSpec {
             kind: SettingKind::Bool,
             default: SettingValue::Bool(default),
             help,
+            min: None,
         }
     }
     /// A free-text setting.
@@ -110,6 +115,7 @@ impl SettingSpec {
             kind: SettingKind::Text,
             default: SettingValue::Text(default.into()),
             help,
+            min: None,
         }
     }
     /// A choice among fixed words; the default is the first.
@@ -123,11 +129,48 @@ impl SettingSpec {
             kind: SettingKind::Choice(choices),
             default: SettingValue::Text(choices[0].into()),
             help,
+            min: None,
         }
     }
 
-    /// Converts a manifest value into this setting's type, or says why it cannot.
+    /// A list of floats, empty by default.
+    pub fn list(name: &'static str, help: &'static str) -> Self {
+        Self {
+            name,
+            kind: SettingKind::FloatList,
+            default: SettingValue::FloatList(Vec::new()),
+            help,
+            min: None,
+        }
+    }
+    /// The same, refusing numbers below `min` (counts, rates and tolerances: 0).
+    pub fn at_least(mut self, min: f64) -> Self {
+        self.min = Some(min);
+        self
+    }
+
+    /// Converts a manifest value into this setting's type, or says why it cannot: the wrong
+    /// type, a word not among the choices, NaN, or a number below the setting's minimum.
     pub fn accept(&self, value: &toml::Value) -> Result<SettingValue, String> {
+        let accepted = self.convert(value)?;
+        let numbers = match &accepted {
+            SettingValue::Float(v) => vec![*v],
+            SettingValue::Int(v) => vec![*v as f64],
+            SettingValue::FloatList(v) => v.clone(),
+            _ => Vec::new(),
+        };
+        if numbers.iter().any(|v| v.is_nan()) {
+            return Err("NaN is not a value this setting can take".into());
+        }
+        if let Some(min) = self.min {
+            if let Some(v) = numbers.iter().find(|&&v| v < min) {
+                return Err(format!("must be at least {min}, got {v}"));
+            }
+        }
+        Ok(accepted)
+    }
+
+    fn convert(&self, value: &toml::Value) -> Result<SettingValue, String> {
         use toml::Value as V;
         let wrong = || format!("expected {}, got {}", self.kind, describe(value));
         match (&self.kind, value) {

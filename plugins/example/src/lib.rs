@@ -161,8 +161,9 @@ impl Method for GaussNewtonSysId {
     }
     fn settings(&self) -> Vec<SettingSpec> {
         vec![
-            SettingSpec::int("iterations", 50, "most Gauss–Newton steps"),
-            SettingSpec::float("tolerance", 1e-10, "stop when ‖δ‖ ≤ tolerance·(1 + ‖θ‖)"),
+            SettingSpec::int("iterations", 50, "most Gauss–Newton steps").at_least(0.0),
+            SettingSpec::float("tolerance", 1e-10, "stop when ‖δ‖ ≤ tolerance·(1 + ‖θ‖)")
+                .at_least(0.0),
             SettingSpec::float(
                 "init_offset",
                 0.5,

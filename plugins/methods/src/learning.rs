@@ -15,8 +15,8 @@ use std::time::Instant;
 pub fn init_settings(width: f64) -> Vec<SettingSpec> {
     vec![
         SettingSpec::choice("init", &["same_offset", "independent", "normal", "explicit"], "θ_0 = θ* + U(−w, w): one offset shared by every parameter (the reference's pendulum, quadrotor, rocket and SysID scripts), an independent offset per parameter (its cart-pole and arm imitation scripts); θ* + N(0, w²) per parameter (`normal`: the reference's neural networks, w = 1); or `init_values`"),
-        SettingSpec::float("init_width", width, "w of the initial offset (half-width of the uniform, or standard deviation of the normal)"),
-        SettingSpec { name: "init_values", kind: oclab_core::SettingKind::FloatList, default: oclab_core::SettingValue::FloatList(vec![]), help: "explicit θ_0 of the learned parameters (init = \"explicit\")" },
+        SettingSpec::float("init_width", width, "w of the initial offset (half-width of the uniform, or standard deviation of the normal)").at_least(0.0),
+        SettingSpec::list("init_values", "explicit θ_0 of the learned parameters (init = \"explicit\")"),
         SettingSpec::choice("gradient", &["half_mean", "sum"], "half_mean: gradient of ½·(mean loss over trajectories), the reference code's convention its learning rates assume; sum: gradient of the summed loss (thesis eq. 3.4)"),
     ]
 }

@@ -177,11 +177,14 @@ impl Method for PdpIoc {
     fn settings(&self) -> Vec<SettingSpec> {
         let mut s = settings(10000, 1e-4);
         s.extend(init_settings(0.45));
-        s.push(SettingSpec::float(
-            "tolerance",
-            1e-9,
-            "PMP residual tolerance of the forward solves",
-        ));
+        s.push(
+            SettingSpec::float(
+                "tolerance",
+                1e-9,
+                "PMP residual tolerance of the forward solves",
+            )
+            .at_least(0.0),
+        );
         s
     }
     fn needs_data(&self) -> bool {
@@ -412,14 +415,14 @@ impl Method for PdpControl {
                 &["lagrange", "per_step", "mlp"],
                 "the parameterization of the controls",
             ),
-            SettingSpec::int("degree", 5, "Lagrange polynomial degree N"),
-            SettingSpec::int("hidden_layers", 2, "hidden layers of the mlp"),
+            SettingSpec::int("degree", 5, "Lagrange polynomial degree N").at_least(0.0),
+            SettingSpec::int("hidden_layers", 2, "hidden layers of the mlp").at_least(0.0),
             SettingSpec::int(
                 "hidden_width",
                 0,
                 "width of each hidden layer (0: the state dimension n)",
-            ),
-            SettingSpec::float("init_std", 1.0, "θ_0 ~ N(0, init_std²)"),
+            ).at_least(0.0),
+            SettingSpec::float("init_std", 1.0, "θ_0 ~ N(0, init_std²)").at_least(0.0),
             SettingSpec::choice(
                 "init",
                 &["random", "optimum"],

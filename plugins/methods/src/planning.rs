@@ -46,12 +46,13 @@ impl Method for OcSolve {
     }
     fn settings(&self) -> Vec<SettingSpec> {
         vec![
-            SettingSpec::int("max_iterations", 1000, "iteration cap of each solve"),
+            SettingSpec::int("max_iterations", 1000, "iteration cap of each solve").at_least(0.0),
             SettingSpec::float(
                 "tolerance",
                 1e-9,
                 "stop when the scaled PMP residual is at most this",
-            ),
+            )
+            .at_least(0.0),
         ]
     }
     fn run(

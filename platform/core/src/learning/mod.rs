@@ -15,8 +15,8 @@ use crate::SettingSpec;
 /// The settings every gradient-based learner takes.
 pub fn settings(iterations: i64, lr: f64) -> Vec<SettingSpec> {
     vec![
-        SettingSpec::int("iterations", iterations, "outer (learning) iterations"),
-        SettingSpec::float("lr", lr, "learning rate η"),
+        SettingSpec::int("iterations", iterations, "outer (learning) iterations").at_least(0.0),
+        SettingSpec::float("lr", lr, "learning rate η").at_least(0.0),
         SettingSpec::choice(
             "optimizer",
             &OptimizerKind::NAMES,
@@ -34,4 +34,5 @@ pub fn max_step_setting() -> SettingSpec {
         "largest gradient step lr·‖g‖ of one iteration: a longer one is scaled down to it \
          (gradient-norm clipping, before momentum or Adam); 0: no limit (the thesis)",
     )
+    .at_least(0.0)
 }

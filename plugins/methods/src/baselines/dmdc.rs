@@ -126,7 +126,8 @@ impl Method for Dmdc {
                 "init_std",
                 0.1,
                 "standard deviation of the `normal` initialization",
-            ),
+            )
+            .at_least(0.0),
         ]);
         s
     }

@@ -10,9 +10,7 @@ use super::{
 };
 use crate::learning::{learn, timed, Evaluation, Iteration, Optimizer, OptimizerKind, Plan};
 use crate::learning::{optimizer::norm, Stepped};
-use oclab_core::{
-    Method, MethodError, RunContext, SettingKind, SettingSpec, SettingValue, Settings, Task,
-};
+use oclab_core::{Method, MethodError, RunContext, SettingSpec, SettingValue, Settings, Task};
 use oclab_oc::{Problem, Trajectory};
 use rand::Rng;
 use rand_distr::StandardNormal;
@@ -180,10 +178,8 @@ fn widths(settings: &Settings, name: &str) -> Result<Vec<usize>, MethodError> {
 
 fn widths_setting(name: &'static str, help: &'static str) -> SettingSpec {
     SettingSpec {
-        name,
-        kind: SettingKind::FloatList,
         default: SettingValue::FloatList(vec![400.0, 300.0]),
-        help,
+        ..SettingSpec::list(name, help).at_least(1.0)
     }
 }
 
@@ -329,18 +325,18 @@ impl Method for Gail {
     }
     fn settings(&self) -> Vec<SettingSpec> {
         vec![
-            SettingSpec::int("iterations", 1000, "adversarial iterations (rollouts, discriminator steps, one policy step)"),
-            SettingSpec::float("lr", 1e-4, "policy learning rate"),
+            SettingSpec::int("iterations", 1000, "adversarial iterations (rollouts, discriminator steps, one policy step)").at_least(0.0),
+            SettingSpec::float("lr", 1e-4, "policy learning rate").at_least(0.0),
             SettingSpec::choice("optimizer", &["adam", "gd", "nesterov"], "policy optimizer (default adam; the thesis's is unknown)"),
             crate::learning::max_step_setting(),
-            SettingSpec::float("disc_lr", 1e-4, "discriminator learning rate (Adam)"),
-            SettingSpec::int("disc_steps", 1, "discriminator steps per iteration"),
-            SettingSpec::int("rollouts", 4, "stochastic rollouts per demonstration and iteration (at least 2: the advantage baseline averages over them)"),
-            SettingSpec::float("max_kl", 0.01, "trust region: a policy step is halved until the mean KL divergence between the old and new policies on the batch is at most this (TRPO's δ in Ho & Ermon; ∞ disables)"),
-            SettingSpec::float("action_std", 1.0, "initial standard deviation σ of the Gaussian policy (log σ is learned)"),
+            SettingSpec::float("disc_lr", 1e-4, "discriminator learning rate (Adam)").at_least(0.0),
+            SettingSpec::int("disc_steps", 1, "discriminator steps per iteration").at_least(0.0),
+            SettingSpec::int("rollouts", 4, "stochastic rollouts per demonstration and iteration (at least 2: the advantage baseline averages over them)").at_least(1.0),
+            SettingSpec::float("max_kl", 0.01, "trust region: a policy step is halved until the mean KL divergence between the old and new policies on the batch is at most this (TRPO's δ in Ho & Ermon; ∞ disables)").at_least(0.0),
+            SettingSpec::float("action_std", 1.0, "initial standard deviation σ of the Gaussian policy (log σ is learned)").at_least(0.0),
             widths_setting("policy_widths", "hidden widths of the ReLU policy network (thesis: [400, 300])"),
             widths_setting("discriminator_widths", "hidden widths of the tanh discriminator (thesis: [400, 300])"),
-            SettingSpec::int("eval_every", 10, "roll the deterministic policy out for the imitation loss every this many iterations (and at the first and last)"),
+            SettingSpec::int("eval_every", 10, "roll the deterministic policy out for the imitation loss every this many iterations (and at the first and last)").at_least(1.0),
         ]
     }
     fn needs_data(&self) -> bool {

@@ -328,17 +328,17 @@ impl Method for Gps {
         s[2].help = "optimizer of the `gradient` policy solver";
         s.extend([
             SettingSpec::float("rho", 200.0, "penalty weight ρ (reference: 200 cart-pole, 1000 arm)"),
-            SettingSpec::float("dual_lr", 1e-6, "dual ascent step η on the multipliers (thesis 1e-6)"),
+            SettingSpec::float("dual_lr", 1e-6, "dual ascent step η on the multipliers (thesis 1e-6)").at_least(0.0),
             SettingSpec::float("lambda_init", 1.0, "initial multipliers λ_0 (reference: 1)"),
-            SettingSpec::int("hidden_layers", 2, "hidden layers of the policy (reference: 2 cart-pole, 1 arm)"),
-            SettingSpec::int("hidden_width", 0, "width of each hidden layer (0: n)"),
+            SettingSpec::int("hidden_layers", 2, "hidden layers of the policy (reference: 2 cart-pole, 1 arm)").at_least(0.0),
+            SettingSpec::int("hidden_width", 0, "width of each hidden layer (0: n)").at_least(0.0),
             SettingSpec::choice("activation", &["tanh", "linear"], "hidden activation: tanh (thesis) or none (the reference's GuidePS)"),
             SettingSpec::choice("init", &["uniform01", "normal"], "w_0 ~ U(0, 1) (reference) or N(0, init_std²)"),
-            SettingSpec::float("init_std", 1.0, "standard deviation of the `normal` initialization"),
+            SettingSpec::float("init_std", 1.0, "standard deviation of the `normal` initialization").at_least(0.0),
             SettingSpec::choice("policy_solver", &["gauss_newton", "gradient"], "supervised fit: Levenberg–Marquardt (stand-in for the reference's IPOPT) or gradient steps"),
-            SettingSpec::int("policy_steps", 20, "steps of the supervised fit per iteration"),
-            SettingSpec::float("tolerance", 1e-9, "PMP residual tolerance of the trajectory optimization"),
-            SettingSpec::int("max_solver_iterations", 500, "iteration cap of each trajectory optimization"),
+            SettingSpec::int("policy_steps", 20, "steps of the supervised fit per iteration").at_least(0.0),
+            SettingSpec::float("tolerance", 1e-9, "PMP residual tolerance of the trajectory optimization").at_least(0.0),
+            SettingSpec::int("max_solver_iterations", 500, "iteration cap of each trajectory optimization").at_least(0.0),
         ]);
         s
     }

@@ -124,11 +124,11 @@ impl Method for InverseKkt {
                 &["truth_noise", "pdp"],
                 "truth_noise: θ and λ at their true values plus noise (reference); pdp: θ_0 as pdp.ioc, λ_0 from the backward recursion at θ_0",
             ),
-            SettingSpec::float("noise_std", 0.1, "standard deviation of the initial noise (start = truth_noise)"),
+            SettingSpec::float("noise_std", 0.1, "standard deviation of the initial noise (start = truth_noise)").at_least(0.0),
             SettingSpec::float("noise_shift", -0.05, "mean of the initial noise (reference: −σ/2)"),
-            SettingSpec::int("eval_every", 10, "solve the OC problems for the imitation loss every this many iterations (and at the first and last)"),
+            SettingSpec::int("eval_every", 10, "solve the OC problems for the imitation loss every this many iterations (and at the first and last)").at_least(1.0),
             SettingSpec::flag("first_input", false, "also include the t = 0 input condition ‖∂H_0/∂u_0‖² (the reference skips it)"),
-            SettingSpec::float("tolerance", 1e-9, "PMP residual tolerance of the evaluation solves"),
+            SettingSpec::float("tolerance", 1e-9, "PMP residual tolerance of the evaluation solves").at_least(0.0),
         ]);
         s.extend(
             init_settings(0.45)

@@ -114,13 +114,15 @@ impl Method for NnSysId {
     fn settings(&self) -> Vec<SettingSpec> {
         let mut s = settings(10000, 1e-4);
         s.extend([
-            SettingSpec::int("hidden_layers", 1, "tanh hidden layers (thesis: 1)"),
+            SettingSpec::int("hidden_layers", 1, "tanh hidden layers (thesis: 1)").at_least(0.0),
             SettingSpec::int(
                 "hidden_width",
                 0,
                 "width of each hidden layer (0: 2(n+m), the thesis)",
-            ),
-            SettingSpec::float("init_std", 1.0, "θ_0 ~ N(0, init_std²) (reference: 1)"),
+            )
+            .at_least(0.0),
+            SettingSpec::float("init_std", 1.0, "θ_0 ~ N(0, init_std²) (reference: 1)")
+                .at_least(0.0),
             SettingSpec::choice(
                 "objective",
                 &["one_step", "rollout"],

@@ -88,16 +88,16 @@ impl Method for PolicyCloning {
     }
     fn settings(&self) -> Vec<SettingSpec> {
         vec![
-            SettingSpec::int("iterations", 30000, "optimizer steps"),
-            SettingSpec::float("lr", 1e-4, "learning rate"),
+            SettingSpec::int("iterations", 30000, "optimizer steps").at_least(0.0),
+            SettingSpec::float("lr", 1e-4, "learning rate").at_least(0.0),
             SettingSpec::choice("optimizer", &["adam", "gd", "nesterov"], "adam (default here; the reference's optimizer is unknown), gd, nesterov"),
             crate::learning::max_step_setting(),
-            SettingSpec::int("hidden_layers", 1, "tanh hidden layers (reference: 1)"),
-            SettingSpec::int("hidden_width", 0, "width of each hidden layer (0: 10·n, the reference)"),
+            SettingSpec::int("hidden_layers", 1, "tanh hidden layers (reference: 1)").at_least(0.0),
+            SettingSpec::int("hidden_width", 0, "width of each hidden layer (0: 10·n, the reference)").at_least(0.0),
             SettingSpec::choice("init", &["pytorch", "normal"], "pytorch: U(±1/√fan_in) per layer (nn.Linear default); normal: N(0, init_std²)"),
-            SettingSpec::float("init_std", 1.0, "standard deviation of the `normal` initialization"),
+            SettingSpec::float("init_std", 1.0, "standard deviation of the `normal` initialization").at_least(0.0),
             SettingSpec::choice("reduction", &["mean", "sum"], "supervised loss averaged over the pairs, or summed (eq. 3.32)"),
-            SettingSpec::int("eval_every", 1, "roll the policy out for the imitation loss every this many steps (and at the first and last)"),
+            SettingSpec::int("eval_every", 1, "roll the policy out for the imitation loss every this many steps (and at the first and last)").at_least(1.0),
         ]
     }
     fn needs_data(&self) -> bool {

@@ -48,8 +48,8 @@ impl Method for Corrections {
         let mut out = common_settings();
         out.extend([
             SettingSpec::choice("centre", &CentreRule::NAMES, "the next guess: `mve` (maximum-volume inscribed ellipsoid, the thesis's), `chebyshev` (largest inscribed ball), `analytic`, `gravity` (centre of gravity by sampling)"),
-            SettingSpec::int("samples", 4000, "hit-and-run samples of the `gravity` centre"),
-            SettingSpec::float("cut_tolerance", 1e-4, "Lemma 5.3.2 check: largest |hᵀθ_k + b|/(‖h‖‖θ_k‖ + |b|) of a valid cut"),
+            SettingSpec::int("samples", 4000, "hit-and-run samples of the `gravity` centre").at_least(1.0),
+            SettingSpec::float("cut_tolerance", 1e-4, "Lemma 5.3.2 check: largest |hᵀθ_k + b|/(‖h‖‖θ_k‖ + |b|) of a valid cut").at_least(0.0),
         ]);
         out
     }

@@ -37,8 +37,8 @@ impl Method for Deformation {
     fn settings(&self) -> Vec<SettingSpec> {
         let mut out = common_settings();
         out.extend([
-            SettingSpec::float("alpha", 6e-4, "step size α of eq. 5.51 (the thesis's best found)"),
-            SettingSpec::float("magnitude", 1.0, "largest entry of the control deformation δu = μM⁻¹ā"),
+            SettingSpec::float("alpha", 6e-4, "step size α of eq. 5.51 (the thesis's best found)").at_least(0.0),
+            SettingSpec::float("magnitude", 1.0, "largest entry of the control deformation δu = μM⁻¹ā").at_least(0.0),
             SettingSpec::choice("sign", &["minus", "plus"], "θ ← θ − α Δφ (`minus`, the corrected trajectory's cost lowered) or + (`plus`, eq. 5.51 as printed)"),
             SettingSpec::flag("project", true, "keep θ in the box Ω₀"),
         ]);

@@ -27,7 +27,7 @@ use crate::learning::{learn, Evaluation, Iteration, Plan, Stepped};
 use nalgebra::DVector;
 use oclab_core::store::ParamKind;
 use oclab_core::trajlog::Channel;
-use oclab_core::{MethodError, RunContext, SettingSpec, SettingValue, Settings, Task};
+use oclab_core::{MethodError, RunContext, SettingSpec, Settings, Task};
 use oclab_oc::{solve, DdpOptions, Solution};
 use rand_chacha::ChaCha8Rng;
 use std::cell::RefCell;
@@ -35,26 +35,20 @@ use std::cell::RefCell;
 /// The settings every correction learner shares: the box Ω₀, the rounds, the player and the
 /// planner.
 pub fn common_settings() -> Vec<SettingSpec> {
-    let list = |name, help| SettingSpec {
-        name,
-        kind: oclab_core::SettingKind::FloatList,
-        default: SettingValue::FloatList(vec![]),
-        help,
-    };
     vec![
-        list("lower", "lower bounds of the box Ω₀, one per learned weight"),
-        list("upper", "upper bounds of the box Ω₀, one per learned weight"),
-        SettingSpec::int("iterations", 0, "rounds of corrections; 0: the bound K of eq. 5.39 (simulated player) or the script's rounds"),
-        SettingSpec::float("epsilon", 0.1, "accuracy ε of the bound K (eq. 5.39)"),
+        SettingSpec::list("lower", "lower bounds of the box Ω₀, one per learned weight"),
+        SettingSpec::list("upper", "upper bounds of the box Ω₀, one per learned weight"),
+        SettingSpec::int("iterations", 0, "rounds of corrections; 0: the bound K of eq. 5.39 (simulated player) or the script's rounds").at_least(0.0),
+        SettingSpec::float("epsilon", 0.1, "accuracy ε of the bound K (eq. 5.39)").at_least(0.0),
         SettingSpec::choice("player", &["simulated", "script"], "who corrects: the simulated human who knows θ* (spec §3.8), or the rounds of `script`"),
         SettingSpec::text("script", "", "a recorded game, one line per round: strokes KEY@t (keys of `keys`, `+` for keys pressed together) or a1,a2,…@t, `none`, `done`; `#` comments"),
         SettingSpec::choice("keys", &KeyMap::NAMES, "the key map of `script`: `arm` (Table 5.1: up/down joint 1, left/right joint 2) or `quadrotor` (Table 5.3: up, down, w, s, a, d)"),
-        SettingSpec::int("earliest", 0, "simulated player: first control step a correction may come at"),
-        SettingSpec::int("latest", -1, "simulated player: last control step a correction may come at (−1: the horizon's last)"),
-        SettingSpec::int("per_round", 1, "simulated player: corrections per round"),
+        SettingSpec::int("earliest", 0, "simulated player: first control step a correction may come at").at_least(0.0),
+        SettingSpec::int("latest", -1, "simulated player: last control step a correction may come at (−1: the horizon's last)").at_least(-1.0),
+        SettingSpec::int("per_round", 1, "simulated player: corrections per round").at_least(1.0),
         SettingSpec::choice("starts", &["cold_and_warm", "warm", "cold"], "plan each round from zero controls (or the env's guess), from the previous plan, or both keeping the lower cost"),
-        SettingSpec::int("max_iterations", 500, "DDP iteration cap of each plan"),
-        SettingSpec::float("tolerance", 1e-9, "DDP stopping tolerance (scaled PMP residual) of each plan"),
+        SettingSpec::int("max_iterations", 500, "DDP iteration cap of each plan").at_least(0.0),
+        SettingSpec::float("tolerance", 1e-9, "DDP stopping tolerance (scaled PMP residual) of each plan").at_least(0.0),
     ]
 }
 

@@ -291,12 +291,12 @@ impl Method for IocDistributed {
         vec![
             SettingSpec::text("segments", "1: 10-20", "each processor's segments [t, t̄]: \"1: 10-15 20-25; 2: 30-31\" (processors 1 … N)"),
             SettingSpec::text("edges", "", "the processor graph's undirected edges: \"1-2 1-3 2-4\" (connected)"),
-            SettingSpec::int("iterations", 30000, "iterations of the distributed update (thesis: 3·10⁴)"),
-            SettingSpec::int("log_every", 10, "log the errors every this many iterations (and the last)"),
+            SettingSpec::int("iterations", 30000, "iterations of the distributed update (thesis: 3·10⁴)").at_least(0.0),
+            SettingSpec::int("log_every", 10, "log the errors every this many iterations (and the last)").at_least(1.0),
             SettingSpec::choice("convention", &["b", "a"], "segment recovery matrix: `b` (u-equations of every point t … t̄; reproduces §2.5.3) or `a` (H(t, t̄ − t), as the text writes)"),
-            SettingSpec::float("rank_tolerance", 1e-8, "singular values relative to the largest above this count, for rank H2 (effectiveness) and rank R"),
+            SettingSpec::float("rank_tolerance", 1e-8, "singular values relative to the largest above this count, for rank H2 (effectiveness) and rank R").at_least(0.0),
             SettingSpec::flag("normalize_segments", false, "scale each segment's R to ‖R‖_F = 1 (the convergence rate depends on the data's scale; noise-free, the solution is the same)"),
-            SettingSpec::int("demo", 0, "which trajectory of the data (0-based)"),
+            SettingSpec::int("demo", 0, "which trajectory of the data (0-based)").at_least(0.0),
         ]
     }
     fn needs_data(&self) -> bool {

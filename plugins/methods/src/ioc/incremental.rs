@@ -72,11 +72,11 @@ impl RankTest {
 /// The rank-test settings (shared with the multi-phase method).
 pub(crate) fn rank_test_settings(gamma: f64) -> Vec<SettingSpec> {
     vec![
-        SettingSpec::float("gamma", gamma, "threshold γ of the rank index: a window is accepted when κ = σ₂/σ₁ of H/‖H‖_F reaches it (eq. 2.52; thesis: 45 for the arm's Tables 2.1–2.2, 100 multi-phase)"),
-        SettingSpec::int("min_rows_factor", 1, "κ counts only when H(t, l) has at least this many times r + n rows (else 0): 1, or 2 as the authors' code for Tables 2.1–2.2 (a wide H with r + n − 1 rows has κ = ∞ for any data; spec §3.2)"),
-        SettingSpec::float("zero_tolerance", 1e-12, "κ = 0 when the second-smallest singular value of H/‖H‖_F is below this (both at rounding level: the rank is below r + n − 1)"),
+        SettingSpec::float("gamma", gamma, "threshold γ of the rank index: a window is accepted when κ = σ₂/σ₁ of H/‖H‖_F reaches it (eq. 2.52; thesis: 45 for the arm's Tables 2.1–2.2, 100 multi-phase)").at_least(0.0),
+        SettingSpec::int("min_rows_factor", 1, "κ counts only when H(t, l) has at least this many times r + n rows (else 0): 1, or 2 as the authors' code for Tables 2.1–2.2 (a wide H with r + n − 1 rows has κ = ∞ for any data; spec §3.2)").at_least(0.0),
+        SettingSpec::float("zero_tolerance", 1e-12, "κ = 0 when the second-smallest singular value of H/‖H‖_F is below this (both at rounding level: the rank is below r + n − 1)").at_least(0.0),
         SettingSpec::choice("accept", &["kappa", "rank"], "accept a window when κ ≥ γ (`kappa`, noisy data) or when the rank of H/‖H‖_F with `rank_tolerance` is r + n − 1 (`rank`, noise-free data, where κ is +∞ or rounding noise)"),
-        SettingSpec::float("rank_tolerance", 1e-9, "with accept = \"rank\": singular values of H/‖H‖_F above this count"),
+        SettingSpec::float("rank_tolerance", 1e-9, "with accept = \"rank\": singular values of H/‖H‖_F above this count").at_least(0.0),
     ]
 }
 
@@ -122,12 +122,14 @@ impl Method for IocIncremental {
                 "start",
                 -1,
                 "start time t (−1: every start from 0 until one runs out of data)",
-            ),
+            )
+            .at_least(-1.0),
             SettingSpec::int(
                 "max_length",
                 0,
                 "longest segment tried (0: as long as the data allow)",
-            ),
+            )
+            .at_least(0.0),
             SettingSpec::flag(
                 "authors_length_count",
                 false,

@@ -35,7 +35,7 @@ use oclab_oc::Trajectory;
 /// tolerance, the weight solver and the error's sign convention.
 fn common_settings() -> Vec<SettingSpec> {
     vec![
-        SettingSpec::int("demo", 0, "which trajectory of the data (0-based)"),
+        SettingSpec::int("demo", 0, "which trajectory of the data (0-based)").at_least(0.0),
         SettingSpec::choice(
             "form",
             &["plain", "compressed"],

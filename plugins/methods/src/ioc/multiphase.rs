@@ -105,7 +105,7 @@ impl Method for IocMultiphase {
                 "max_length",
                 1000,
                 "l_max: the longest window tried from a start (thesis: 1000, longer than every phase)",
-            )];
+            ).at_least(0.0)];
             s.extend(rank_test_settings(100.0));
             s
         };

@@ -41,12 +41,14 @@ impl Method for IocPredict {
                 "max_length",
                 0,
                 "the longest observed start tried (0: the whole motion but its last step)",
-            ),
+            )
+            .at_least(0.0),
             SettingSpec::float(
                 "tolerance",
                 1e-10,
                 "the prediction solve's tolerance (as the data's)",
-            ),
+            )
+            .at_least(0.0),
         ];
         s.extend(rank_test_settings(4.0));
         s.extend(common_settings());

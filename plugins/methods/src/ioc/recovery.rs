@@ -56,18 +56,18 @@ impl Method for IocRecovery {
     }
     fn settings(&self) -> Vec<SettingSpec> {
         let mut s = vec![
-            SettingSpec::int("start", 0, "start time t of the segment"),
-            SettingSpec::int("max_length", 0, "longest segment length l (0: as long as the data allow)"),
+            SettingSpec::int("start", 0, "start time t of the segment").at_least(0.0),
+            SettingSpec::int("max_length", 0, "longest segment length l (0: as long as the data allow)").at_least(0.0),
             SettingSpec::float(
                 "rank_tolerance",
                 1e-10,
                 "rank: singular values of H/‖H‖_F above this (relative) count",
-            ),
+            ).at_least(0.0),
             SettingSpec::float(
                 "absolute_tolerance",
                 0.0,
                 "when > 0: the rank counts singular values of H itself above this instead (the authors' rank(H, 1e-15), on which Fig. 2.3's plateaus depend; form = \"plain\" only)",
-            ),
+            ).at_least(0.0),
         ];
         s.extend(common_settings());
         s
