@@ -257,6 +257,18 @@ fn manifest_malformed_toml_is_located() {
 }
 
 #[test]
+fn control_characters_in_names_are_refused() {
+    // An escape sequence in a name would drive the terminal of whoever lists the runs.
+    let text = "name = \"bell\\u0007\"\n[[env]]\nname = \"pendulum\"\n[[method]]\nname = \"oc.ddp\"\nlabel = \"ddp\\u001b[31m\"\n";
+    let e = errors(text);
+    assert_eq!(e.len(), 2, "{e:#?}");
+    assert_eq!((e[0].field.as_str(), e[0].line), ("name", 1));
+    assert!(e[0].reason.contains("U+0007"), "{e:?}");
+    assert_eq!((e[1].field.as_str(), e[1].line), ("method[0]", 6));
+    assert!(e[1].reason.contains("U+001B"), "{e:?}");
+}
+
+#[test]
 fn settings_out_of_range_are_refused_at_their_field() {
     // Negative counts and rates, NaN tolerances (TOML has `nan`) and lists with NaN.
     let text = r#"name = "ranges"

@@ -26,6 +26,9 @@ pub(super) fn check(
             "must be a non-empty name without slashes",
         );
     }
+    if let Some(why) = control_characters(&name) {
+        report.at(Some(header.name.span()), "name", why);
+    }
     let seeds = match &header.seeds {
         None => vec![0],
         Some(s) => {
@@ -240,6 +243,17 @@ pub(super) fn dedup_errors(errors: &mut Vec<ManifestError>) {
     });
 }
 
+/// Why a name printed in tables and on terminals cannot hold `text`: a control character (an
+/// escape sequence would drive the terminal), named by its code point.
+fn control_characters(text: &str) -> Option<String> {
+    text.chars().find(|c| c.is_control()).map(|c| {
+        format!(
+            "must not contain control characters (it holds U+{:04X}); names are printed in tables and terminals",
+            u32::from(c)
+        )
+    })
+}
+
 pub(super) fn label_of(
     name: &Spanned<String>,
     label: &Option<Spanned<String>>,
@@ -257,6 +271,9 @@ pub(super) fn unique_labels(
 ) {
     let mut seen: Vec<String> = Vec::new();
     for (i, (label, span)) in labels.enumerate() {
+        if let Some(why) = control_characters(&label) {
+            report.at(Some(span.clone()), format!("{what}[{i}]"), why);
+        }
         if seen.contains(&label) {
             report.at(
                 Some(span),
