@@ -389,18 +389,18 @@ fn the_games_are_played_from_scripts_one_run_per_round() {
     assert!((last(&runs[2].key, "theta/w_q2") + 2.03).abs() < 0.005);
 
     let quad = dir.path().join("quadrotor.keys");
-    std::fs::write(&quad, "up@8 up@20\n").unwrap();
-    assert_eq!(
+    let play_quadrotor = || {
         cli(&[
             "play",
             "quadrotor",
             "--script",
             quad.to_str().unwrap(),
             "--results",
-            r
-        ]),
-        0
-    );
+            r,
+        ])
+    };
+    std::fs::write(&quad, "up@8 up@20\n").unwrap();
+    assert_eq!(play_quadrotor(), 0);
     let runs = game_runs(&results, "corrections-game-quadrotor");
     assert_eq!(runs.len(), 2);
     assert_eq!(last(&runs[0].key, "collision/gates_passed"), 0.0);
@@ -421,17 +421,7 @@ fn the_games_are_played_from_scripts_one_run_per_round() {
 
     // A malformed script is refused before any round, naming its line; the help exits 0.
     std::fs::write(&quad, "up@8\nhover@3\n").unwrap();
-    assert_eq!(
-        cli(&[
-            "play",
-            "quadrotor",
-            "--script",
-            quad.to_str().unwrap(),
-            "--results",
-            r
-        ]),
-        2
-    );
+    assert_eq!(play_quadrotor(), 2);
     assert_eq!(game_runs(&results, "corrections-game-quadrotor").len(), 2);
     assert_eq!(cli(&["play", "--help"]), 0);
 }

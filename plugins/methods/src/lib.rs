@@ -11,6 +11,19 @@ pub mod policies;
 
 use oclab_core::Registry;
 
+/// clarabel settings for the small, well-scaled conic problems of the methods (the bounded weight
+/// QP, the Chebyshev-centre LP): tolerances at 1e-12, quiet.
+pub(crate) fn precise_clarabel_settings() -> Result<clarabel::solver::DefaultSettings<f64>, String>
+{
+    clarabel::solver::DefaultSettingsBuilder::default()
+        .verbose(false)
+        .tol_gap_abs(1e-12)
+        .tol_gap_rel(1e-12)
+        .tol_feas(1e-12)
+        .build()
+        .map_err(|e| format!("clarabel settings: {e:?}"))
+}
+
 /// Registers every method of this crate.
 pub fn register(registry: &mut Registry) {
     registry.add_method(planning::OcSolve::DDP);

@@ -94,9 +94,7 @@ pub fn chebyshev(
 /// [`chebyshev`] in the polytope's own coordinates.
 fn largest_ball(poly: &Polytope) -> Result<(DVector<f64>, f64), CentreError> {
     use clarabel::algebra::CscMatrix;
-    use clarabel::solver::{
-        DefaultSettingsBuilder, DefaultSolver, IPSolver, NonnegativeConeT, SolverStatus,
-    };
+    use clarabel::solver::{DefaultSolver, IPSolver, NonnegativeConeT, SolverStatus};
     let r = poly.dim();
     let rows: Vec<Vec<f64>> = poly
         .rows()
@@ -109,13 +107,7 @@ fn largest_ball(poly: &Polytope) -> Result<(DVector<f64>, f64), CentreError> {
     let b: Vec<f64> = poly.rows().map(|(_, c)| c).collect();
     let mut q = vec![0.0; r + 1];
     q[r] = -1.0;
-    let settings = DefaultSettingsBuilder::default()
-        .verbose(false)
-        .tol_gap_abs(1e-12)
-        .tol_gap_rel(1e-12)
-        .tol_feas(1e-12)
-        .build()
-        .map_err(|e| CentreError::Solver(format!("clarabel settings: {e:?}")))?;
+    let settings = crate::precise_clarabel_settings().map_err(CentreError::Solver)?;
     let p = CscMatrix::zeros((r + 1, r + 1));
     let mut solver = DefaultSolver::new(
         &p,

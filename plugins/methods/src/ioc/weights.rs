@@ -99,9 +99,7 @@ fn right_singular_vectors(h: &DMatrix<f64>) -> (DMatrix<f64>, Vec<f64>) {
 /// `min zᵀ HᵀH z` s.t. `Σ_{i<r} z_i = 1`, `0 ≤ z_i ≤ 1` (i < r), the rest free, by clarabel.
 fn bounded_least_squares(h: &DMatrix<f64>, r: usize) -> Result<DVector<f64>, String> {
     use clarabel::algebra::CscMatrix;
-    use clarabel::solver::{
-        DefaultSettingsBuilder, DefaultSolver, IPSolver, NonnegativeConeT, SolverStatus, ZeroConeT,
-    };
+    use clarabel::solver::{DefaultSolver, IPSolver, NonnegativeConeT, SolverStatus, ZeroConeT};
     let cols = h.ncols();
     // ½ zᵀ P z with P = 2 HᵀH (upper triangle, as clarabel reads it).
     let p = h.tr_mul(h) * 2.0;
@@ -126,13 +124,7 @@ fn bounded_least_squares(h: &DMatrix<f64>, r: usize) -> Result<DVector<f64>, Str
     }
     let a = CscMatrix::from(&a);
     let cones = [ZeroConeT(1), NonnegativeConeT(2 * r)];
-    let settings = DefaultSettingsBuilder::default()
-        .verbose(false)
-        .tol_gap_abs(1e-12)
-        .tol_gap_rel(1e-12)
-        .tol_feas(1e-12)
-        .build()
-        .map_err(|e| format!("clarabel settings: {e:?}"))?;
+    let settings = crate::precise_clarabel_settings()?;
     let mut solver = DefaultSolver::new(&p, &vec![0.0; cols], &a, &b, &cones, settings)
         .map_err(|e| format!("clarabel: {e:?}"))?;
     solver.solve();
