@@ -107,17 +107,7 @@ fn finals(ran: &Ran, label: &str, metric: &str) -> Vec<f64> {
 fn check_cuts(ran: &Ran, label: &str, names: &[&str], truth: &[f64], mve: bool) {
     for run in ran.manifest.runs.iter().filter(|r| r.method.label == label) {
         let key = run.key(oclab_core::identity::CODE_VERSION);
-        let series = |name: &str| -> Vec<(u64, f64)> {
-            let mut rows: Vec<(u64, f64)> = ran
-                .store
-                .metrics(&key, Some(name))
-                .unwrap()
-                .iter()
-                .map(|r| (r.step, r.value))
-                .collect();
-            rows.sort_by_key(|r| r.0);
-            rows
-        };
+        let series = |name: &str| ran.series_of(&key, name);
         let b = series("cut/b");
         assert!(!b.is_empty(), "{label}: no cuts");
         let h: Vec<Vec<(u64, f64)>> = names

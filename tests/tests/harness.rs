@@ -33,9 +33,13 @@ impl Ran {
     }
     /// `(step, value)` of metric `name` of the run of `label`, by step.
     pub fn series(&self, label: &str, name: &str) -> Vec<(u64, f64)> {
+        self.series_of(&self.key(label), name)
+    }
+    /// `(step, value)` of metric `name` of the run with `key`, by step.
+    pub fn series_of(&self, key: &str, name: &str) -> Vec<(u64, f64)> {
         let mut rows: Vec<(u64, f64)> = self
             .store
-            .metrics(&self.key(label), Some(name))
+            .metrics(key, Some(name))
             .unwrap()
             .iter()
             .map(|r| (r.step, r.value))
