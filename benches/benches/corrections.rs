@@ -4,7 +4,8 @@
 //! cutting-plane loop cuts them, for the pendulum's r = 4, the arm's r = 5 and the quadrotor
 //! game's r = 7; and the reduced gradient (the cut's backward sweep) along a 50-step arm plan.
 //!
-//! Run: `cargo bench -p oclab-benches --bench corrections`.
+//! Run: `cargo bench -p oclab-benches --bench corrections` (with `--features sdp`, also
+//! clarabel's conic program for the MVE, the reference the barrier method is tested against).
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
 use nalgebra::DVector;
@@ -45,6 +46,17 @@ fn centres(c: &mut Criterion) {
         group.bench_with_input(BenchmarkId::new("chebyshev", &id), &poly, |b, p| {
             b.iter(|| centre::chebyshev(black_box(p), Some(&frame)).unwrap())
         });
+        // clarabel on the raw problem fails on the small polytopes of late cuts (as the
+        // thesis's conic solver did, spec §3.8.1): those are reported, not timed.
+        #[cfg(feature = "sdp")]
+        match centre::mve_conic(&poly) {
+            Ok(_) => {
+                group.bench_with_input(BenchmarkId::new("mve_clarabel", &id), &poly, |b, p| {
+                    b.iter(|| centre::mve_conic(black_box(p)).unwrap())
+                });
+            }
+            Err(e) => eprintln!("centre/mve_clarabel/{id}: {e}"),
+        }
     }
     group.finish();
 }

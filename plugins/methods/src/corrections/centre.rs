@@ -176,6 +176,109 @@ pub fn mve(poly: &Polytope, frame: Option<&Ellipsoid>) -> Result<Ellipsoid, Cent
     Ok(frame.map(&exact))
 }
 
+/// The maximum-volume inscribed ellipsoid by clarabel, as a conic program (Lemma 5.4.1 with
+/// log det through PSD and exponential cones): `max Σ u_i` s.t. `‖B a_i‖ ≤ c_i − a_iᵀd`
+/// (second-order cones), `[[B, Z], [Zᵀ, diag Z]] ⪰ 0` with Z lower triangular, and
+/// `e^{u_i} ≤ Z_ii` — whose optimum has `Σ u_i = log det B`. The reference the barrier method
+/// is checked against; needs the `sdp` feature (clarabel's PSD cones, a system OpenBLAS).
+#[cfg(feature = "sdp")]
+pub fn mve_conic(poly: &Polytope) -> Result<Ellipsoid, CentreError> {
+    use clarabel::algebra::CscMatrix;
+    use clarabel::solver::{
+        DefaultSolver, ExponentialConeT, IPSolver, PSDTriangleConeT, SecondOrderConeT,
+        SolverStatus, SupportedConeT,
+    };
+    let r = poly.dim();
+    let upper: Vec<(usize, usize)> = (0..r).flat_map(|j| (j..r).map(move |k| (j, k))).collect();
+    let p = upper.len();
+    let beta = |j: usize, k: usize| {
+        upper
+            .iter()
+            .position(|&e| e == (j.min(k), j.max(k)))
+            .unwrap()
+    };
+    // Z's entries (i, j), i ≥ j, after β; then d, then u.
+    let zeta = |i: usize, j: usize| p + upper.iter().position(|&e| e == (j, i)).unwrap();
+    let (d0, u0, n) = (2 * p, 2 * p + r, 2 * p + 2 * r);
+    let mut rows: Vec<Vec<f64>> = Vec::new();
+    let mut b = Vec::new();
+    let mut cones: Vec<SupportedConeT<f64>> = Vec::new();
+    for (a, c) in poly.rows() {
+        let mut row = vec![0.0; n];
+        for j in 0..r {
+            row[d0 + j] = a[j];
+        }
+        rows.push(row);
+        b.push(c);
+        for k in 0..r {
+            // (B a)_k = Σ_j B_kj a_j.
+            let mut row = vec![0.0; n];
+            for j in 0..r {
+                row[beta(k, j)] -= a[j];
+            }
+            rows.push(row);
+            b.push(0.0);
+        }
+        cones.push(SecondOrderConeT(r + 1));
+    }
+    for col in 0..2 * r {
+        for row_m in 0..=col {
+            let var = match (row_m < r, col < r) {
+                (true, true) => Some(beta(row_m, col)),
+                (true, false) => (row_m >= col - r).then(|| zeta(row_m, col - r)),
+                (false, false) => (row_m == col).then(|| zeta(row_m - r, row_m - r)),
+                (false, true) => unreachable!("row ≤ col"),
+            };
+            let mut row = vec![0.0; n];
+            if let Some(v) = var {
+                row[v] = if row_m == col {
+                    -1.0
+                } else {
+                    -std::f64::consts::SQRT_2
+                };
+            }
+            rows.push(row);
+            b.push(0.0);
+        }
+    }
+    cones.push(PSDTriangleConeT(2 * r));
+    for i in 0..r {
+        let mut first = vec![0.0; n];
+        first[u0 + i] = -1.0;
+        let mut third = vec![0.0; n];
+        third[zeta(i, i)] = -1.0;
+        rows.extend([first, vec![0.0; n], third]);
+        b.extend([0.0, 1.0, 0.0]);
+        cones.push(ExponentialConeT());
+    }
+    let mut q = vec![0.0; n];
+    q[u0..].fill(-1.0);
+    let settings = crate::precise_clarabel_settings().map_err(CentreError::Solver)?;
+    let mut solver = DefaultSolver::new(
+        &CscMatrix::zeros((n, n)),
+        &q,
+        &CscMatrix::from(&rows),
+        &b,
+        &cones,
+        settings,
+    )
+    .map_err(|e| CentreError::Solver(format!("clarabel: {e:?}")))?;
+    solver.solve();
+    match solver.solution.status {
+        SolverStatus::Solved | SolverStatus::AlmostSolved => {
+            let x = &solver.solution.x;
+            let shape = DMatrix::from_fn(r, r, |j, k| x[beta(j, k)]);
+            Ok(Ellipsoid {
+                b: shape,
+                d: DVector::from_column_slice(&x[d0..d0 + r]),
+            })
+        }
+        status => Err(CentreError::Solver(format!(
+            "the MVE conic program did not solve ({status:?})"
+        ))),
+    }
+}
+
 /// The analytic centre `argmin −Σ log(c_i − a_iᵀθ)` of `poly` (Newton, in `frame`'s
 /// coordinates; the centre does not depend on them nor on the rows' scaling).
 pub fn analytic(poly: &Polytope, frame: Option<&Ellipsoid>) -> Result<DVector<f64>, CentreError> {
@@ -646,6 +749,32 @@ mod tests {
             );
             e = next;
         }
+    }
+
+    #[cfg(feature = "sdp")]
+    #[test]
+    fn the_barrier_mve_agrees_with_clarabels_conic_program() {
+        // Spec T5-4 (f): random polytopes in [−1, 1]^r, r ≤ 7: centres and shapes to 1e-6.
+        let mut rng = rand::rngs::StdRng::seed_from_u64(23);
+        let (mut compared, mut worst) = (0, 0.0_f64);
+        for r in 2..=7 {
+            for _ in 0..6 {
+                let p = random_polytope(r, r + 3, &mut rng);
+                let Ok(ours) = mve(&p, None) else { continue };
+                let reference = mve_conic(&p).unwrap();
+                let gap = (&ours.d - &reference.d)
+                    .amax()
+                    .max((&ours.b - &reference.b).amax());
+                assert!(gap <= 1e-6, "r = {r}: {gap:e}");
+                worst = worst.max(gap);
+                compared += 1;
+            }
+        }
+        eprintln!("barrier MVE against clarabel: largest difference {worst:.1e} over {compared} polytopes");
+        assert!(compared >= 20, "{compared}");
+        let boxed = Polytope::boxed(&[0.0, -3.0, 0.0], &[1.0, 3.0, 0.5]).unwrap();
+        let e = mve_conic(&boxed).unwrap();
+        assert!(close(&e.d, &[0.5, 0.0, 0.25], 1e-6), "{}", e.d);
     }
 
     #[test]
