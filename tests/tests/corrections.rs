@@ -199,8 +199,19 @@ fn the_pendulum_learns_another_theta_inside_the_box() {
 
 #[test]
 fn the_arm_learns_theta_from_simulated_corrections() {
-    // Spec T5-7 (Figs. 5.6–5.7): K = 83 rounds, every seed within 0.05 of θ* = 1.
-    let ran = run_file(&registry(), "experiments/corrections/arm_simulated.toml");
+    // Spec T5-7 (Figs. 5.6–5.7): K = 83 rounds, every seed within 0.05 of θ* = 1 (the
+    // manifest's MVE rule; its other rules take 40 s more and are in REPRODUCTION.md).
+    let text = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../experiments/corrections/arm_simulated.toml"
+    ))
+    .unwrap();
+    let text = text
+        .split("[[method]]")
+        .take(2)
+        .collect::<Vec<_>>()
+        .join("[[method]]");
+    let ran = run_with(&registry(), &text, false);
     assert_eq!(ran.series("corrections.mve", "K")[0].1, 83.0);
     let errors = finals(&ran, "corrections.mve", "theta_error");
     println!("arm: e_θ(K) by seed {errors:?}");
