@@ -16,8 +16,8 @@ pub struct SolveArgs {
     /// Override a parameter, e.g. `--param wq=5` (repeatable).
     #[arg(long = "param", value_name = "NAME=VALUE")]
     params: Vec<String>,
-    /// Initial state, comma separated, e.g. `--x0 1,0`.
-    #[arg(long, value_delimiter = ',', allow_negative_numbers = true)]
+    /// Initial state, comma separated, e.g. `--x0 1,0` or `--x0 -1,0`.
+    #[arg(long, value_delimiter = ',', allow_hyphen_values = true)]
     x0: Option<Vec<f64>>,
     /// Horizon T (control steps).
     #[arg(long)]
@@ -261,6 +261,21 @@ mod tests {
         let (cold, zero) = (cost(&[]), cost(&["--init", "zero"]));
         assert!((cold - 4578.2787).abs() < 1e-3, "{cold}");
         assert!((zero - 5233.2965).abs() < 1e-3, "{zero}");
+    }
+
+    #[test]
+    fn a_negative_first_coordinate_needs_no_equals_sign() {
+        // `--x0 -1,0` is a value, not a flag (clap's negative-number rule takes `-1` only).
+        let from = |args: &[&str]| {
+            let command = Command::parse_from(std::iter::once("solve").chain(args.iter().copied()));
+            command.args.x0.clone()
+        };
+        assert_eq!(from(&["pendulum", "--x0", "-1,0"]), Some(vec![-1.0, 0.0]));
+        assert_eq!(
+            from(&["pendulum", "--x0", "-0.5,-2", "--horizon", "5"]),
+            Some(vec![-0.5, -2.0])
+        );
+        assert!(solve_with(&["pendulum", "--x0", "-1,0", "--horizon", "10"]).is_ok());
     }
 
     #[test]
