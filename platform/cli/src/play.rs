@@ -12,7 +12,7 @@ use oclab_core::runner::{run_manifest, RunOptions};
 use oclab_core::scene::{Geometry, Role, SceneObject, Shape};
 use oclab_core::store::{RunStatus, Store};
 use oclab_core::trajlog::{read_trajectories, Channel};
-use oclab_methods::corrections::{parse_script, KeyMap};
+use oclab_methods::corrections::{parse_script, script_rounds, KeyMap};
 use std::io::{BufRead, Write};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::AtomicBool;
@@ -197,7 +197,7 @@ pub fn play(args: PlayArgs) -> Result<(), Failure> {
     Ok(())
 }
 
-/// The rounds of a script file, each checked (the error names the file and line).
+/// The rounds of a script file as typed, each checked (the error names the file and line).
 fn read_script(
     file: &Path,
     keys: KeyMap,
@@ -206,18 +206,11 @@ fn read_script(
 ) -> Result<Vec<String>, Failure> {
     let text = std::fs::read_to_string(file)
         .map_err(|e| Failure::input(format!("{}: cannot read the script: {e}", file.display())))?;
-    parse_script(&text, keys, m, horizon)
+    let rounds = script_rounds(&text, keys, m, horizon)
         .map_err(|e| Failure::input(format!("{}: {e}", file.display())))?;
-    Ok(text
-        .lines()
-        .map(|l| l.split('#').next().unwrap_or("").trim())
-        .filter(|l| !l.is_empty())
-        .map(|l| {
-            l.split_once(':')
-                .map_or(l, |(_, rest)| rest.trim())
-                .to_string()
-        })
-        .map(|l| if l.is_empty() { "none".into() } else { l })
+    Ok(rounds
+        .into_iter()
+        .map(|(_, line)| line.to_string())
         .collect())
 }
 

@@ -20,7 +20,7 @@ pub use centre::{CentreError, CentreRule};
 pub use cut::{Correction, Cut, ReducedGradient};
 pub use cutting_plane::Corrections;
 pub use deformation::Deformation;
-pub use player::{parse_script, KeyMap, Round};
+pub use player::{parse_script, script_rounds, KeyMap, Round};
 pub use polytope::{iteration_bound, Ellipsoid, Polytope};
 
 use crate::learning::{learn, Evaluation, Iteration, Plan, Stepped};

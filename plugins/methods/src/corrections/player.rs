@@ -93,7 +93,21 @@ pub fn parse_script(
     m: usize,
     horizon: usize,
 ) -> Result<Vec<Round>, String> {
-    let mut rounds = Vec::new();
+    Ok(script_rounds(text, keys, m, horizon)?
+        .into_iter()
+        .map(|(round, _)| round)
+        .collect())
+}
+
+/// [`parse_script`], with each round's text (its line without number and comment; `none` for
+/// an empty one), as a game replays it.
+pub fn script_rounds(
+    text: &str,
+    keys: KeyMap,
+    m: usize,
+    horizon: usize,
+) -> Result<Vec<(Round, &str)>, String> {
+    let mut rounds: Vec<(Round, &str)> = Vec::new();
     for (i, raw) in text.lines().enumerate() {
         let line = raw.split('#').next().unwrap_or("").trim();
         if line.is_empty() {
@@ -115,10 +129,10 @@ pub fn parse_script(
             }
             None => line,
         };
-        if matches!(rounds.last(), Some(Round::Done)) {
+        if matches!(rounds.last(), Some((Round::Done, _))) {
             return Err(at("a round after `done` (the game has ended)".into()));
         }
-        rounds.push(match body {
+        let round = match body {
             "done" => Round::Done,
             "" | "none" => Round::Correct(Vec::new()),
             _ => Round::Correct(
@@ -126,7 +140,8 @@ pub fn parse_script(
                     .map(|item| stroke(item, keys, m, horizon).map_err(&at))
                     .collect::<Result<_, _>>()?,
             ),
-        });
+        };
+        rounds.push((round, if body.is_empty() { "none" } else { body }));
     }
     if rounds.is_empty() {
         return Err("the script has no rounds (one line per round: key strokes such as `left@11`, `none` or `done`)".into());
