@@ -12,3 +12,4 @@ mod pdp;
 mod platform;
 mod reference_optima;
 mod sensitivities;
+mod sparse_demos;

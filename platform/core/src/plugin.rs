@@ -5,7 +5,7 @@
 use crate::context::{MethodError, RunContext};
 use crate::scene::{Geometry, PhysicsChecks};
 use crate::settings::{SettingSpec, Settings};
-use oclab_oc::{Discretization, DynModel, DynObservation, OcResult, Problem, Trajectory};
+use oclab_oc::{Discretization, DynModel, DynObservation, OcResult, Problem, TimeWarp, Trajectory};
 use std::collections::BTreeMap;
 use std::sync::Arc;
 
@@ -63,6 +63,9 @@ pub struct BuiltEnv {
     /// A good constant initial control guess for cold solves, from the parameters (e.g. hover
     /// thrust); zeros when `None`.
     pub initial_guess: Option<InitialGuess>,
+    /// The time warp the model is re-timed by (option `time_warp`), whose coefficients
+    /// `beta1 …` are the last entries of θ.
+    pub time_warp: Option<TimeWarp>,
 }
 
 /// A constant control guess as a function of θ (hover thrust depends on mass and gravity).
@@ -88,6 +91,7 @@ impl BuiltEnv {
             physics: None,
             observations: BTreeMap::new(),
             initial_guess: None,
+            time_warp: None,
         }
     }
     /// Adds the geometry.

@@ -23,6 +23,7 @@ pub mod observation;
 pub mod pmp;
 pub mod policy;
 pub mod problem;
+pub mod warp;
 
 pub use aux::{
     closed_loop_sensitivity, optimal_sensitivity, rollout_sensitivity, AuxiliarySystem,
@@ -42,3 +43,4 @@ pub use observation::{DynObservation, Observation, ObservationJacobian};
 pub use pmp::{costates, Costates};
 pub use policy::{DynPolicy, Policy, PolicyJacobian};
 pub use problem::{ControlBounds, Problem, Trajectory};
+pub use warp::{TimeWarp, Warped};

@@ -68,6 +68,9 @@ pub struct Stage {
     /// The continuous time of the evaluation point: `t·dt` at the start of the step (Euler,
     /// the stage cost); RK4's inner evaluations are at `t·dt + dt/2` and `t·dt + dt`.
     pub time: f64,
+    /// The length of the step (`dt`; 0 in `Stage::default()`): what a model that integrates
+    /// its own steps ([`Model::discrete_step`], e.g. [`crate::Warped`]) integrates over.
+    pub dt: f64,
 }
 
 impl Stage {
@@ -76,6 +79,7 @@ impl Stage {
         Self {
             index,
             time: index as f64 * dt,
+            dt,
         }
     }
     /// The stage `k` steps of `dt` seconds after this one.
@@ -83,6 +87,7 @@ impl Stage {
         Self {
             index: self.index + k,
             time: self.time + k as f64 * dt,
+            dt,
         }
     }
 }

@@ -19,7 +19,7 @@ use crate::quadrotor::quaternion_from_axis_angle;
 use crate::{CartPole, Pendulum, Quadrotor, Rocket, UrdfArm};
 use oclab_core::scene::{Geometry, PhysicsChecks};
 use oclab_core::{BuiltEnv, Environment, ParamSpec, Registry, SettingSpec, SettingValue, Settings};
-use oclab_oc::Model;
+use oclab_oc::{Model, TimeWarp, Warped};
 use std::f64::consts::FRAC_PI_2;
 use std::path::Path;
 use std::sync::Arc;
@@ -61,7 +61,49 @@ fn cost_options_with(
             "the model's dynamics: its physics (`physical`), or a network mapping (x_t, u_t) directly to x_{t+1}, (n+m)–2(n+m)–n with tanh on the hidden layer (`neural`, thesis Fig. 3.3d; parameters nd_w1_<i>_<j>, nd_b1_<i>, nd_w2_<i>_<j>, nd_b2_<i>, all 0 by default: learn them with `learn = [\"nd_*\"]` from random values; the integrator does not apply)",
         ),
         SettingSpec::choice("features", feature_sets, help),
+        SettingSpec::int(
+            "time_warp",
+            0,
+            "degree s of a polynomial time warp t = β1 τ + … + βs τ^s (thesis ch. 4): the model runs on the demonstration's time axis τ, its dynamics and running cost multiplied by dw/dτ, and θ gains beta1 … betas (beta1 = 1, the others 0: no re-timing); each step is `substeps` RK4 steps with the control held and the running cost integrated along them (the integrator does not apply). 0: no warp",
+        )
+        .at_least(0.0),
+        SettingSpec::int(
+            "substeps",
+            4,
+            "with a time warp: RK4 steps per step of dt (the thesis's code: 4)",
+        )
+        .at_least(1.0),
     ]
+}
+
+/// The time warp the options ask for, and the RK4 steps per step.
+fn time_warp(options: &Settings) -> Result<Option<(TimeWarp, usize)>, String> {
+    let int = |name: &str, default: i64| match options.0.get(name) {
+        Some(SettingValue::Int(v)) => *v,
+        _ => default,
+    };
+    let degree = int("time_warp", 0);
+    if degree <= 0 {
+        return Ok(None);
+    }
+    if option(options, "dynamics", "physical") != "physical" {
+        return Err("option `time_warp` re-times continuous dynamics; with `dynamics = \"neural\"` (a discrete map) it cannot apply: leave one of them out".into());
+    }
+    let warp = TimeWarp {
+        degree: degree as usize,
+    };
+    Ok(Some((warp, int("substeps", 4).max(1) as usize)))
+}
+
+/// `model` as the environment's system, re-timed by `warp` if there is one.
+fn system<W: Model + 'static>(
+    model: W,
+    warp: Option<(TimeWarp, usize)>,
+) -> Arc<dyn oclab_oc::DynModel> {
+    match warp {
+        Some((warp, substeps)) => Arc::new(Warped::new(model, warp, substeps)),
+        None => Arc::new(model),
+    }
 }
 
 /// A text option, or `default` when the options do not carry it (e.g. built from no options).
@@ -150,7 +192,8 @@ where
         parts.geometry.clone(),
     ));
     let defaults: Vec<f64> = parts.params.iter().map(|p| p.default).collect();
-    let env = match option(options, "cost", "weights") {
+    let warp = time_warp(options)?;
+    let mut env = match option(options, "cost", "weights") {
         "features" => {
             let fm = FeatureModel::new(
                 model,
@@ -178,7 +221,7 @@ where
                 )
             }));
             let map = fm.param_map().clone();
-            remapped(Arc::new(fm), weights, map, parts, physics)
+            remapped(system(fm, warp), weights, map, parts, physics)
         }
         "neural" => {
             let nm = NeuralCostModel::new(model, &defaults, &parts.physical);
@@ -188,11 +231,11 @@ where
                 .map(|(name, default, help)| ParamSpec::new(name, *default, help))
                 .collect();
             let map = nm.param_map().clone();
-            remapped(Arc::new(nm), network, map, parts, physics)
+            remapped(system(nm, warp), network, map, parts, physics)
         }
         _ => {
             let mut env = BuiltEnv::new(
-                Arc::new(model),
+                system(model, warp),
                 parts.params,
                 parts.x0,
                 parts.horizon,
@@ -209,6 +252,17 @@ where
             env
         }
     };
+    if let Some((warp, _)) = warp {
+        env.params.extend(warp.names().iter().enumerate().map(|(i, name)| {
+            let help = if i == 0 {
+                "time-warp coefficient of τ (robot seconds per demonstration second, with a linear warp)"
+            } else {
+                "time-warp coefficient of a higher power of τ"
+            };
+            ParamSpec::new(name, if i == 0 { 1.0 } else { 0.0 }, help)
+        }));
+        env.time_warp = Some(warp);
+    }
     Ok(env)
 }
 

@@ -8,6 +8,8 @@ pub mod learning;
 pub mod pdp;
 pub mod planning;
 pub mod policies;
+pub mod sparse_demos;
+mod warm_start;
 
 use oclab_core::Registry;
 
@@ -47,4 +49,6 @@ pub fn register(registry: &mut Registry) {
     registry.add_method(ioc::IocDistributed);
     registry.add_method(corrections::Corrections);
     registry.add_method(corrections::Deformation);
+    registry.add_method(sparse_demos::SparseDemos::PMP);
+    registry.add_method(sparse_demos::SparseDemos::NUMERICAL);
 }

@@ -1,0 +1,72 @@
+//! Warm-started forward solves for learning loops: each solve starts from the previous
+//! solution moved to first order along the parameter step, and falls back to colder starts.
+
+use nalgebra::DVector;
+use oclab_oc::{solve_for_sensitivity, DdpOptions, OcResult, Problem, Sensitivity, Solved};
+
+/// Where the next forward solve of one demonstration starts: the last solution's controls
+/// moved to first order along the parameter step ([`Sensitivity::predict_controls`]), so the
+/// solve starts O(Δθ²) from its optimum instead of O(Δθ) and needs one Newton step fewer.
+pub(crate) struct WarmStart {
+    /// The learned values the controls solve for.
+    pub theta: Vec<f64>,
+    pub u: Vec<DVector<f64>>,
+    pub sens: Sensitivity,
+}
+
+/// A forward solve and how it got there.
+pub(crate) struct Forward<'p> {
+    pub solved: Solved<'p>,
+    /// Whether it needed a restart (a solve that restarts may land on another local optimum,
+    /// so the loss can jump there).
+    pub restarted: bool,
+    /// Largest |u − û| over steps and controls between the optimum found and the warm start's
+    /// first-order prediction û: O(‖Δθ‖²) while the solves follow one branch of optima, O(1)
+    /// when they jump to another (e.g. past a fold, where the branch ends). `None` when cold.
+    pub prediction_error: Option<f64>,
+}
+
+/// The forward solve of one demonstration at learned values `theta`: from the warm start's
+/// prediction, then (should that fail, e.g. after a large parameter step) from its last
+/// controls, then from the environment's cold-start guess. The error is the cold start's.
+pub(crate) fn forward<'p>(
+    problem: &'p Problem<'p>,
+    theta: &[f64],
+    warm: Option<&WarmStart>,
+    cold: Option<&[DVector<f64>]>,
+    opts: &DdpOptions,
+) -> OcResult<Forward<'p>> {
+    let Some(w) = warm else {
+        return solve_for_sensitivity(problem, cold, opts).map(|solved| Forward {
+            solved,
+            restarted: false,
+            prediction_error: None,
+        });
+    };
+    let step = DVector::from_iterator(theta.len(), theta.iter().zip(&w.theta).map(|(a, b)| a - b));
+    let predicted = w.sens.predict_controls(&w.u, &step);
+    let solved = [(false, &predicted), (true, &w.u)]
+        .into_iter()
+        .find_map(|(restarted, start)| {
+            solve_for_sensitivity(problem, Some(start), opts)
+                .ok()
+                .map(|s| (s, restarted))
+        });
+    let (solved, restarted) = match solved {
+        Some(found) => found,
+        None => (solve_for_sensitivity(problem, cold, opts)?, true),
+    };
+    let prediction_error = solved
+        .solution
+        .traj
+        .u
+        .iter()
+        .zip(&predicted)
+        .map(|(u, p)| (u - p).amax())
+        .fold(0.0, f64::max);
+    Ok(Forward {
+        solved,
+        restarted,
+        prediction_error: Some(prediction_error),
+    })
+}

@@ -1,0 +1,334 @@
+//! Chapter 4, learning from sparse demonstrations (spec ch. 4 §2.10): the warped forward solve
+//! against Table 4.1, the waypoint gradient against finite differences, and the experiments of
+//! `experiments/sparse_demos/` run as users run them.
+
+use crate::harness::{run_file, run_with, Ran};
+use oclab_core::store::{ParamKind, RunStatus};
+use oclab_core::{BuiltEnv, Registry, SettingValue, Settings};
+use oclab_methods::sparse_demos::waypoints::Waypoints;
+use oclab_oc::{solve, solve_for_sensitivity, DdpOptions, Discretization, Problem};
+use rand::{Rng, SeedableRng};
+
+fn registry() -> Registry {
+    let mut registry = Registry::new();
+    oclab_envs::register(&mut registry);
+    oclab_methods::register(&mut registry);
+    registry
+}
+
+/// Environment `name` built with integer `options` (e.g. `time_warp`) and text ones.
+fn env(name: &str, ints: &[(&str, i64)], texts: &[(&str, &str)]) -> BuiltEnv {
+    let registry = registry();
+    let env = registry.env(name).unwrap();
+    let mut options = Settings::defaults(&env.options());
+    for (k, v) in ints {
+        options.0.insert(k.to_string(), SettingValue::Int(*v));
+    }
+    for (k, v) in texts {
+        options
+            .0
+            .insert(k.to_string(), SettingValue::Text(v.to_string()));
+    }
+    env.build(&options).unwrap()
+}
+
+/// θ of `built` with the named values replaced.
+fn params(built: &BuiltEnv, set: &[(&str, f64)]) -> Vec<f64> {
+    let mut p: Vec<f64> = built.params.iter().map(|s| s.default).collect();
+    for (name, v) in set {
+        let i = built.params.iter().position(|s| s.name == *name).unwrap();
+        p[i] = *v;
+    }
+    p
+}
+
+fn tight() -> DdpOptions {
+    DdpOptions {
+        tolerance: 1e-12,
+        ..DdpOptions::default()
+    }
+}
+
+/// The pendulum of Table 4.1 (spec T4-1) at θ* = (1, 1, 2).
+fn table_4_1_pendulum() -> (BuiltEnv, Vec<f64>) {
+    let built = env("pendulum", &[("time_warp", 1), ("substeps", 4)], &[]);
+    let p = params(
+        &built,
+        &[
+            ("wq", 1.0),
+            ("wdq", 1.0),
+            ("wu", 0.01),
+            ("damping", 0.1),
+            ("beta1", 2.0),
+        ],
+    );
+    (built, p)
+}
+
+#[test]
+fn the_warped_pendulum_regenerates_table_4_1() {
+    // Spec T4-1 [V]: 10 steps of 0.1 s on the demonstration's axis, each 4 RK4 sub-steps with
+    // the control held, the cost integrated along them; α on the grid and the optimal cost.
+    let (built, p) = table_4_1_pendulum();
+    let problem = Problem::new(
+        built.model.as_ref(),
+        Discretization::euler(0.1),
+        p,
+        vec![0.0, 0.0],
+        10,
+    )
+    .unwrap();
+    let sol = solve(&problem, None, &tight()).unwrap();
+    let reference = [
+        0.0, 0.3705, 0.9495, 1.3720, 1.7423, 2.0437, 2.2857, 2.4752, 2.6196, 2.7330, 2.7854,
+    ];
+    for (k, want) in reference.iter().enumerate() {
+        let got = sol.traj.x[k][0];
+        assert!(
+            (got - want).abs() < 1e-4,
+            "α at τ = {:.1}: {got} vs {want}",
+            k as f64 * 0.1
+        );
+    }
+    // The printed three decimals of the waypoints, at τ = 0.1, 0.3, 0.6, 0.7, 1.0.
+    for (k, printed) in [(1, 0.371), (3, 1.372), (6, 2.286), (7, 2.475), (10, 2.785)] {
+        assert!(
+            (sol.traj.x[k][0] - printed).abs() < 5e-4 + 1e-9,
+            "τ = {k}/10"
+        );
+    }
+    assert!((sol.cost - 11.464).abs() < 1e-3, "J = {}", sol.cost);
+}
+
+#[test]
+fn the_waypoint_gradient_matches_finite_differences_for_weights_and_warps() {
+    // Spec T4-2: dL/dθ through the auxiliary control system against central differences of L,
+    // each point solved to 1e-12, at random θ: the pendulum with warps of degree 1 and 3, the
+    // neural objective with a linear warp, and the quadrotor's pose.
+    let mut rng = rand::rngs::StdRng::seed_from_u64(4);
+    let cases: Vec<(&str, BuiltEnv, Vec<&str>, &str, Vec<f64>)> = vec![
+        (
+            "pendulum, s = 1",
+            table_4_1_pendulum().0,
+            vec!["wq", "wdq", "beta1"],
+            "angle",
+            vec![0.0, 0.0],
+        ),
+        (
+            "pendulum, s = 3",
+            env("pendulum", &[("time_warp", 3)], &[]),
+            vec!["wq", "wdq", "beta1", "beta2", "beta3"],
+            "angle",
+            vec![0.0, 0.0],
+        ),
+        (
+            "pendulum, neural objective",
+            env("pendulum", &[("time_warp", 1)], &[("cost", "neural")]),
+            vec!["nn_w1_0_0", "nn_b1_1", "nn_w2_0", "nn_b2", "beta1"],
+            "angle",
+            vec![0.0, 0.0],
+        ),
+        (
+            "quadrotor pose",
+            env("quadrotor", &[("time_warp", 1)], &[]),
+            vec!["wr", "wv", "wq", "ww", "beta1"],
+            "pose",
+            {
+                let mut x0 = vec![0.0; 13];
+                x0[..3].copy_from_slice(&[-1.0, 0.5, 1.0]);
+                x0[6] = 1.0;
+                x0
+            },
+        ),
+    ];
+    for (what, built, names, obs, x0) in cases {
+        let learn: Vec<usize> = names
+            .iter()
+            .map(|n| built.params.iter().position(|s| s.name == *n).unwrap())
+            .collect();
+        let mut p = params(&built, &[]);
+        if let Some(i) = built.params.iter().position(|s| s.name == "wu") {
+            p[i] = 0.01;
+        }
+        for &i in &learn {
+            p[i] = if built.params[i].name.starts_with("nn_") {
+                rng.random_range(-0.5..0.5)
+            } else {
+                p[i].max(0.5) * rng.random_range(0.7..1.4)
+            };
+        }
+        let horizon = if what.starts_with("quadrotor") {
+            12
+        } else {
+            10
+        };
+        let observation = built.observations[obs].clone();
+        let dim = observation.names().len();
+        let times = [0.13, 0.42, 0.75, 1.0];
+        let values: Vec<f64> = (0..times.len() * dim)
+            .map(|i| 0.3 * i as f64 - 0.5)
+            .collect();
+        let dt = 1.0 / horizon as f64;
+        let waypoints =
+            Waypoints::new(&times, &values, dim, &[1.0, 2.0, 0.5, 1.0], dt, horizon).unwrap();
+        let cold = built.cold_start(&p, horizon);
+        let problem = |p: &[f64]| {
+            Problem::new(
+                built.model.as_ref(),
+                Discretization::euler(dt),
+                p.to_vec(),
+                x0.clone(),
+                horizon,
+            )
+            .unwrap()
+        };
+        let at = problem(&p);
+        let solved = solve_for_sensitivity(&at, cold.as_deref(), &tight()).unwrap();
+        let sens = solved.sensitivity(&learn).unwrap();
+        let fit = waypoints.fit(
+            observation.as_ref(),
+            &solved.solution.traj.x,
+            &p,
+            Some((&sens, &learn)),
+        );
+        let gradient = fit.gradient().unwrap();
+        let u = solved.solution.traj.u.clone();
+        let loss = |p: &[f64]| {
+            let sol = solve(&problem(p), Some(&u), &tight()).unwrap();
+            waypoints
+                .fit(observation.as_ref(), &sol.traj.x, p, None)
+                .loss
+        };
+        for (c, &i) in learn.iter().enumerate() {
+            let h = 1e-5 * p[i].abs().max(1.0);
+            let (mut plus, mut minus) = (p.clone(), p.clone());
+            plus[i] += h;
+            minus[i] -= h;
+            let fd = (loss(&plus) - loss(&minus)) / (2.0 * h);
+            let err = (gradient[c] - fd).abs() / gradient.amax().max(1e-8);
+            assert!(
+                err < 1e-6,
+                "{what}: dL/d{} = {} vs {fd} (relative {err:.1e})",
+                built.params[i].name,
+                gradient[c]
+            );
+        }
+    }
+}
+
+/// `name`'s final value in the run of `label`.
+fn final_param(ran: &Ran, label: &str, name: &str) -> f64 {
+    ran.store
+        .params(&ran.key(label))
+        .unwrap()
+        .into_iter()
+        .find(|(kind, n, _)| *kind == ParamKind::Final && n == name)
+        .unwrap_or_else(|| panic!("{label}: no final {name}"))
+        .2
+}
+
+fn distance(ran: &Ran, label: &str, truth: &[(&str, f64)]) -> f64 {
+    truth
+        .iter()
+        .map(|(n, v)| (final_param(ran, label, n) - v).powi(2))
+        .sum::<f64>()
+        .sqrt()
+}
+
+fn final_loss(ran: &Ran, label: &str) -> f64 {
+    ran.first_last(label, "loss").1
+}
+
+#[test]
+fn the_pendulum_learns_table_4_1_by_gauss_newton_and_follows_the_gd_protocol() {
+    // Spec T4-5: plain GD (η = 1e-2 on ½ dL/dθ) from (0.5, 1.5, 1): L < 1e-3 after 100 steps
+    // (replica 5.9e-4), e_θ still ≈ 0.35; Gauss–Newton: θ ≈ (0.996, 1.009, 2.013), e_θ ≤ 0.02;
+    // the numerical gradient takes the same steps as the analytic one.
+    let ran = run_file(
+        &registry(),
+        "experiments/sparse_demos/pendulum_ground_truth.toml",
+    );
+    let truth = [("wq", 1.0), ("wdq", 1.0), ("beta1", 2.0)];
+    let gn = distance(&ran, "sparse_demos.gauss_newton", &truth);
+    assert!(gn <= 0.02, "Gauss–Newton e_θ = {gn}");
+    for (name, want) in [("wq", 0.996), ("wdq", 1.009), ("beta1", 2.013)] {
+        let got = final_param(&ran, "sparse_demos.gauss_newton", name);
+        assert!((got - want).abs() < 1e-3, "{name} = {got}, spec {want}");
+    }
+    assert!(final_loss(&ran, "sparse_demos.gauss_newton") < 2e-7);
+    let gd = final_loss(&ran, "sparse_demos.gd");
+    assert!(gd < 1e-3, "GD loss after 100 steps: {gd}");
+    let e_gd = distance(&ran, "sparse_demos.gd", &truth);
+    assert!((0.25..0.45).contains(&e_gd), "GD e_θ = {e_gd}");
+    let losses = ran.series("sparse_demos.gd", "loss");
+    assert!(
+        losses[5..].windows(2).all(|w| w[1].1 <= w[0].1),
+        "GD loss rises after step 5"
+    );
+    let fd = final_loss(&ran, "sparse_demos.numerical_gradient");
+    assert!(
+        (fd - gd).abs() < 1e-6 * gd,
+        "numerical {fd} vs analytic {gd}"
+    );
+    ran.assert_trajectories("sparse_demos.gd", 1);
+}
+
+#[test]
+fn waypoints_drawn_from_another_truth_identify_it() {
+    // The issue's target: waypoints from the optimal trajectory at a θ* a manifest sets
+    // (N = 4 ≥ 3 angles), recovered to e_θ ≤ 1e-4 by Gauss–Newton.
+    let manifest = r#"
+name = "sparse-truth"
+[[env]]
+name = "pendulum"
+options = { time_warp = 1 }
+params = { wq = 3.0, wdq = 0.4, wu = 0.01, beta1 = 1.6 }
+horizon = 10
+dt = 0.1
+learn = ["wq", "wdq", "beta1"]
+[[method]]
+name = "sparse_demos"
+settings = { observation = "angle", waypoints = "truth", waypoint_times = [0.2, 0.45, 0.7, 0.9], init = "explicit", init_values = [1.0, 1.0, 1.0], optimizer = "gauss_newton", iterations = 100 }
+"#;
+    let ran = run_with(&registry(), manifest, false);
+    let e = distance(
+        &ran,
+        "sparse_demos",
+        &[("wq", 3.0), ("wdq", 0.4), ("beta1", 1.6)],
+    );
+    assert!(e <= 1e-4, "e_θ = {e}");
+    assert!(ran.first_last("sparse_demos", "theta_error").1 <= 1e-4);
+    let (n, needed) = (
+        ran.series("sparse_demos", "waypoints"),
+        ran.series("sparse_demos", "waypoints_needed"),
+    );
+    assert_eq!((n[0].1, needed[0].1), (4.0, 3.0));
+    // w_β(T) = β1 T: the robot's horizon is 1.6 s.
+    let horizon = ran.first_last("sparse_demos", "robot_horizon").1;
+    assert!((horizon - 1.6).abs() < 1e-4, "{horizon}");
+}
+
+#[test]
+fn bad_waypoints_and_warps_fail_naming_the_field() {
+    let pendulum = |warp: i64, settings: &str| {
+        format!(
+            "name = \"sparse-bad\"\n[[env]]\nname = \"pendulum\"\noptions = {{ time_warp = {warp} }}\nhorizon = 10\ndt = 0.1\nlearn = [\"wq\", \"beta1\"]\n[[method]]\nname = \"sparse_demos\"\nsettings = {{ {settings} }}\n"
+        )
+    };
+    for (warp, settings, reason) in [
+        (1, "observation = \"angle\", waypoint_times = [0.5, 1.2], waypoint_values = [1.0, 2.0]", "waypoint 2 is at τ = 1.2 s, outside the horizon [0, 1] s"),
+        (1, "observation = \"angle\", waypoint_times = [0.5], waypoint_values = [1.0, 2.0]", "`waypoint_values` has 2 numbers, but 1 waypoints of the 1-dimensional observation need 1"),
+        (1, "observation = \"elbow\", waypoint_times = [0.5], waypoint_values = [1.0]", "has no observation map `elbow` (it has angle)"),
+        (1, "waypoint_times = [0.5], waypoint_values = [1.0]", "setting `observation` is not set"),
+        (1, "observation = \"angle\", waypoint_times = [0.5], waypoint_values = [1.0], init = \"explicit\", init_values = [1.0, -0.5]", "the initial time warp (beta1 = -0.5) is not increasing on [0, 1] s"),
+        (2, "observation = \"angle\", waypoint_times = [0.5], waypoint_values = [1.0]", "is not increasing"),
+    ] {
+        // Degree 2 with the default beta2 = 0 and beta1 = 1 is increasing: make it decrease.
+        let text = pendulum(warp, settings).replace("horizon = 10", if warp == 2 { "horizon = 10\nparams = { beta1 = 0.5, beta2 = -1.0 }" } else { "horizon = 10" });
+        let ran = run_with(&registry(), &text, true);
+        let run = ran.store.find_run(&ran.key("sparse_demos")).unwrap();
+        assert_eq!(run.status, RunStatus::Failed, "{settings}");
+        let error = run.error.unwrap_or_default();
+        assert!(error.contains(reason), "{settings}:\n{error}");
+    }
+}
