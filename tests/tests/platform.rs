@@ -2133,7 +2133,7 @@ fn concurrent_runs_execute_every_run_once() {
                     ])
                     .env(CONCURRENT_RESULTS, &results)
                     .stdout(std::fs::File::create(&log).unwrap())
-                    .stderr(Stdio::null())
+                    .stderr(std::fs::File::create(log.with_extension("err")).unwrap())
                     .spawn()
                     .unwrap();
                 (child, log)
@@ -2143,7 +2143,8 @@ fn concurrent_runs_execute_every_run_once() {
         for (mut child, log) in children {
             let status = child.wait().unwrap();
             let out = std::fs::read_to_string(&log).unwrap_or_default();
-            assert!(status.success(), "a child failed:\n{out}");
+            let err = std::fs::read_to_string(log.with_extension("err")).unwrap_or_default();
+            assert!(status.success(), "a child failed:\n{out}\n{err}");
             let line = out.lines().find(|l| l.starts_with("finished ")).unwrap();
             finished += line.split(' ').nth(1).unwrap().parse::<usize>().unwrap();
         }

@@ -3,7 +3,7 @@
 //! `experiments/sparse_demos/` run as users run them.
 
 use crate::harness::{run_file, run_with, Ran};
-use oclab_core::store::{ParamKind, RunStatus};
+use oclab_core::store::{ParamKind, RunFilter, RunStatus};
 use oclab_core::{BuiltEnv, Registry, SettingValue, Settings};
 use oclab_methods::sparse_demos::waypoints::Waypoints;
 use oclab_oc::{solve, solve_for_sensitivity, DdpOptions, Discretization, Problem};
@@ -106,7 +106,15 @@ fn the_waypoint_gradient_matches_finite_differences_for_weights_and_warps() {
     // each point solved to 1e-12, at random θ: the pendulum with warps of degree 1 and 3, the
     // neural objective with a linear warp, and the quadrotor's pose.
     let mut rng = rand::rngs::StdRng::seed_from_u64(4);
-    let cases: Vec<(&str, BuiltEnv, Vec<&str>, &str, Vec<f64>)> = vec![
+    // (what, environment, learned values, observation, x0)
+    type Case = (
+        &'static str,
+        BuiltEnv,
+        Vec<&'static str>,
+        &'static str,
+        Vec<f64>,
+    );
+    let cases: Vec<Case> = vec![
         (
             "pendulum, s = 1",
             table_4_1_pendulum().0,
@@ -331,4 +339,161 @@ fn bad_waypoints_and_warps_fail_naming_the_field() {
         let error = run.error.unwrap_or_default();
         assert!(error.contains(reason), "{settings}:\n{error}");
     }
+}
+
+#[test]
+fn the_warp_retimes_the_problem_exactly() {
+    // Spec T4-8 [V]: with a linear warp, Table 4.3's waypoints (times × 0.2) over T = 0.2 s give
+    // the loss of Table 4.2's over T = 1 s at five times the warp: L(p, 5β; 4.3) = L(p, β; 4.2).
+    let (built, truth) = table_4_1_pendulum();
+    let observation = built.observations["angle"].clone();
+    let values = [0.5, 1.8, 2.0, 2.9, 3.1];
+    let times = [0.1, 0.3, 0.6, 0.7, 0.9];
+    let loss = |scale: f64, p: &[f64]| {
+        let dt = 0.1 * scale;
+        let scaled: Vec<f64> = times.iter().map(|t| t * scale).collect();
+        let waypoints = Waypoints::new(&scaled, &values, 1, &[], dt, 10).unwrap();
+        let problem = Problem::new(
+            built.model.as_ref(),
+            Discretization::euler(dt),
+            p.to_vec(),
+            vec![0.0, 0.0],
+            10,
+        )
+        .unwrap();
+        let sol = solve(&problem, None, &tight()).unwrap();
+        waypoints
+            .fit(observation.as_ref(), &sol.traj.x, p, None)
+            .loss
+    };
+    let beta = truth.len() - 1;
+    let mut rng = rand::rngs::StdRng::seed_from_u64(8);
+    for _ in 0..3 {
+        let mut p = truth.clone();
+        p[3] = rng.random_range(0.5..3.0);
+        p[4] = rng.random_range(0.2..2.0);
+        p[beta] = rng.random_range(0.8..2.5);
+        let slow = loss(1.0, &p);
+        p[beta] *= 5.0;
+        let fast = loss(0.2, &p);
+        assert!(
+            (slow - fast).abs() < 1e-9 * slow,
+            "L = {slow} (T = 1) vs {fast} (T = 0.2)"
+        );
+    }
+}
+
+#[test]
+fn the_pendulum_plateaus_on_table_4_2_as_the_thesis_reports() {
+    // Spec T4-6 [V]: GD as in T4-5 on the non-realizable waypoints: L ≈ 0.392 (± 0.003) at 200
+    // steps (reported 0.391), between the family's infimum 0.36 and L(1, 1, 2) ≈ 0.597; the
+    // numerical gradient takes the same steps; Gauss–Newton goes below, p1 growing without
+    // bound (no finite minimizer).
+    let ran = run_file(
+        &registry(),
+        "experiments/sparse_demos/pendulum_non_realizable.toml",
+    );
+    let losses = ran.series("sparse_demos.gd", "loss");
+    assert!(
+        (losses[100].1 - 0.395).abs() < 0.003,
+        "L(100) = {}",
+        losses[100].1
+    );
+    assert!(
+        (losses[200].1 - 0.392).abs() < 0.003,
+        "L(200) = {}",
+        losses[200].1
+    );
+    let fd = final_loss(&ran, "sparse_demos.numerical_gradient");
+    assert!((fd - losses[200].1).abs() < 1e-6, "numerical {fd}");
+    let gn = final_loss(&ran, "sparse_demos.gauss_newton");
+    assert!(gn < 0.3616, "Gauss–Newton {gn}");
+    assert!(final_param(&ran, "sparse_demos.gauss_newton", "wq") > 20.0);
+}
+
+#[test]
+fn higher_warp_degrees_start_where_lower_ones_end() {
+    // Spec T4-7's invariant: a degree-(s+1) warp whose extra coefficient is 0 is the degree-s
+    // warp, so warm-starting from a degree-s end point cannot raise the loss.
+    let observation = table_4_1_pendulum().0.observations["angle"].clone();
+    let waypoints = Waypoints::new(
+        &[0.02, 0.06, 0.12, 0.14, 0.18],
+        &[0.5, 1.8, 2.0, 2.9, 3.1],
+        1,
+        &[],
+        0.02,
+        10,
+    )
+    .unwrap();
+    let mut previous: Option<f64> = None;
+    for s in 1..=4 {
+        let built = env("pendulum", &[("time_warp", s)], &[]);
+        let mut p = params(
+            &built,
+            &[("wq", 2.5), ("wdq", 0.3), ("wu", 0.01), ("beta1", 4.6)],
+        );
+        if s >= 2 {
+            let i = built
+                .params
+                .iter()
+                .position(|spec| spec.name == "beta2")
+                .unwrap();
+            p[i] = 0.17;
+        }
+        let problem = Problem::new(
+            built.model.as_ref(),
+            Discretization::euler(0.02),
+            p.clone(),
+            vec![0.0, 0.0],
+            10,
+        )
+        .unwrap();
+        let sol = solve(&problem, None, &tight()).unwrap();
+        let loss = waypoints
+            .fit(observation.as_ref(), &sol.traj.x, &p, None)
+            .loss;
+        if s >= 3 {
+            let before = previous.unwrap();
+            assert!(
+                (loss - before).abs() < 1e-10 * before,
+                "s = {s}: {loss} vs {before}"
+            );
+        }
+        previous = Some(loss);
+    }
+}
+
+#[test]
+fn a_neural_objective_fits_table_4_3_better_than_the_weighted_distance() {
+    // Spec T4-9: a 2–2–1 tanh objective with a linear warp reaches, for at least one of a few
+    // seeds, a loss below the weighted distance's with s = 1 (the thesis's 0.423; ours 0.434).
+    // The manifest's Gauss–Newton runs (its GD ones take 3000 steps).
+    let path = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../experiments/sparse_demos/pendulum_neural.toml"
+    );
+    let text = std::fs::read_to_string(path).unwrap();
+    let methods: Vec<&str> = text.split("[[method]]").collect();
+    let gauss_newton = methods
+        .iter()
+        .find(|m| m.contains("\"gauss_newton\""))
+        .unwrap();
+    let ran = run_with(
+        &registry(),
+        &format!("{}[[method]]{gauss_newton}", methods[0]),
+        true,
+    );
+    let filter = RunFilter {
+        experiment: Some("sparse-pendulum-neural".into()),
+        ..Default::default()
+    };
+    let best = ran
+        .store
+        .list_runs(&filter)
+        .unwrap()
+        .into_iter()
+        .filter(|r| r.status == RunStatus::Finished)
+        .map(|r| ran.series_of(&r.key, "loss").last().unwrap().1)
+        .fold(f64::INFINITY, f64::min);
+    assert!(best < 0.423, "best neural loss {best}");
 }

@@ -207,7 +207,11 @@ impl AuxiliarySystem {
                     what: "Q_uu = H_uu + GᵀP G".into(),
                     step: t,
                 };
-                if !lu.solve_mut(kx) || !lu.solve_mut(kf) {
+                // A nearly singular Q_uu (e.g. a control weight scaled towards 0 by a time warp
+                // or a non-convex objective) gives gains too large to represent: say so here
+                // rather than let them turn the sensitivities non-finite.
+                let solved = lu.solve_mut(kx) && lu.solve_mut(kf);
+                if !(solved && kx.iter().chain(kf.iter()).all(|v| v.is_finite())) {
                     w.chol = Some(chol.unpack_dirty());
                     return Err(singular());
                 }
@@ -233,15 +237,13 @@ impl AuxiliarySystem {
             next.gemm(1.0, &s.fx, xt, 1.0);
             next.gemm(1.0, &s.fu, ut, 1.0);
         }
-        if out
-            .dx
-            .iter()
-            .chain(&out.du)
-            .any(|m| m.iter().any(|v| !v.is_finite()))
+        let finite = |m: &DMatrix<f64>| m.iter().all(|v| v.is_finite());
+        if let Some(t) =
+            (0..=horizon).find(|&t| !finite(&out.dx[t]) || (t < horizon && !finite(&out.du[t])))
         {
-            return Err(OcError::NonFinite {
+            return Err(OcError::Invalid {
                 what: "trajectory sensitivity".into(),
-                step: 0,
+                reason: format!("it overflows from step {t}: the auxiliary system is too ill-conditioned there (Q_uu = H_uu + GᵀP G nearly singular)"),
             });
         }
         Ok(())
