@@ -120,12 +120,12 @@ impl<M: Model> Warped<M> {
                 };
                 let v = self.warp.rate(at.time, beta);
                 k[stage].fill(zero);
-                self.inner.dynamics(at, &tmp, u, inner_p, &mut k[stage]);
+                inner_dynamics(&self.inner, at, &tmp, u, inner_p, &mut k[stage]);
                 for ki in k[stage].iter_mut() {
                     *ki *= v;
                 }
                 if cost {
-                    c[stage] = v * self.inner.stage_cost(at, &tmp, u, inner_p);
+                    c[stage] = v * inner_cost(&self.inner, at, &tmp, u, inner_p);
                 }
             }
             for i in 0..n {
@@ -137,6 +137,19 @@ impl<M: Model> Warped<M> {
         }
         (x, total)
     }
+}
+
+// The wrapped model's functions are called, not inlined, in the sub-step loop: every
+// environment × cost family has a warped variant, and inlining each one's dual-number code
+// into it again grew `oclab-envs`'s compile time by three quarters.
+#[inline(never)]
+fn inner_dynamics<M: Model, D: Scalar>(m: &M, s: Stage, x: &[D], u: &[D], p: &[D], out: &mut [D]) {
+    m.dynamics(s, x, u, p, out)
+}
+
+#[inline(never)]
+fn inner_cost<M: Model, D: Scalar>(m: &M, s: Stage, x: &[D], u: &[D], p: &[D]) -> D {
+    m.stage_cost(s, x, u, p)
 }
 
 impl<M: Model> Model for Warped<M> {
