@@ -497,3 +497,54 @@ fn a_neural_objective_fits_table_4_3_better_than_the_weighted_distance() {
         .fold(f64::INFINITY, f64::min);
     assert!(best < 0.423, "best neural loss {best}");
 }
+
+#[test]
+fn the_warped_quadrotor_regenerates_table_4_5() {
+    // Spec T4-10 [V]: the thesis code's ground truth (β = 2, all ten weights 0.5 — equal per
+    // axis, so the environment's weight per block is the same cost), J = I, m = l = 1,
+    // c = 0.02, g = 10, attitude error tr(I − R_gᵀR) (no ½), 0.1‖T‖²; 15 steps over T = 2 s of
+    // 4 RK4 sub-steps. The positions and quaternions at τ = 2/15, 6/15, 12/15, 20/15, 26/15 s
+    // are Table 4.5's (the spec's replica of its two decimals; q(τ1)'s last entry is printed
+    // with the wrong sign).
+    let built = env("quadrotor", &[("time_warp", 1), ("substeps", 4)], &[]);
+    let mut set = vec![
+        ("mass", 1.0),
+        ("l", 1.0),
+        ("c", 0.02),
+        ("g", 10.0),
+        ("beta1", 2.0),
+    ];
+    set.extend([("Jx", 1.0), ("Jy", 1.0), ("Jz", 1.0), ("wthrust", 0.1)]);
+    set.extend([("wr", 0.5), ("wv", 0.5), ("wq", 0.5), ("ww", 0.5)]);
+    let p = params(&built, &set);
+    let mut x0 = vec![0.0; 13];
+    x0[..6].copy_from_slice(&[-8.0, 0.0, 10.0, -3.0, -9.0, 0.0]);
+    x0[6..10].copy_from_slice(&[0.25_f64.cos(), 0.0, -(0.25_f64.sin()), 0.0]);
+    let problem = Problem::new(
+        built.model.as_ref(),
+        Discretization::euler(2.0 / 15.0),
+        p.clone(),
+        x0,
+        15,
+    )
+    .unwrap();
+    let sol = solve(&problem, built.cold_start(&p, 15).as_deref(), &tight()).unwrap();
+    let table = [
+        (1, [-8.20, -2.47, 8.42], [0.98, -0.16, -0.12, -0.04]),
+        (3, [-7.35, -4.90, 5.10], [0.91, -0.38, 0.14, -0.12]),
+        (6, [-3.85, -2.85, 2.35], [0.99, 0.05, -0.09, -0.10]),
+        (10, [-1.09, -0.71, 0.83], [0.99, 0.07, -0.07, -0.09]),
+        (13, [-0.48, -0.32, 0.37], [1.00, 0.02, -0.03, -0.08]),
+    ];
+    for (k, r, q) in table {
+        let x = &sol.traj.x[k];
+        for (i, want) in r.iter().chain(&q).enumerate() {
+            let got = x[if i < 3 { i } else { 3 + i }];
+            assert!(
+                (got - want).abs() <= 0.015,
+                "node {k}, entry {i}: {got:.4} vs {want}"
+            );
+        }
+    }
+    eprintln!("J = {}", sol.cost);
+}
