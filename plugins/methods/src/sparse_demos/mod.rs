@@ -282,15 +282,16 @@ impl Method for SparseDemos {
             _ => Rule::Gradient(Optimizer::new(settings, start.len())),
         };
         // A Gauss–Newton trial: its solve starts from the optimum it steps from.
-        let trial = |theta: &[f64], controls: &[DVector<f64>]| -> Option<f64> {
-            let params = task.with_learned(theta);
-            let problem = task.problem(x0, &params).ok()?;
-            let sol = solve(&problem, Some(controls), &opts).ok()?;
-            Some(
-                waypoints
-                    .fit(observation.as_ref(), &sol.traj.x, &params, None)
-                    .loss,
+        let trial = |theta: &[f64], controls: &[DVector<f64>]| {
+            loss_at(
+                task,
+                &waypoints,
+                observation.as_ref(),
+                &opts,
+                theta,
+                controls,
             )
+            .ok()
         };
         let mut step = OuterStep {
             rule,
@@ -348,6 +349,23 @@ fn increasing(warp: TimeWarp, beta: &[f64], horizon: f64) -> Result<(), String> 
     ))
 }
 
+/// The waypoint loss at learned values `theta`, solved from `controls` (no sensitivity).
+fn loss_at(
+    task: &Task,
+    waypoints: &Waypoints,
+    observation: &dyn DynObservation,
+    opts: &DdpOptions,
+    theta: &[f64],
+    controls: &[DVector<f64>],
+) -> Result<f64, String> {
+    let params = task.with_learned(theta);
+    let problem = task
+        .problem(task.x0[0].as_slice(), &params)
+        .map_err(|e| e.to_string())?;
+    let sol = solve(&problem, Some(controls), opts).map_err(|e| e.to_string())?;
+    Ok(waypoints.fit(observation, &sol.traj.x, &params, None).loss)
+}
+
 /// `dL/dθ` by central differences, each point solved from the current optimum's controls.
 fn numerical_gradient(
     task: &Task,
@@ -358,14 +376,9 @@ fn numerical_gradient(
     step: f64,
     opts: &DdpOptions,
 ) -> Result<DVector<f64>, String> {
-    let loss = |theta: &[f64]| -> Result<f64, String> {
-        let params = task.with_learned(theta);
-        let problem = task
-            .problem(task.x0[0].as_slice(), &params)
-            .map_err(|e| e.to_string())?;
-        let sol = solve(&problem, Some(&at.traj.u), opts)
-            .map_err(|e| format!("finite-difference solve at θ = {theta:?}: {e}"))?;
-        Ok(waypoints.fit(observation, &sol.traj.x, &params, None).loss)
+    let loss = |theta: &[f64]| {
+        loss_at(task, waypoints, observation, opts, theta, &at.traj.u)
+            .map_err(|e| format!("finite-difference solve at θ = {theta:?}: {e}"))
     };
     let mut g = DVector::zeros(theta.len());
     for j in 0..theta.len() {
