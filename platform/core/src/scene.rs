@@ -113,9 +113,10 @@ pub struct Clearance {
     /// Smallest distance between a body and an obstacle over the trajectory (negative: depth
     /// of penetration).
     pub min_clearance: f64,
-    /// First state index at which a body touches an obstacle.
+    /// First step `k` during which a body touches an obstacle (on the path from state `k` to
+    /// state `k + 1`, or at the last state).
     pub first_collision: Option<usize>,
-    /// Gates some body passed through (intersected at some state).
+    /// Gates some body passed through (intersected somewhere on the path).
     pub gates_passed: usize,
 }
 

@@ -504,9 +504,18 @@ fn signed_distance(
     Ok(contact.map_or(0.0, |c| c.dist.min(0.0)))
 }
 
+/// Points checked on each step's path by [`clearance`], its end excluded: 8 keeps a fast
+/// quadrotor (≈ 1.5 m per step on the gate course of thesis §4.6.1) from jumping over a 0.5 m
+/// frame between two nodes.
+pub const PATH_SAMPLES: usize = 8;
+
 /// Checks the solids of `geometry` along `states` against `scene`: the smallest signed distance
-/// to an obstacle (`+∞` without obstacles), the first state touching one (distance ≤ 0), and how
-/// many gates some body intersected at some state. Waypoints are ignored.
+/// to an obstacle (`+∞` without obstacles), the first step during which a body touches one
+/// (distance ≤ 0), and how many gates some body intersected. Waypoints are ignored.
+///
+/// Between two nodes the path is the straight line in state space (as the waypoint fit of
+/// thesis ch. 4 interpolates), checked at [`PATH_SAMPLES`] points per step, so a thin obstacle
+/// or gate is not skipped between the nodes of a coarse trajectory.
 pub fn clearance(
     geometry: &dyn Geometry,
     states: &[Vec<f64>],
@@ -528,11 +537,23 @@ pub fn clearance(
         first_collision: None,
         gates_passed: 0,
     };
-    for (k, x) in states.iter().enumerate() {
-        if x.iter().any(|v| !v.is_finite()) {
-            return Err(format!("state {k} is not finite"));
-        }
-        let bodies: Vec<Body> = geometry.bodies(x, None, params);
+    if let Some(k) = states.iter().position(|x| x.iter().any(|v| !v.is_finite())) {
+        return Err(format!("state {k} is not finite"));
+    }
+    let path = states.iter().enumerate().flat_map(|(k, x)| {
+        let next = states.get(k + 1).filter(|next| next.len() == x.len());
+        let points = if next.is_some() { PATH_SAMPLES } else { 1 };
+        (0..points).map(move |j| {
+            let a = j as f64 / PATH_SAMPLES as f64;
+            let point: Vec<f64> = match next {
+                Some(next) if j > 0 => x.iter().zip(next).map(|(p, q)| p + a * (q - p)).collect(),
+                _ => x.clone(),
+            };
+            (k, point)
+        })
+    });
+    for (k, x) in path {
+        let bodies: Vec<Body> = geometry.bodies(&x, None, params);
         if bodies.is_empty() {
             return Err(format!(
                 "state {k} ({} entries) or the parameters do not fit the environment",
@@ -908,7 +929,9 @@ mod tests {
         // 0.7 m to the side the disc (to y = 0.98) cuts into the left post at x = 0.
         let c = clearance(&g, &fly(0.7), &p, &scene).unwrap();
         assert!((c.min_clearance + 0.08).abs() < 1e-6, "{c:?}");
-        assert_eq!((c.first_collision, c.gates_passed), (Some(6), 1));
+        // The disc (radius 0.08) reaches the post's face at x = −0.1 between the nodes at
+        // x = −0.5 and x = 0: during step 5.
+        assert_eq!((c.first_collision, c.gates_passed), (Some(5), 1));
         // Flying above the gate passes nothing and hits nothing.
         let high: Vec<Vec<f64>> = fly(0.0)
             .into_iter()
@@ -919,6 +942,31 @@ mod tests {
             .collect();
         let c = clearance(&g, &high, &p, &scene).unwrap();
         assert_eq!((c.first_collision, c.gates_passed), (None, 0));
+    }
+
+    #[test]
+    fn the_path_between_nodes_is_checked() {
+        let g = QuadrotorGeometry::default();
+        let p = Quadrotor::DEFAULTS; // reaches 0.28 m from its centre
+        let level = |x: f64| {
+            let mut s = vec![0.0; 13];
+            s[..3].copy_from_slice(&[x, 0.0, 1.5]);
+            s[6] = 1.0;
+            s
+        };
+        // Two nodes 2 m apart, neither within 0.7 m of x = 0, where a 4 cm thin gate and,
+        // behind it, a thin wall stand.
+        let states = [level(-1.0), level(1.0)];
+        let gate = object("opening", Role::Gate, [0.0, 0.0, 1.5], [0.02, 1.0, 1.0]);
+        let c = clearance(&g, &states, &p, std::slice::from_ref(&gate)).unwrap();
+        assert_eq!((c.first_collision, c.gates_passed), (None, 1), "{c:?}");
+        let wall = object("wall", Role::Obstacle, [0.0, 0.0, 1.5], [0.02, 1.0, 1.0]);
+        let c = clearance(&g, &states, &p, &[wall]).unwrap();
+        assert_eq!(c.first_collision, Some(0), "{c:?}");
+        assert!(c.min_clearance < 0.0, "{c:?}");
+        // One node alone is still checked.
+        let c = clearance(&g, &states[..1], &p, &[gate]).unwrap();
+        assert_eq!((c.first_collision, c.gates_passed), (None, 0), "{c:?}");
     }
 
     #[test]
