@@ -51,4 +51,5 @@ pub fn register(registry: &mut Registry) {
     registry.add_method(corrections::Deformation);
     registry.add_method(sparse_demos::SparseDemos::PMP);
     registry.add_method(sparse_demos::SparseDemos::NUMERICAL);
+    registry.add_method(sparse_demos::keyframes::Keyframes);
 }

@@ -9,6 +9,8 @@
 //! increasing ones.
 
 mod gauss_newton;
+pub mod keyframes;
+mod reproduction;
 pub mod waypoints;
 
 use crate::learning::{
@@ -21,12 +23,17 @@ use oclab_core::learning::{Step, Stepped};
 use oclab_core::trajlog::Channel;
 use oclab_core::{Method, MethodError, RunContext, SettingSpec, Settings, Task};
 use oclab_oc::{solve, DdpOptions, DynObservation, Solution, TimeWarp};
+use reproduction::{observed_over, Reproduction};
 use std::sync::Arc;
 use waypoints::{Fit, Waypoints};
 
 /// The smallest warp coefficient a projected step leaves (the thesis's code: β_i ≥ 1e-8, which
 /// keeps `dw/dτ > 0` on τ ≥ 0).
 const WARP_FLOOR: f64 = 1e-8;
+
+/// Most DDP iterations of a Gauss–Newton trial's solve (warm-started at the optimum the step
+/// leaves; accepted steps need a few to a few tens).
+const TRIAL_ITERATIONS: usize = 100;
 
 /// How the gradient of the waypoint loss is obtained.
 #[derive(Clone, Copy, PartialEq, Eq)]
@@ -83,7 +90,10 @@ impl Method for SparseDemos {
          on [0, T]. Logs loss, grad_norm, waypoint_error (largest ‖g − y*‖), theta/<name>, theta_error when θ* \
          is known, robot_horizon (w_β(T)), waypoint_time/<i> (w_β(τ_i), robot time), waypoints and \
          waypoints_needed (⌈learned / dim y⌉, eq. 4.52: fewer waypoints cannot identify θ), lm_damping, \
-         time/forward_ms, time/backward_ms; the iterates and the final trajectory go to MCAP."
+         time/forward_ms, time/backward_ms; the iterates and the final trajectory go to MCAP. With \
+         `reproduce_horizon`, the learned cost and warp are solved once more over that many steps (a new \
+         duration, thesis Fig. 4.6) and compared with θ*'s optimal motion over them: reproduction_error, \
+         reproduction_max_error and the series reproduced/<y>, truth/<y> (step = node)."
     }
     fn settings(&self) -> Vec<SettingSpec> {
         let mut s = settings(100, 1e-2);
@@ -95,20 +105,8 @@ impl Method for SparseDemos {
             );
         }
         s.extend(init_settings(0.5));
+        s.extend(demonstration_settings());
         s.extend([
-            SettingSpec::text(
-                "observation",
-                "",
-                "the environment's observation map the waypoints record (e.g. angle, joints, end_effector, position, pose)",
-            ),
-            SettingSpec::choice(
-                "waypoints",
-                &["listed", "truth"],
-                "listed: waypoint_values; truth: the observation along the optimal trajectory under the environment's parameters (θ*), at waypoint_times",
-            ),
-            SettingSpec::list("waypoint_times", "times τ_i of the waypoints on the demonstration's axis [s], within [0, horizon × dt]"),
-            SettingSpec::list("waypoint_values", "y*_i, one row of dim(y) numbers per waypoint (waypoints = \"listed\")"),
-            SettingSpec::list("waypoint_weights", "w_i of the loss, one per waypoint (empty: all 1)"),
             SettingSpec::flag(
                 "known_truth",
                 false,
@@ -145,27 +143,13 @@ impl Method for SparseDemos {
         let x0 = task.x0[0].as_slice();
         let (dt, horizon) = (task.disc.dt, task.horizon);
         let cold = task.env.cold_start(&task.params, horizon);
-        let times = settings.floats("waypoint_times");
         let from_truth = settings.text("waypoints") == "truth";
-        let waypoints = if from_truth {
-            let truth =
-                solve(&task.problem(x0, &task.params)?, cold.as_deref(), &opts).map_err(|e| {
-                    setup(format!(
-                        "the optimal trajectory under θ* (waypoints = \"truth\"): {e}"
-                    ))
-                })?;
-            Waypoints::sampled(times, observation.as_ref(), &truth.traj, &task.params, dt)
-        } else {
-            Waypoints::new(
-                times,
-                settings.floats("waypoint_values"),
-                observation.names().len(),
-                settings.floats("waypoint_weights"),
-                dt,
-                horizon,
-            )
-        }
-        .map_err(setup)?;
+        let waypoints =
+            demonstration(task, settings, observation.as_ref(), &opts).map_err(setup)?;
+        let reproduce = match settings.count("reproduce_horizon") {
+            0 => None,
+            h => Some(Reproduction::new(task, observation.as_ref(), h, &opts).map_err(setup)?),
+        };
 
         let start = initial_params(&task.params, &task.learn, settings, ctx)?;
         let warp = task
@@ -281,13 +265,19 @@ impl Method for SparseDemos {
             "gauss_newton" => Rule::GaussNewton(LevenbergMarquardt::new(1e-12)),
             _ => Rule::Gradient(Optimizer::new(settings, start.len())),
         };
-        // A Gauss–Newton trial: its solve starts from the optimum it steps from.
+        // A Gauss–Newton trial: its solve starts from the optimum it steps from, and one that
+        // needs more than TRIAL_ITERATIONS iterations from there is a step too far (rejected,
+        // as an unsolvable one: the damping grows) rather than a minute of DDP iterations.
+        let trial_opts = DdpOptions {
+            max_iterations: TRIAL_ITERATIONS,
+            ..opts.clone()
+        };
         let trial = |theta: &[f64], controls: &[DVector<f64>]| {
             loss_at(
                 task,
                 &waypoints,
                 observation.as_ref(),
-                &opts,
+                &trial_opts,
                 theta,
                 controls,
             )
@@ -298,7 +288,20 @@ impl Method for SparseDemos {
             warp_entries,
             trial,
         };
-        learn(ctx, &plan, start, evaluate, &mut step)?;
+        let outcome = learn(ctx, &plan, start, evaluate, &mut step)?;
+        if let Some(truth) = &reproduce {
+            let params = task.with_learned(&outcome.theta);
+            let reproduced =
+                observed_over(task, observation.as_ref(), &params, truth.horizon, &opts).map_err(
+                    |e| {
+                        setup(format!(
+                            "the learned motion over {} steps: {e}",
+                            truth.horizon
+                        ))
+                    },
+                )?;
+            truth.log(ctx, &reproduced)?;
+        }
         if let Some(sol) = &last {
             ctx.trajectory(
                 Channel::Final,
@@ -310,6 +313,60 @@ impl Method for SparseDemos {
             )?;
         }
         Ok(())
+    }
+}
+
+/// The settings that give the waypoints (shared with `sparse_demos.keyframes`).
+fn demonstration_settings() -> Vec<SettingSpec> {
+    vec![
+        SettingSpec::text(
+            "observation",
+            "",
+            "the environment's observation map the waypoints record (e.g. angle, joints, end_effector, position, pose)",
+        ),
+        SettingSpec::choice(
+            "waypoints",
+            &["listed", "truth"],
+            "listed: waypoint_values; truth: the observation along the optimal trajectory under the environment's parameters (θ*), at waypoint_times",
+        ),
+        SettingSpec::list("waypoint_times", "times τ_i of the waypoints on the demonstration's axis [s], within [0, horizon × dt]"),
+        SettingSpec::list("waypoint_values", "y*_i, one row of dim(y) numbers per waypoint (waypoints = \"listed\")"),
+        SettingSpec::list("waypoint_weights", "w_i of the loss, one per waypoint (empty: all 1)"),
+        SettingSpec::int(
+            "reproduce_horizon",
+            0,
+            "after learning, reproduce the motion over this many steps of dt (thesis Fig. 4.6: twice the demonstration's) and log reproduction_error against θ*'s optimal motion over them; 0: none",
+        )
+        .at_least(0.0),
+    ]
+}
+
+/// The waypoints the settings give: listed, or drawn from θ*'s optimal trajectory.
+fn demonstration(
+    task: &Task,
+    settings: &Settings,
+    observation: &dyn DynObservation,
+    opts: &DdpOptions,
+) -> Result<Waypoints, String> {
+    let (dt, horizon) = (task.disc.dt, task.horizon);
+    let times = settings.floats("waypoint_times");
+    if settings.text("waypoints") == "truth" {
+        let problem = task
+            .problem(task.x0[0].as_slice(), &task.params)
+            .map_err(|e| e.to_string())?;
+        let cold = task.env.cold_start(&task.params, horizon);
+        let truth = solve(&problem, cold.as_deref(), opts)
+            .map_err(|e| format!("the optimal trajectory under θ* (waypoints = \"truth\"): {e}"))?;
+        Waypoints::sampled(times, observation, &truth.traj, &task.params, dt)
+    } else {
+        Waypoints::new(
+            times,
+            settings.floats("waypoint_values"),
+            observation.names().len(),
+            settings.floats("waypoint_weights"),
+            dt,
+            horizon,
+        )
     }
 }
 
