@@ -1,8 +1,9 @@
 //! Chapter-4 benchmarks (issue 19): one outer iteration of `sparse_demos` — the warm-started
 //! solve of the time-warped problem one learning step away from the last optimum, the
 //! auxiliary control system for the learned values, and the fit of the waypoints with its
-//! Jacobian — on the pendulum of Table 4.1 (10 steps of 4 RK4 sub-steps) and the arm of
-//! Table 4.7 (30 steps, the URDF arm with `features = "poly"`).
+//! Jacobian — on the pendulum of Table 4.1 (10 steps of 4 RK4 sub-steps), the arm of
+//! Table 4.7 (30 steps, the URDF arm with `features = "poly"`) and the quadrotor's two-gate
+//! course of Table 4.6 (20 steps of one RK4 step, `features = "poly"`, five waypoints).
 //!
 //! Run: `cargo bench -p oclab-benches --bench sparse_demos`.
 
@@ -13,13 +14,16 @@ use oclab_oc::{solve, solve_for_sensitivity, DdpOptions, Discretization, Problem
 use std::f64::consts::{FRAC_PI_2, PI};
 use std::hint::black_box;
 
-/// Environment `name` with `time_warp = 1` and the text options `texts`.
-fn warped(name: &str, texts: &[(&str, &str)]) -> BuiltEnv {
+/// Environment `name` with `time_warp = 1`, `substeps` and the text options `texts`.
+fn warped(name: &str, substeps: i64, texts: &[(&str, &str)]) -> BuiltEnv {
     let mut registry = Registry::new();
     oclab_envs::register(&mut registry);
     let env = registry.env(name).unwrap();
     let mut options = Settings::defaults(&env.options());
     options.0.insert("time_warp".into(), SettingValue::Int(1));
+    options
+        .0
+        .insert("substeps".into(), SettingValue::Int(substeps));
     for (k, v) in texts {
         options
             .0
@@ -93,7 +97,7 @@ fn iteration(
 }
 
 fn outer_iteration(c: &mut Criterion) {
-    let pendulum = warped("pendulum", &[]);
+    let pendulum = warped("pendulum", 4, &[]);
     let (p, learn) = theta(
         &pendulum,
         &[
@@ -126,7 +130,7 @@ fn outer_iteration(c: &mut Criterion) {
         "angle",
     );
 
-    let arm = warped("arm", &[("cost", "features"), ("features", "poly")]);
+    let arm = warped("arm", 4, &[("cost", "features"), ("features", "poly")]);
     let (p, learn) = theta(
         &arm,
         &[
@@ -156,6 +160,65 @@ fn outer_iteration(c: &mut Criterion) {
         30,
         &table_4_7,
         "joints",
+    );
+
+    // experiments/sparse_demos/quadrotor_gates.toml, case (d), at its start.
+    let quadrotor = warped(
+        "quadrotor",
+        1,
+        &[("cost", "features"), ("features", "poly")],
+    );
+    let (p, learn) = theta(
+        &quadrotor,
+        &[
+            ("Jx", 0.5),
+            ("Jy", 0.5),
+            ("Jz", 1.0),
+            ("mass", 1.0),
+            ("l", 1.0),
+            ("c", 0.02),
+            ("g", 10.0),
+            ("w_rx_sq", 0.1),
+            ("w_rx", 1.7),
+            ("w_ry_sq", 0.1),
+            ("w_ry", 1.7),
+            ("w_rz_sq", 0.1),
+            ("w_rz", -1.0),
+            ("w_u_sq", 0.1),
+            ("wf_r_sq", 1.0),
+            ("wf_v_sq", 10.0),
+            ("wf_att", 50.0),
+            ("wf_w_sq", 10.0),
+            ("beta1", 1.0),
+        ],
+        &[
+            "w_rx_sq", "w_rx", "w_ry_sq", "w_ry", "w_rz_sq", "w_rz", "beta1",
+        ],
+    );
+    let table_4_6 = Waypoints::new(
+        &[1.0 / 15.0, 0.2, 0.4, 7.0 / 15.0, 10.0 / 15.0],
+        &[
+            -12.0, -14.0, 4.0, -7.0, -13.0, 3.0, -7.0, -9.0, 4.0, -9.0, -7.0, 4.0, -6.0, -5.0, 4.0,
+        ],
+        3,
+        &[],
+        0.05,
+        20,
+    )
+    .unwrap();
+    let mut x0 = vec![0.0; 13];
+    x0[..6].copy_from_slice(&[-16.0, -16.0, 5.0, 15.5, 5.5, -10.5]);
+    x0[6] = 1.0;
+    iteration(
+        c,
+        "sparse_demos_iteration/quadrotor_gates_table_4_6",
+        &quadrotor,
+        p,
+        &learn,
+        x0,
+        20,
+        &table_4_6,
+        "position",
     );
 }
 

@@ -548,3 +548,73 @@ fn the_warped_quadrotor_regenerates_table_4_5() {
     }
     eprintln!("J = {}", sol.cost);
 }
+
+#[test]
+fn a_learned_objective_generalizes_to_a_longer_duration_where_keyframes_do_not() {
+    // Fig. 4.6 (spec §2.8.1 (e)): 20 angles of the Table 4.1 pendulum over [0, 1] s, each
+    // method reproducing the motion over 2 s. sparse_demos recovers θ* (the waypoints are exact),
+    // so its 2 s motion is θ*'s; the keyframe mixture fits its waypoints but, stretched to the
+    // new duration, is far from θ*'s (0.66 rad RMS here).
+    let ran = run_file(
+        &registry(),
+        "experiments/sparse_demos/pendulum_keyframes.toml",
+    );
+    let learned = single(&ran, "sparse_demos.gauss_newton", "reproduction_error");
+    assert!(learned < 1e-6, "learned objective over 2 s: {learned}");
+    let keyframes = single(&ran, "sparse_demos.keyframes", "reproduction_error");
+    assert!(keyframes > 0.3, "keyframes over 2 s: {keyframes}");
+    // The mixture does fit the demonstration itself: within 0.1 rad of every waypoint.
+    let fit = single(&ran, "sparse_demos.keyframes", "waypoint_error");
+    assert!(fit < 0.1, "keyframe fit at the waypoints: {fit}");
+    // Both logged the 21 nodes of the 2 s motion beside θ*'s, and θ*'s are the same for both.
+    let truth = ran.series("sparse_demos.keyframes", "truth/q");
+    assert_eq!(truth.len(), 21);
+    let other = ran.series("sparse_demos.gauss_newton", "truth/q");
+    assert_eq!(truth, other);
+    assert_eq!(
+        ran.series("sparse_demos.keyframes", "reproduced/q").len(),
+        21
+    );
+    // θ*'s 2 s motion is not the 1 s one stretched: at the end it is still rising towards π.
+    assert!(truth[20].1 > truth[10].1 + 0.2, "{truth:?}");
+
+    // More Gaussians than keyframes is refused, naming the setting.
+    let text = "name = \"keyframes-bad\"\n[[env]]\nname = \"pendulum\"\nhorizon = 10\ndt = 0.1\n[[method]]\nname = \"sparse_demos.keyframes\"\nsettings = { observation = \"angle\", waypoints = \"truth\", waypoint_times = [0.2, 0.5, 0.9], components = 4 }\n";
+    let ran = run_with(&registry(), text, true);
+    let run = ran
+        .store
+        .find_run(&ran.key("sparse_demos.keyframes"))
+        .unwrap();
+    assert_eq!(run.status, RunStatus::Failed);
+    let error = run.error.unwrap_or_default();
+    assert!(
+        error.contains("`components` = 4: give between 1 and the number of waypoints (3)"),
+        "{error}"
+    );
+}
+
+#[test]
+fn the_initial_cost_of_the_gate_course_hits_gate_one() {
+    // Table 4.6's scene (experiments/sparse_demos/quadrotor_gates.toml) with its first method
+    // only, the initial cost solved by DDP: as in Fig. 4.9 the quadrotor clips the first gate's
+    // frame, a contact the rapier check finds between the trajectory's nodes.
+    let path = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../experiments/sparse_demos/quadrotor_gates.toml"
+    );
+    let text = std::fs::read_to_string(path).unwrap();
+    let learned = text.find("[[method]]\nname = \"sparse_demos\"").unwrap();
+    let ran = run_with(&registry(), &text[..learned], false);
+    let collides = single(&ran, "initial cost", "collision/collides");
+    let clearance = single(&ran, "initial cost", "collision/min_clearance");
+    let gates = single(&ran, "initial cost", "collision/gates_passed");
+    assert_eq!(collides, 1.0, "clearance {clearance}");
+    assert!(clearance < 0.0 && gates < 2.0, "{clearance}, {gates}");
+}
+
+/// The one value of a metric logged once (at step 0).
+fn single(ran: &Ran, label: &str, name: &str) -> f64 {
+    let series = ran.series(label, name);
+    assert_eq!(series.len(), 1, "`{name}` of {label}: {series:?}");
+    series[0].1
+}
