@@ -594,22 +594,42 @@ fn a_learned_objective_generalizes_to_a_longer_duration_where_keyframes_do_not()
 }
 
 #[test]
-fn the_initial_cost_of_the_gate_course_hits_gate_one() {
-    // Table 4.6's scene (experiments/sparse_demos/quadrotor_gates.toml) with its first method
-    // only, the initial cost solved by DDP: as in Fig. 4.9 the quadrotor clips the first gate's
-    // frame, a contact the rapier check finds between the trajectory's nodes.
+fn the_quadrotor_learns_to_fly_through_both_gates_from_five_waypoints() {
+    // experiments/sparse_demos/quadrotor_gates.toml with two of its methods: the initial cost
+    // (DDP) clips gate 1's frame, as in Fig. 4.9; case (d), Gauss–Newton on all five waypoints of
+    // Table 4.6, learns a cost and warp whose motion passes through both openings without
+    // touching a bar (Fig. 4.10 d), checked by rapier along the path between the nodes.
     let path = concat!(
         env!("CARGO_MANIFEST_DIR"),
         "/../experiments/sparse_demos/quadrotor_gates.toml"
     );
     let text = std::fs::read_to_string(path).unwrap();
-    let learned = text.find("[[method]]\nname = \"sparse_demos\"").unwrap();
-    let ran = run_with(&registry(), &text[..learned], false);
-    let collides = single(&ran, "initial cost", "collision/collides");
-    let clearance = single(&ran, "initial cost", "collision/min_clearance");
-    let gates = single(&ran, "initial cost", "collision/gates_passed");
-    assert_eq!(collides, 1.0, "clearance {clearance}");
-    assert!(clearance < 0.0 && gates < 2.0, "{clearance}, {gates}");
+    let method = |label: &str| {
+        let start = text.find(&format!("label = \"{label}\"")).unwrap();
+        let start = text[..start].rfind("[[method]]").unwrap();
+        let end = text[start + 1..]
+            .find("[[method]]")
+            .map_or(text.len(), |e| start + 1 + e);
+        text[start..end].to_string()
+    };
+    let first = text.find("[[method]]").unwrap();
+    let (initial, all) = ("initial cost", "case (d): all five waypoints");
+    let manifest = format!("{}{}\n{}", &text[..first], method(initial), method(all));
+    let ran = run_with(&registry(), &manifest, false);
+    assert_eq!(single(&ran, initial, "collision/collides"), 1.0);
+    assert!(single(&ran, initial, "collision/min_clearance") < 0.0);
+    assert!(single(&ran, initial, "collision/gates_passed") < 2.0);
+
+    assert_eq!(single(&ran, all, "collision/gates_passed"), 2.0);
+    assert_eq!(single(&ran, all, "collision/collides"), 0.0);
+    let clearance = single(&ran, all, "collision/min_clearance");
+    assert!(clearance > 0.05, "clearance {clearance}");
+    // L = 79.7 at the start (β = 2), 5.05 at the end (the largest miss 1.34 m).
+    let (first_loss, last_loss) = ran.first_last(all, "loss");
+    assert!(
+        first_loss > 70.0 && last_loss < 5.1,
+        "{first_loss} → {last_loss}"
+    );
 }
 
 /// The one value of a metric logged once (at step 0).
