@@ -2338,3 +2338,70 @@ settings = { lr = 1e6, iterations = 100 }
         run_manifest(&parse_ok(&sane), &opts(dir.path()), &AtomicBool::new(false)).unwrap();
     assert_eq!(report.finished, 1, "{:?}", report.failed);
 }
+
+#[test]
+fn one_experiment_name_is_one_manifest_and_its_leaderboard_ranks_what_it_asks_for() {
+    // Issue 22, defect 5: reusing an experiment's name mixed old runs into the new leaderboard.
+    let dir = tempfile::tempdir().unwrap();
+    let results = dir.path().join("results");
+    let two_methods = "name = \"reuse\"\ndescription = \"first\"\n[[env]]\nname = \"pendulum\"\nhorizon = 10\n[[method]]\nname = \"oc.ddp\"\n[[method]]\nname = \"oc.ilqr\"\n";
+    let first = write_manifest(dir.path(), "first.toml", two_methods);
+    let cancel = AtomicBool::new(false);
+    let load = |p: &Path| manifest::load(p, &registry()).unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!(
+        run_manifest(&load(&first), &opts(&results), &cancel)
+            .unwrap()
+            .finished,
+        2
+    );
+
+    // Another file of the same name is refused before anything is written, naming both files.
+    let other = write_manifest(
+        dir.path(),
+        "other.toml",
+        &two_methods.replace("\"first\"", "\"other\""),
+    );
+    let err = run_manifest(&load(&other), &opts(&results), &cancel)
+        .unwrap_err()
+        .to_string();
+    for says in [
+        "experiment `reuse`",
+        "first.toml",
+        "other.toml",
+        "Give this manifest another `name`",
+    ] {
+        assert!(err.contains(says), "{err}");
+    }
+    let store = Store::open(&results.join("oclab.db")).unwrap();
+    assert_eq!(
+        store.experiment("reuse").unwrap().unwrap().description,
+        "first"
+    );
+    assert_eq!(store.list_runs(&RunFilter::default()).unwrap().len(), 2);
+
+    // The same file, edited to drop a method: its run stays in the store but off the board.
+    std::fs::write(
+        &first,
+        two_methods.replace("[[method]]\nname = \"oc.ilqr\"\n", ""),
+    )
+    .unwrap();
+    let report = run_manifest(&load(&first), &opts(&results), &cancel).unwrap();
+    assert_eq!((report.finished, report.skipped), (0, 1));
+    let boards = oclab_core::leaderboard::leaderboards(
+        &store,
+        &oclab_core::leaderboard::LeaderboardOptions {
+            experiment: Some("reuse".into()),
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    let methods: Vec<&str> = boards[0].entries().map(|e| e.method.as_str()).collect();
+    assert_eq!(methods, ["oc.ddp"]);
+    assert_eq!(boards[0].not_in_manifest, 1);
+    let text = oclab_core::leaderboard::render_text(&boards);
+    assert!(
+        text.contains("1 run(s) of an earlier version of the manifest"),
+        "{text}"
+    );
+    assert_eq!(store.list_runs(&RunFilter::default()).unwrap().len(), 2);
+}

@@ -53,6 +53,23 @@ pub struct RunReport {
 /// A problem with the results folder or store, before any run started.
 #[derive(Debug, thiserror::Error)]
 pub enum RunnerError {
+    /// Another manifest already recorded an experiment of this name in the results folder.
+    #[error(
+        "experiment `{name}` in {results} comes from {other}, not from {this}; two manifests of one name would mix their runs on one leaderboard. Give this manifest another `name`, or run it with another --results DIR",
+        results = results.display(),
+        other = other.display(),
+        this = this.display()
+    )]
+    NameTaken {
+        /// The experiment name.
+        name: String,
+        /// The results folder.
+        results: PathBuf,
+        /// The manifest recorded for it.
+        other: PathBuf,
+        /// The manifest given now.
+        this: PathBuf,
+    },
     /// The results folder cannot be created or written.
     #[error("results folder {path}: {reason}; choose another with --results DIR")]
     Results {
@@ -64,6 +81,14 @@ pub enum RunnerError {
     /// The store could not be opened or written.
     #[error(transparent)]
     Store(#[from] StoreError),
+}
+
+/// The manifest recorded for an experiment (`recorded`, as stored), if it is another file that
+/// still exists than `this` (canonical). A recorded path that no longer resolves (the file
+/// moved, or a relative path recorded from another working directory) is not held against it.
+fn other_manifest(recorded: &str, this: &Path) -> Option<PathBuf> {
+    let recorded = std::fs::canonicalize(recorded).ok()?;
+    (recorded != this).then_some(recorded)
 }
 
 /// Opens (creating if needed) the store of a results folder, checking it is writable.
@@ -90,10 +115,24 @@ pub fn run_manifest(
         stale: store.mark_stale_runs()?,
         ..RunReport::default()
     };
+    // The experiment's name is its identity in the store: a second manifest of the same name
+    // would mix its runs into the first's leaderboard and overwrite its description.
+    let path = std::fs::canonicalize(&manifest.path).unwrap_or_else(|_| manifest.path.clone());
+    if let Some(other) = store
+        .experiment(&manifest.name)?
+        .and_then(|e| other_manifest(&e.manifest_path, &path))
+    {
+        return Err(RunnerError::NameTaken {
+            name: manifest.name.clone(),
+            results: opts.results.clone(),
+            other,
+            this: path,
+        });
+    }
     store.upsert_experiment(
         &manifest.name,
         &manifest.description,
-        &manifest.path.display().to_string(),
+        &path.display().to_string(),
         &manifest.text,
     )?;
     let mut todo = Vec::new();

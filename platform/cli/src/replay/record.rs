@@ -102,7 +102,7 @@ pub fn replay(args: ReplayArgs) -> Result<(), Failure> {
     }
     let (d, i, f) = summary.trajectories;
     println!(
-        "wrote {} ({} demonstration(s), {} iterate(s), {} final trajectorie(s), {} metric series, {} entities)",
+        "wrote {} ({} demonstration(s), {} iterate(s), {} final trajectory(ies), {} metric series, {} entities)",
         out.display(),
         d,
         i,

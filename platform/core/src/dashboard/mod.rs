@@ -226,6 +226,13 @@ fn experiment_page(store: &Store, board: &Leaderboard) -> Result<(String, usize)
         },
         winners_text(board).join("<br>")
     );
+    if board.not_in_manifest > 0 {
+        let _ = writeln!(
+            body,
+            "<p>{}</p>",
+            esc(&leaderboard::not_in_manifest_note(board))
+        );
+    }
     let mut plots = 0;
     for (env, rows) in &board.groups {
         let _ = write!(

@@ -27,7 +27,7 @@ use crate::manifest::leaderboard_of;
 use crate::store::{RunFilter, RunRow, RunStatus, Store, StoreError};
 use crate::suggest::did_you_mean;
 pub use curves::{band, curve_metrics, param_error_series, series, Band};
-pub use render::{fmt_num, render_csv, render_text};
+pub use render::{fmt_num, not_in_manifest_note, render_csv, render_text};
 use serde::Serialize;
 use std::collections::BTreeMap;
 
@@ -195,6 +195,9 @@ pub struct Leaderboard {
     pub by: GroupBy,
     /// Tables: (environment or method label, its rows in rank order).
     pub groups: Vec<(String, Vec<Entry>)>,
+    /// Runs of the experiment in the store that its manifest, as last run, no longer asks for
+    /// (an environment, method or seed since removed or renamed): kept, not ranked.
+    pub not_in_manifest: usize,
 }
 
 impl Leaderboard {
@@ -229,6 +232,15 @@ pub struct Plan {
     pub envs: Vec<String>,
     /// Method labels, in manifest order.
     pub methods: Vec<String>,
+}
+
+impl Plan {
+    /// Whether the manifest asks for `run`: its environment, method and seed are the manifest's.
+    pub fn asks_for(&self, run: &RunRow) -> bool {
+        self.envs.contains(&run.env)
+            && self.methods.contains(&run.method)
+            && self.seeds.contains(&run.seed)
+    }
 }
 
 /// Reads the seeds and the env and method labels of a manifest's text (`None` if it does
@@ -303,11 +315,17 @@ pub fn leaderboards(
             } else {
                 true
             });
-        let plan = plan_of(&exp.manifest_text).unwrap_or_default();
-        let runs = store.list_runs(&RunFilter {
+        let parsed = plan_of(&exp.manifest_text);
+        let mut runs = store.list_runs(&RunFilter {
             experiment: Some(exp.name.clone()),
             ..RunFilter::default()
         })?;
+        let stored = runs.len();
+        if let Some(plan) = &parsed {
+            runs.retain(|r| plan.asks_for(r));
+        }
+        let not_in_manifest = stored - runs.len();
+        let plan = parsed.unwrap_or_default();
         let entries = entries_of(store, &runs, &plan, &metric, lower)?;
         out.push(Leaderboard {
             experiment: exp.name.clone(),
@@ -317,6 +335,7 @@ pub fn leaderboards(
             seeds: plan.seeds.clone(),
             by: opts.by,
             groups: group(entries, opts.by, &plan),
+            not_in_manifest,
         });
     }
     Ok(out)

@@ -64,6 +64,14 @@ fn runs_text(e: &Entry, seeds: usize) -> String {
     s
 }
 
+/// Why some of an experiment's runs are not on its leaderboard.
+pub fn not_in_manifest_note(b: &Leaderboard) -> String {
+    format!(
+        "{} run(s) of an earlier version of the manifest (an environment, method or seed it no longer has) are kept in the store but not ranked: `oclab runs --experiment {}` lists them",
+        b.not_in_manifest, b.experiment
+    )
+}
+
 /// The leaderboards as aligned text tables (`oclab leaderboard`).
 pub fn render_text(boards: &[Leaderboard]) -> String {
     let mut out = String::new();
@@ -81,6 +89,9 @@ pub fn render_text(boards: &[Leaderboard]) -> String {
         ));
         if !b.description.is_empty() {
             out.push_str(&format!("  {}\n", b.description));
+        }
+        if b.not_in_manifest > 0 {
+            out.push_str(&format!("  {}\n", not_in_manifest_note(b)));
         }
         for (name, rows) in &b.groups {
             let head = vec![
