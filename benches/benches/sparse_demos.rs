@@ -14,8 +14,8 @@ use oclab_oc::{solve, solve_for_sensitivity, DdpOptions, Discretization, Problem
 use std::f64::consts::{FRAC_PI_2, PI};
 use std::hint::black_box;
 
-/// Environment `name` with `time_warp = 1`, `substeps` and the text options `texts`.
-fn warped(name: &str, substeps: i64, texts: &[(&str, &str)]) -> BuiltEnv {
+/// Environment `name` with `time_warp = 1`, `substeps` and the options `extra`.
+fn warped(name: &str, substeps: i64, extra: &[(&str, SettingValue)]) -> BuiltEnv {
     let mut registry = Registry::new();
     oclab_envs::register(&mut registry);
     let env = registry.env(name).unwrap();
@@ -24,12 +24,18 @@ fn warped(name: &str, substeps: i64, texts: &[(&str, &str)]) -> BuiltEnv {
     options
         .0
         .insert("substeps".into(), SettingValue::Int(substeps));
-    for (k, v) in texts {
-        options
-            .0
-            .insert(k.to_string(), SettingValue::Text(v.to_string()));
+    for (k, v) in extra {
+        options.0.insert(k.to_string(), v.clone());
     }
     env.build(&options).unwrap()
+}
+
+/// The option `cost = "features"` with the feature set `set`.
+fn features(set: &str) -> [(&'static str, SettingValue); 2] {
+    [
+        ("cost", SettingValue::Text("features".into())),
+        ("features", SettingValue::Text(set.into())),
+    ]
 }
 
 /// θ of `built` with the named values replaced, and the indices of `learn`.
@@ -130,7 +136,7 @@ fn outer_iteration(c: &mut Criterion) {
         "angle",
     );
 
-    let arm = warped("arm", 4, &[("cost", "features"), ("features", "poly")]);
+    let arm = warped("arm", 4, &features("poly"));
     let (p, learn) = theta(
         &arm,
         &[
@@ -163,11 +169,10 @@ fn outer_iteration(c: &mut Criterion) {
     );
 
     // experiments/sparse_demos/quadrotor_gates.toml, case (d), at its start.
-    let quadrotor = warped(
-        "quadrotor",
-        1,
-        &[("cost", "features"), ("features", "poly")],
-    );
+    let mut options = features("poly").to_vec();
+    options.push(("square_factor", SettingValue::Float(0.5)));
+    options.push(("goal", SettingValue::FloatList(vec![8.0, 8.0, 0.0])));
+    let quadrotor = warped("quadrotor", 1, &options);
     let (p, learn) = theta(
         &quadrotor,
         &[
@@ -179,15 +184,15 @@ fn outer_iteration(c: &mut Criterion) {
             ("c", 0.02),
             ("g", 10.0),
             ("w_rx_sq", 0.1),
-            ("w_rx", 1.7),
+            ("w_rx", 0.1),
             ("w_ry_sq", 0.1),
-            ("w_ry", 1.7),
+            ("w_ry", 0.1),
             ("w_rz_sq", 0.1),
             ("w_rz", -1.0),
             ("w_u_sq", 0.1),
             ("wf_r_sq", 1.0),
-            ("wf_v_sq", 10.0),
-            ("wf_att", 50.0),
+            ("wf_v_sq", 11.0),
+            ("wf_att", 100.0),
             ("wf_w_sq", 10.0),
             ("beta1", 1.0),
         ],
@@ -198,7 +203,7 @@ fn outer_iteration(c: &mut Criterion) {
     let table_4_6 = Waypoints::new(
         &[1.0 / 15.0, 0.2, 0.4, 7.0 / 15.0, 10.0 / 15.0],
         &[
-            -12.0, -14.0, 4.0, -7.0, -13.0, 3.0, -7.0, -9.0, 4.0, -9.0, -7.0, 4.0, -6.0, -5.0, 4.0,
+            -4.0, -6.0, 4.0, 1.0, -5.0, 3.0, 1.0, -1.0, 4.0, -1.0, 1.0, 4.0, 2.0, 3.0, 4.0,
         ],
         3,
         &[],
@@ -207,7 +212,7 @@ fn outer_iteration(c: &mut Criterion) {
     )
     .unwrap();
     let mut x0 = vec![0.0; 13];
-    x0[..6].copy_from_slice(&[-16.0, -16.0, 5.0, 15.5, 5.5, -10.5]);
+    x0[..6].copy_from_slice(&[-8.0, -8.0, 5.0, 15.5, 5.5, -10.5]);
     x0[6] = 1.0;
     iteration(
         c,

@@ -582,21 +582,47 @@ fn position_poly_specs() -> Vec<FeatureSpec> {
     )
 }
 
-/// Quadrotor features (state `[r, v, q, ω]`, goal the origin at rest, level).
+/// Quadrotor features (state `[r, v, q, ω]`, goal `r_g` at rest, level; `r_g` the origin
+/// unless [`QuadrotorFeatures::goal`] moves it).
 ///
-/// * `distance`: `[‖r‖², ‖v‖², tr(I − C(q)), ‖ω‖², ‖T‖²]`, defaults the environment's
+/// * `distance`: `[‖r − r_g‖², ‖v‖², tr(I − C(q)), ‖ω‖², ‖T‖²]`, defaults the environment's
 ///   `[1, 1, 5, 1, 0.1]`;
-/// * `poly`: `[rx², rx, ry², ry, rz², rz, ‖T‖²]` (spec ch. 5 eq. 5.59), defaults
+/// * `poly`: `[s·rx², rx, s·ry², ry, s·rz², rz, ‖T‖²]` in world coordinates (spec ch. 5 eq. 5.59;
+///   `s` = [`QuadrotorFeatures::square_factor`], the thesis code's ½), defaults
 ///   `[1, 0, 1, 0, 1, 0, 0.1]`;
 ///
-/// final features `[‖r‖², ‖v‖², tr(I − C(q)), ‖ω‖²]`, defaults `[1, 1, 5, 1]` (`distance`) and
-/// `[1, 10, 100, 10]` (`poly`, spec eq. 5.58).
+/// final features `[‖r − r_g‖², ‖v‖², tr(I − C(q)), ‖ω‖²]`, defaults `[1, 1, 5, 1]`
+/// (`distance`) and `[1, 10, 100, 10]` (`poly`, spec eq. 5.58).
 #[derive(Clone, Copy, Debug)]
-pub struct QuadrotorFeatures(pub Family);
+pub struct QuadrotorFeatures {
+    /// The feature family.
+    pub family: Family,
+    /// The goal position `r_g` [m].
+    pub goal: [f64; 3],
+    /// The factor `s` on the squares of `poly`.
+    pub square_factor: f64,
+}
+
+impl QuadrotorFeatures {
+    /// `family` with the goal at the origin and `s = 1`.
+    pub fn new(family: Family) -> Self {
+        Self {
+            family,
+            goal: [0.0; 3],
+            square_factor: 1.0,
+        }
+    }
+
+    fn goal_distance<D: Scalar>(&self, r: &[D]) -> D {
+        r.iter()
+            .zip(self.goal)
+            .fold(D::from(0.0), |s, (&a, g)| s + sq(a - g))
+    }
+}
 
 impl FeatureSet for QuadrotorFeatures {
     fn stage_specs(&self) -> Vec<FeatureSpec> {
-        match self.0 {
+        match self.family {
             Family::Distance => {
                 let mut out = self.terminal_specs();
                 out.push(FeatureSpec::new("u_sq", 0.1, "‖T‖²"));
@@ -606,30 +632,36 @@ impl FeatureSet for QuadrotorFeatures {
         }
     }
     fn terminal_specs(&self) -> Vec<FeatureSpec> {
-        let w = match self.0 {
+        let w = match self.family {
             Family::Distance => [1.0, 1.0, 5.0, 1.0],
             Family::Poly => [1.0, 10.0, 100.0, 10.0],
         };
         vec![
-            FeatureSpec::new("r_sq", w[0], "‖r‖²"),
+            FeatureSpec::new("r_sq", w[0], "‖r − r_g‖²"),
             FeatureSpec::new("v_sq", w[1], "‖v‖²"),
             FeatureSpec::new("att", w[2], "tr(I − C_{B/I}(q))"),
             FeatureSpec::new("w_sq", w[3], "‖ω‖²"),
         ]
     }
     fn stage<D: Scalar>(&self, x: &[D], u: &[D]) -> Vec<D> {
-        match self.0 {
+        match self.family {
             Family::Distance => {
                 let mut out = self.terminal(x);
                 out.push(sum_sq(u));
                 out
             }
-            Family::Poly => poly(&x[..3], u),
+            Family::Poly => {
+                let mut out = poly(&x[..3], u);
+                for i in [0, 2, 4] {
+                    out[i] *= self.square_factor;
+                }
+                out
+            }
         }
     }
     fn terminal<D: Scalar>(&self, x: &[D]) -> Vec<D> {
         vec![
-            sum_sq(&x[0..3]),
+            self.goal_distance(&x[0..3]),
             sum_sq(&x[3..6]),
             attitude_error(&x[6..10]),
             sum_sq(&x[10..13]),
@@ -737,6 +769,25 @@ mod tests {
     }
 
     #[test]
+    fn quadrotor_features_measure_from_their_goal_and_scale_their_squares() {
+        // The thesis code's gate course: ½ rx² … and a landing point at (8, 8, 0).
+        let f = QuadrotorFeatures {
+            family: Family::Poly,
+            goal: [8.0, 8.0, 0.0],
+            square_factor: 0.5,
+        };
+        let x = rigid([1.0, 2.0, 3.0], 0.4);
+        let u = [1.0, 2.0, 0.0, 2.0];
+        assert_eq!(f.stage(&x, &u), vec![0.5, 1.0, 2.0, 2.0, 4.5, 3.0, 9.0]);
+        let h = f.terminal(&x);
+        assert_eq!(h[0], 49.0 + 36.0 + 9.0);
+        assert_eq!(
+            h[1..],
+            QuadrotorFeatures::new(Family::Poly).terminal(&x)[1..]
+        );
+    }
+
+    #[test]
     fn distance_features_with_default_weights_are_the_environments_costs() {
         let pend = FeatureModel::new(
             Pendulum::new(),
@@ -796,7 +847,7 @@ mod tests {
             Quadrotor::new(),
             &Quadrotor::DEFAULTS,
             &[0, 1, 2, 3, 4, 5, 11],
-            QuadrotorFeatures(Family::Distance),
+            QuadrotorFeatures::new(Family::Distance),
         );
         let xs = [rigid([1.0, -2.0, 3.0], 0.7), rigid([-8.0, -6.0, 9.0], 2.5)];
         let u = [2.0, 2.5, 3.0, 1.5];
@@ -971,7 +1022,7 @@ mod tests {
             Quadrotor::new(),
             &Quadrotor::DEFAULTS,
             &[0, 1, 2, 3, 4, 5, 11],
-            QuadrotorFeatures(Family::Poly),
+            QuadrotorFeatures::new(Family::Poly),
         );
         let theta = quad.defaults();
         cases.push((

@@ -666,7 +666,19 @@ impl Environment for QuadrotorEnv {
         "6-DoF quadrotor (4 rotor thrusts), fly to the origin level; states [r, v, q (scalar first), ω]"
     }
     fn options(&self) -> Vec<SettingSpec> {
-        cost_options()
+        let mut options = cost_options();
+        options.extend([
+            SettingSpec::list(
+                "goal",
+                "with cost = \"features\": the landing point r_g = [x, y, z] the features measure ‖r − r_g‖² from (empty: the origin; the thesis's gate course lands at [8, 8, 0])",
+            ),
+            SettingSpec::float(
+                "square_factor",
+                1.0,
+                "with features = \"poly\": the factor on rx², ry², rz² (the thesis code's ½)",
+            ),
+        ]);
+        options
     }
     fn build(&self, options: &Settings) -> Result<BuiltEnv, String> {
         let help = [
@@ -704,7 +716,31 @@ impl Environment for QuadrotorEnv {
             // Hover: each rotor carries a quarter of m g.
             initial_guess: Some(|p: &[f64]| vec![p[3] * p[11] / 4.0; 4]),
         };
-        assemble(model, parts, options, family(QuadrotorFeatures))
+        let square_factor = match options.0.get("square_factor") {
+            Some(SettingValue::Float(s)) => *s,
+            Some(SettingValue::Int(s)) => *s as f64,
+            _ => 1.0,
+        };
+        let goal = match options.0.get("goal") {
+            Some(SettingValue::FloatList(g)) if !g.is_empty() => g.as_slice(),
+            _ => &[0.0; 3],
+        };
+        let goal: [f64; 3] = goal.try_into().map_err(|_| {
+            format!(
+                "option `goal` needs three numbers [x, y, z], got {}",
+                goal.len()
+            )
+        })?;
+        assemble(
+            model,
+            parts,
+            options,
+            family(move |family| QuadrotorFeatures {
+                family,
+                goal,
+                square_factor,
+            }),
+        )
     }
 }
 
