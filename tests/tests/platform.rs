@@ -2405,3 +2405,144 @@ fn one_experiment_name_is_one_manifest_and_its_leaderboard_ranks_what_it_asks_fo
     );
     assert_eq!(store.list_runs(&RunFilter::default()).unwrap().len(), 2);
 }
+
+/// Set (to a results folder) in the children of [`sigkill_at_random_moments_loses_nothing`].
+const KILL_RESULTS: &str = "OCLAB_TEST_KILL_RESULTS";
+
+/// A child of the crash harness: runs [`SHARED`] until it is killed; does nothing unless run
+/// by it.
+#[test]
+#[ignore = "run by sigkill_at_random_moments_loses_nothing in child processes"]
+fn child_for_kill() {
+    let Some(results) = std::env::var_os(KILL_RESULTS) else {
+        return;
+    };
+    let report = run_manifest(
+        &parse_ok(SHARED),
+        &opts(Path::new(&results)),
+        &AtomicBool::new(false),
+    )
+    .unwrap();
+    assert!(report.failed.is_empty(), "{:?}", report.failed);
+}
+
+/// What a results folder must hold after any crash: an intact database without rows of
+/// missing runs; finished runs with all their rows and a complete log whose recorded hash is
+/// the file's; other runs readable up to their last chunk. Returns the finished runs and the
+/// runs cut off mid-way (some rows logged).
+fn assert_survived(results: &Path, m: &Manifest, trial: usize) -> (usize, usize) {
+    let db = results.join("oclab.db");
+    let conn = rusqlite::Connection::open(&db).unwrap();
+    let ok: String = conn
+        .query_row("PRAGMA integrity_check", [], |r| r.get(0))
+        .unwrap();
+    assert_eq!(ok, "ok", "trial {trial}: integrity_check");
+    for table in ["metrics", "params", "artifacts"] {
+        let orphans: i64 = conn
+            .query_row(
+                &format!(
+                    "SELECT count(*) FROM {table} WHERE run_key NOT IN (SELECT key FROM runs)"
+                ),
+                [],
+                |r| r.get(0),
+            )
+            .unwrap();
+        assert_eq!(orphans, 0, "trial {trial}: rows of missing runs in {table}");
+    }
+    drop(conn);
+    let store = Store::open(&db).unwrap();
+    let (mut finished, mut cut) = (0, 0);
+    for run in &m.runs {
+        let key = run.key(CODE_VERSION);
+        let path = mcap_path(results, &key);
+        let status = store.run_status(&key).unwrap();
+        if status.is_some_and(|s| s != RunStatus::Finished)
+            && !store.metrics(&key, Some("loss")).unwrap().is_empty()
+        {
+            cut += 1;
+        }
+        match status {
+            Some(RunStatus::Finished) => {
+                finished += 1;
+                let loss = store.metrics(&key, Some("loss")).unwrap().len();
+                assert_eq!(
+                    loss, 60,
+                    "trial {trial}: {key} finished with {loss} loss rows"
+                );
+                let file = read_trajectories(&path).unwrap();
+                assert!(file.complete, "trial {trial}: {key}: log complete");
+                assert_eq!(file.on(Channel::Iterate).count(), 60);
+                let artifacts = store.artifacts(&key).unwrap();
+                assert!(
+                    !artifacts.is_empty(),
+                    "trial {trial}: {key} has no artifact"
+                );
+                for a in artifacts {
+                    let (sha, bytes) = sha256_file(&results.join(&a.rel_path)).unwrap();
+                    assert_eq!((sha, bytes), (a.sha256, a.bytes), "trial {trial}: {key}");
+                }
+            }
+            Some(RunStatus::Failed) => panic!("trial {trial}: {key} failed"),
+            // Killed mid-run: whatever reached the log is readable; a log cut before its
+            // metadata (killed as it was created) holds nothing to read.
+            Some(_) if path.exists() => match read_trajectories(&path) {
+                Ok(_)
+                | Err(oclab_core::trajlog::TrajLogError::Incomplete { .. })
+                | Err(oclab_core::trajlog::TrajLogError::NotMcap { .. }) => {}
+                Err(e) => panic!("trial {trial}: {key}: {e}"),
+            },
+            _ => {}
+        }
+    }
+    (finished, cut)
+}
+
+#[test]
+fn sigkill_at_random_moments_loses_nothing() {
+    // Issue 22's crash harness: `oclab run` killed with SIGKILL at 50 random moments on one
+    // results folder, each next process resuming what the last left; after every kill the
+    // folder passes `assert_survived`, and a last process finishes every run exactly once.
+    use rand::{Rng, SeedableRng};
+    let dir = tempfile::tempdir().unwrap();
+    let results = dir.path().join("results");
+    let m = parse_ok(SHARED);
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(22);
+    let child = || {
+        Command::new(std::env::current_exe().unwrap())
+            .args(["platform::child_for_kill", "--exact", "--ignored"])
+            .env(KILL_RESULTS, &results)
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap()
+    };
+    let (mut killed, mut finished, mut completed, mut cut) = (0, 0, 0, 0);
+    for trial in 0..50 {
+        let mut process = child();
+        std::thread::sleep(Duration::from_millis(rng.random_range(20..400)));
+        if process.try_wait().unwrap().is_none() {
+            process.kill().unwrap();
+            killed += 1;
+        }
+        process.wait().unwrap();
+        let (done, cut_now) = assert_survived(&results, &m, trial);
+        (finished, cut) = (done, cut + cut_now);
+        if finished == m.runs.len() {
+            // Start over on a fresh folder: the kills are what is under test.
+            std::fs::remove_dir_all(&results).unwrap();
+            completed += 1;
+        }
+    }
+    eprintln!(
+        "{killed} of 50 processes killed, {cut} runs cut off mid-way; the folder completed {completed} times"
+    );
+    assert!(killed >= 25, "only {killed} of 50 processes were killed");
+    assert!(cut >= 10, "only {cut} runs were cut off mid-way");
+    let status = child().wait().unwrap();
+    assert!(status.success());
+    assert_eq!(
+        assert_survived(&results, &m, 50),
+        (m.runs.len(), 0),
+        "{finished}"
+    );
+}
