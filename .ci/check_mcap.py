@@ -2,6 +2,10 @@
 """Check an oclab trajectory log (trajectories.mcap) with the official MCAP Python reader.
 
 Usage: check_mcap.py FILE [--expect-topics /demonstrations,/iterates,/final]
+       check_mcap.py FILE --cut-off N
+
+With --cut-off N the file is a log cut off by a killed run (no footer): the reader's stream
+mode must read exactly N messages, those of the complete chunks, before the file ends.
 
 Checks that the file has a summary with statistics, that its `oclab` metadata record is there,
 that every message is JSON with the keys t, x and u (and, for named rows, one value per state or
@@ -42,6 +46,30 @@ def check_rows(rows, expected, field, where, path):
                 fail(path, f"{where}: {field}[{k}].{name} is {v!r}, not a number or null")
 
 
+def cut_off(path, expected):
+    """Reads a footerless log record by record with the official stream reader, counting the
+    messages of its complete chunks, until the file ends inside a record."""
+    try:
+        from mcap.records import Footer, Message
+        from mcap.stream_reader import StreamReader
+    except ImportError:
+        fail(path, "the Python package `mcap` is missing: pip install mcap")
+    total = 0
+    with open(path, "rb") as f:
+        try:
+            for record in StreamReader(f, validate_crcs=True).records:
+                if isinstance(record, Footer):
+                    fail(path, "the file has a footer: it was not cut off")
+                if isinstance(record, Message):
+                    total += 1
+        except Exception as e:  # the end of the file inside a record
+            if total == 0 and expected > 0:
+                fail(path, f"no message before the reader stopped: {type(e).__name__}: {e}")
+    if total != expected:
+        fail(path, f"the official reader read {total} messages of the complete chunks, oclab {expected}")
+    print(f"ok: cut off after {total} messages")
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("file")
@@ -50,8 +78,17 @@ def main():
         default="",
         help="comma-separated topics that must each have at least one message",
     )
+    parser.add_argument(
+        "--cut-off",
+        type=int,
+        metavar="N",
+        help="the file was cut off by a kill: read its complete chunks, expect N messages",
+    )
     args = parser.parse_args()
     path = args.file
+    if args.cut_off is not None:
+        cut_off(path, args.cut_off)
+        return
     expected = [t for t in args.expect_topics.split(",") if t]
 
     try:

@@ -17,6 +17,7 @@ SELECTIONS = [
     ("the MVE cross-check", ["-p", "oclab-methods", "-p", "oclab-tests", "--features", "oclab-methods/sdp"],
      {"oclab-methods", "clarabel", "oclab", "oclab-tests"}),
     ("the benchmarks", ["-p", "oclab-benches"], {"oclab-benches", "clap", "clap_builder"}),
+    ("the crash harness's second run", ["-p", "oclab-tests"], set()),
 ]
 
 

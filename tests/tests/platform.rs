@@ -2409,6 +2409,11 @@ fn one_experiment_name_is_one_manifest_and_its_leaderboard_ranks_what_it_asks_fo
 /// Set (to a results folder) in the children of [`sigkill_at_random_moments_loses_nothing`].
 const KILL_RESULTS: &str = "OCLAB_TEST_KILL_RESULTS";
 
+/// If set (to a folder), [`sigkill_at_random_moments_loses_nothing`] copies the cut-off logs
+/// there as `<trial>-<run id>-<records read>.mcap`, for `.ci/run` to read them with the official
+/// MCAP reader too (`.ci/check_mcap.py --cut-off N`).
+const KEEP_CUT_LOGS: &str = "OCLAB_KEEP_CUT_LOGS";
+
 /// A child of the crash harness: runs [`SHARED`] until it is killed; does nothing unless run
 /// by it.
 #[test]
@@ -2486,8 +2491,14 @@ fn assert_survived(results: &Path, m: &Manifest, trial: usize) -> (usize, usize)
             // Killed mid-run: whatever reached the log is readable; a log cut before its
             // metadata (killed as it was created) holds nothing to read.
             Some(_) if path.exists() => match read_trajectories(&path) {
-                Ok(_)
-                | Err(oclab_core::trajlog::TrajLogError::Incomplete { .. })
+                Ok(file) => {
+                    if let (false, Some(dir)) = (file.complete, std::env::var_os(KEEP_CUT_LOGS)) {
+                        let name = format!("{trial}-{}-{}.mcap", run_id(&key), file.records.len());
+                        std::fs::create_dir_all(&dir).unwrap();
+                        std::fs::copy(&path, Path::new(&dir).join(name)).unwrap();
+                    }
+                }
+                Err(oclab_core::trajlog::TrajLogError::Incomplete { .. })
                 | Err(oclab_core::trajlog::TrajLogError::NotMcap { .. }) => {}
                 Err(e) => panic!("trial {trial}: {key}: {e}"),
             },
