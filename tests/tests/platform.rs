@@ -2557,3 +2557,161 @@ fn sigkill_at_random_moments_loses_nothing() {
         "{finished}"
     );
 }
+
+/// Random edits of a text (on characters): spans deleted, tokens that matter to TOML, XML and
+/// numbers inserted, lines doubled. The fuzzing of issue 22, bounded, with a fixed seed.
+fn mutate_text(text: &str, rng: &mut rand_chacha::ChaCha8Rng) -> String {
+    use rand::Rng;
+    const TOKENS: [&str; 24] = [
+        "[",
+        "]",
+        "{",
+        "}",
+        "=",
+        "\"",
+        ",",
+        "\n",
+        "-",
+        ".",
+        "1e308",
+        "-1e308",
+        "nan",
+        "inf",
+        "-1",
+        "0",
+        "1e9",
+        "[[env]]",
+        "[[method]]",
+        "<",
+        "/>",
+        "\u{0}",
+        "é",
+        "\u{1b}[2J",
+    ];
+    let mut chars: Vec<char> = text.chars().collect();
+    for _ in 0..rng.random_range(1..5) {
+        let at = rng.random_range(0..=chars.len());
+        match rng.random_range(0..3) {
+            0 => {
+                let end = (at + rng.random_range(1..20)).min(chars.len());
+                chars.drain(at..end);
+            }
+            1 => {
+                let token = TOKENS[rng.random_range(0..TOKENS.len())];
+                chars.splice(at..at, token.chars());
+            }
+            _ => {
+                let start = chars[..at]
+                    .iter()
+                    .rposition(|&c| c == '\n')
+                    .map_or(0, |i| i + 1);
+                let end = chars[at..]
+                    .iter()
+                    .position(|&c| c == '\n')
+                    .map_or(chars.len(), |i| at + i + 1);
+                let line: Vec<char> = chars[start..end].to_vec();
+                chars.splice(start..start, line);
+            }
+        }
+    }
+    chars.into_iter().collect()
+}
+
+/// Random damage to bytes: bits flipped, spans zeroed or doubled, the end cut off.
+fn mutate_bytes(bytes: &[u8], rng: &mut rand_chacha::ChaCha8Rng) -> Vec<u8> {
+    use rand::Rng;
+    let mut out = bytes.to_vec();
+    for _ in 0..rng.random_range(1..4) {
+        if out.is_empty() {
+            break;
+        }
+        let at = rng.random_range(0..out.len());
+        match rng.random_range(0..4) {
+            0 => out[at] ^= 1 << rng.random_range(0..8),
+            1 => {
+                let end = (at + rng.random_range(1..64)).min(out.len());
+                out[at..end].fill(0);
+            }
+            2 => {
+                let end = (at + rng.random_range(1..64)).min(out.len());
+                let span = out[at..end].to_vec();
+                out.splice(at..at, span);
+            }
+            _ => out.truncate(at),
+        }
+    }
+    out
+}
+
+#[test]
+fn random_damage_to_manifests_urdfs_and_logs_is_an_error_never_a_panic() {
+    // Issue 22's fuzzing, as seeded random mutation (cargo-fuzz needs a nightly toolchain):
+    // every damaged input is accepted or refused with an error naming its file; none panics.
+    use rand::SeedableRng;
+    use std::panic::{catch_unwind, AssertUnwindSafe};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(22);
+    let registry = registry();
+
+    let quickstart = std::fs::read_to_string(quickstart_path()).unwrap();
+    let (mut accepted, mut refused) = (0, 0);
+    for case in 0..2000 {
+        let text = mutate_text(&quickstart, &mut rng);
+        let parsed = catch_unwind(AssertUnwindSafe(|| {
+            manifest::parse(Path::new("/virtual/fuzz.toml"), &text, &registry)
+        }));
+        match parsed {
+            Ok(Ok(_)) => accepted += 1,
+            Ok(Err(e)) => {
+                let message = e.to_string();
+                assert!(message.contains("fuzz.toml"), "case {case}: {message}");
+                refused += 1;
+            }
+            Err(_) => panic!("case {case}: the manifest parser panicked on:\n{text}"),
+        }
+    }
+    eprintln!("manifests: {accepted} accepted, {refused} refused");
+    assert!(refused > 1000 && accepted > 0, "{accepted} / {refused}");
+
+    let urdf = std::fs::read_to_string(
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../plugins/envs/assets/two_link_arm.urdf"),
+    )
+    .unwrap();
+    let (mut accepted, mut refused) = (0, 0);
+    for case in 0..2000 {
+        let text = mutate_text(&urdf, &mut rng);
+        match catch_unwind(|| oclab_envs::UrdfArm::from_str(&text, "fuzz.urdf")) {
+            Ok(Ok(_)) => accepted += 1,
+            Ok(Err(e)) => {
+                let message = e.to_string();
+                assert!(message.contains("fuzz.urdf"), "case {case}: {message}");
+                refused += 1;
+            }
+            Err(_) => panic!("case {case}: the URDF loader panicked on:\n{text}"),
+        }
+    }
+    eprintln!("URDFs: {accepted} accepted, {refused} refused");
+    assert!(refused > 500 && accepted > 0, "{accepted} / {refused}");
+
+    // A real log: the quickstart's first run.
+    let dir = tempfile::tempdir().unwrap();
+    let results = dir.path().join("results");
+    let m = manifest::load(&quickstart_path(), &registry).unwrap();
+    run_manifest(&m, &opts(&results), &AtomicBool::new(false)).unwrap();
+    let log = std::fs::read(mcap_path(&results, &m.runs[0].key(CODE_VERSION))).unwrap();
+    let damaged = dir.path().join("damaged.mcap");
+    let (mut read, mut refused) = (0, 0);
+    for case in 0..2000 {
+        std::fs::write(&damaged, mutate_bytes(&log, &mut rng)).unwrap();
+        match catch_unwind(|| read_trajectories(&damaged)) {
+            Ok(Ok(_)) => read += 1,
+            Ok(Err(e)) => {
+                let message = e.to_string();
+                assert!(message.contains("damaged.mcap"), "case {case}: {message}");
+                refused += 1;
+            }
+            Err(_) => panic!("case {case}: the MCAP reader panicked"),
+        }
+    }
+    eprintln!("logs: {read} read, {refused} refused");
+    assert!(refused > 500 && read > 0, "{read} / {refused}");
+}
