@@ -2715,3 +2715,60 @@ fn random_damage_to_manifests_urdfs_and_logs_is_an_error_never_a_panic() {
     eprintln!("logs: {read} read, {refused} refused");
     assert!(refused > 500 && read > 0, "{read} / {refused}");
 }
+
+#[test]
+fn plots_of_any_values_render_or_say_why() {
+    // Issue 22's fuzzing of the plot ranges (defect 2 hung on ~300 decades): series of random
+    // length and steps, their values mixing every magnitude from 1e-300 to 1e300 of either
+    // sign with zeros, NaN and infinities, each drawn (its non-finite steps left out, as a
+    // diverged run's) or, with no finite value, refused saying so; in bounded time.
+    use rand::{Rng, SeedableRng};
+    let (done, wait) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(22);
+        let (mut drawn, mut refused) = (0, 0);
+        for case in 0..1000 {
+            let n = rng.random_range(0..40);
+            let mut step = 0_u64;
+            let points: Vec<(u64, f64)> = (0..n)
+                .map(|_| {
+                    step += rng.random_range(0..3);
+                    let value = match rng.random_range(0..8) {
+                        0 => f64::NAN,
+                        1 => f64::INFINITY,
+                        2 => f64::NEG_INFINITY,
+                        3 => 0.0,
+                        _ => {
+                            let sign = if rng.random_bool(0.5) { 1.0 } else { -1.0 };
+                            sign * 10f64.powf(rng.random_range(-300.0..300.0))
+                        }
+                    };
+                    (step, value)
+                })
+                .collect();
+            // A series of finite values is drawn; one with none to draw (its non-finite
+            // values mixed into every step) is refused, saying so.
+            let finite = points.iter().all(|p| p.1.is_finite());
+            match oclab_core::dashboard::run_metric_svg("fuzz", "loss", &points) {
+                Ok(svg) => {
+                    assert!(svg.contains("<svg"), "case {case}: {points:?}");
+                    drawn += 1;
+                }
+                Err(e) => {
+                    let e = e.to_string();
+                    assert!(
+                        (points.is_empty() || !finite) && e.contains("no finite values to draw"),
+                        "case {case}: {e}: {points:?}"
+                    );
+                    refused += 1;
+                }
+            }
+        }
+        done.send((drawn, refused)).unwrap();
+    });
+    let (drawn, refused) = wait
+        .recv_timeout(Duration::from_secs(120))
+        .expect("plotting 1000 random series did not end within 120 s (a hang)");
+    eprintln!("plots: {drawn} drawn, {refused} refused");
+    assert!(drawn > 500, "{drawn} / {refused}");
+}

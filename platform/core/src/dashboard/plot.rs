@@ -68,12 +68,17 @@ pub fn line_chart_svg(chart: &LineChart) -> Result<String, DashboardError> {
     let err = plot_err(&chart.title);
     let (mut x0, mut x1) = (f64::INFINITY, f64::NEG_INFINITY);
     let (mut y0, mut y1) = (f64::INFINITY, f64::NEG_INFINITY);
+    // The axes span the finite values; a diverged run's infinities and NaNs are left out of the
+    // drawing (and counted in its legend), not allowed to blank the whole figure.
     for c in &chart.curves {
         for (i, &s) in c.band.steps.iter().enumerate() {
-            x0 = x0.min(s as f64);
-            x1 = x1.max(s as f64);
-            y0 = y0.min(c.band.lo[i]);
-            y1 = y1.max(c.band.hi[i]);
+            let (lo, hi) = (c.band.lo[i], c.band.hi[i]);
+            if lo.is_finite() && hi.is_finite() {
+                x0 = x0.min(s as f64);
+                x1 = x1.max(s as f64);
+                y0 = y0.min(lo);
+                y1 = y1.max(hi);
+            }
         }
     }
     if !(x0.is_finite() && y0.is_finite() && y1.is_finite()) {
@@ -112,7 +117,7 @@ pub fn line_chart_svg(chart: &LineChart) -> Result<String, DashboardError> {
             )
             .map_err(&err)?;
         } else if decades > 2.0 {
-            let (lo, hi) = (y0 / 1.5, y1 * 1.5);
+            let (lo, hi) = (y0 / 1.5, (y1 * 1.5).min(f64::MAX));
             let y_fmt = |v: &f64| fmt_num(*v);
             let span = (y0, y1);
             draw_lines(
@@ -126,23 +131,16 @@ pub fn line_chart_svg(chart: &LineChart) -> Result<String, DashboardError> {
             )
             .map_err(&err)?;
         } else {
+            // Halves first: y1 − y0 overflows for values near ±f64::MAX.
             let pad = if y1 > y0 {
-                0.06 * (y1 - y0)
+                0.12 * (0.5 * y1 - 0.5 * y0)
             } else {
                 0.5 * y0.abs().max(1.0)
             };
+            let axis = (y0 - pad).max(f64::MIN)..(y1 + pad).min(f64::MAX);
             let y_fmt = |v: &f64| fmt_num(*v);
             let span = (y0, y1);
-            draw_lines(
-                &root,
-                chart,
-                x0..x1,
-                (y0 - pad)..(y1 + pad),
-                span,
-                linear,
-                &y_fmt,
-            )
-            .map_err(&err)?;
+            draw_lines(&root, chart, x0..x1, axis, span, linear, &y_fmt).map_err(&err)?;
         }
         root.present().map_err(|e| err(e.to_string()))?;
     }
@@ -190,34 +188,34 @@ where
     for c in &chart.curves {
         let b = &c.band;
         let color = c.color;
-        if b.lo.iter().zip(&b.hi).any(|(l, h)| h > l) {
-            let mut outline: Vec<(f64, f64)> = b
-                .steps
-                .iter()
-                .zip(&b.hi)
-                .map(|(&s, &v)| (s as f64, map(v)))
-                .collect();
-            outline.extend(
-                b.steps
+        // The steps whose band and mean are finite where drawn.
+        let drawn: Vec<usize> = (0..b.steps.len())
+            .filter(|&i| {
+                [b.lo[i], b.hi[i], b.mean[i]]
                     .iter()
-                    .zip(&b.lo)
-                    .rev()
-                    .map(|(&s, &v)| (s as f64, map(v))),
-            );
+                    .all(|v| map(*v).is_finite())
+            })
+            .collect();
+        let at = |i: usize, v: &[f64]| (b.steps[i] as f64, map(v[i]));
+        if drawn.iter().any(|&i| b.hi[i] > b.lo[i]) {
+            let mut outline: Vec<(f64, f64)> = drawn.iter().map(|&i| at(i, &b.hi)).collect();
+            outline.extend(drawn.iter().rev().map(|&i| at(i, &b.lo)));
             ctx.draw_series(std::iter::once(Polygon::new(outline, color.mix(0.18))))
                 .map_err(e)?;
         }
-        let points: Vec<(f64, f64)> = b
-            .steps
-            .iter()
-            .zip(&b.mean)
-            .map(|(&s, &v)| (s as f64, map(v)))
-            .collect();
-        let name = if b.runs > 1 {
+        let points: Vec<(f64, f64)> = drawn.iter().map(|&i| at(i, &b.mean)).collect();
+        let mut name = if b.runs > 1 {
             format!("{} ({} seeds)", c.name, b.runs)
         } else {
             c.name.clone()
         };
+        let left_out = b.steps.len() - drawn.len();
+        if left_out > 0 {
+            name.push_str(&format!(" ({left_out} non-finite steps not drawn)"));
+        }
+        if points.is_empty() {
+            continue;
+        }
         if points.len() == 1 {
             ctx.draw_series(std::iter::once(Circle::new(points[0], 4, color.filled())))
                 .map_err(e)?
