@@ -2076,7 +2076,8 @@ values = [0.0, 0.1]
 // ---------------------------------------------------------------------------------------------
 // 7. Concurrent `oclab run`s on one results folder.
 
-/// Set (to a results folder) in the children of [`concurrent_runs_execute_every_run_once`].
+/// Set (to a results folder) in the children of [`concurrent_runs_execute_every_run_once`] and
+/// [`sigkill_at_random_moments_loses_nothing`].
 const CONCURRENT_RESULTS: &str = "OCLAB_TEST_CONCURRENT_RESULTS";
 
 /// Six short runs that log a trajectory and a metric every iteration.
@@ -2092,9 +2093,9 @@ name = "test.slow"
 settings = { sleep_ms = 2, max_iterations = 60, flush_every = 1 }
 "#;
 
-/// A child of the concurrency test; does nothing unless run by it.
+/// A child of the concurrency test and of the crash harness; does nothing unless run by them.
 #[test]
-#[ignore = "run by concurrent_runs_execute_every_run_once in child processes"]
+#[ignore = "run by concurrent_runs_execute_every_run_once and sigkill_at_random_moments_loses_nothing in child processes"]
 fn child_for_concurrency() {
     let Some(results) = std::env::var_os(CONCURRENT_RESULTS) else {
         return;
@@ -2406,30 +2407,10 @@ fn one_experiment_name_is_one_manifest_and_its_leaderboard_ranks_what_it_asks_fo
     assert_eq!(store.list_runs(&RunFilter::default()).unwrap().len(), 2);
 }
 
-/// Set (to a results folder) in the children of [`sigkill_at_random_moments_loses_nothing`].
-const KILL_RESULTS: &str = "OCLAB_TEST_KILL_RESULTS";
-
 /// If set (to a folder), [`sigkill_at_random_moments_loses_nothing`] copies the cut-off logs
 /// there as `<trial>-<run id>-<records read>.mcap`, for `.ci/run` to read them with the official
 /// MCAP reader too (`.ci/check_mcap.py --cut-off N`).
 const KEEP_CUT_LOGS: &str = "OCLAB_KEEP_CUT_LOGS";
-
-/// A child of the crash harness: runs [`SHARED`] until it is killed; does nothing unless run
-/// by it.
-#[test]
-#[ignore = "run by sigkill_at_random_moments_loses_nothing in child processes"]
-fn child_for_kill() {
-    let Some(results) = std::env::var_os(KILL_RESULTS) else {
-        return;
-    };
-    let report = run_manifest(
-        &parse_ok(SHARED),
-        &opts(Path::new(&results)),
-        &AtomicBool::new(false),
-    )
-    .unwrap();
-    assert!(report.failed.is_empty(), "{:?}", report.failed);
-}
 
 /// What a results folder must hold after any crash: an intact database without rows of
 /// missing runs; finished runs with all their rows and a complete log whose recorded hash is
@@ -2520,8 +2501,8 @@ fn sigkill_at_random_moments_loses_nothing() {
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(22);
     let child = || {
         Command::new(std::env::current_exe().unwrap())
-            .args(["platform::child_for_kill", "--exact", "--ignored"])
-            .env(KILL_RESULTS, &results)
+            .args(["platform::child_for_concurrency", "--exact", "--ignored"])
+            .env(CONCURRENT_RESULTS, &results)
             .stdout(Stdio::null())
             .stderr(Stdio::null())
             .spawn()

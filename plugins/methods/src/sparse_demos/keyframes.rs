@@ -4,10 +4,9 @@
 //! objective: a new duration is imposed by rescaling its phase.
 
 use super::reproduction::Reproduction;
-use super::{demonstration, demonstration_settings, observation};
+use super::{demonstration, demonstration_settings, observation, solver_options};
 use nalgebra::{DMatrix, DVector};
 use oclab_core::{Method, MethodError, RunContext, SettingSpec, Settings, Task};
-use oclab_oc::DdpOptions;
 use std::f64::consts::PI;
 
 /// Covariance floor, relative to each coordinate's variance over the data: keeps a component
@@ -256,10 +255,7 @@ impl Method for Keyframes {
             reason,
         };
         let observation = observation(task, settings.text("observation")).map_err(setup)?;
-        let opts = DdpOptions {
-            tolerance: settings.float("tolerance"),
-            ..DdpOptions::default()
-        };
+        let opts = solver_options(settings);
         let waypoints =
             demonstration(task, settings, observation.as_ref(), &opts).map_err(setup)?;
         let points: Vec<DVector<f64>> = waypoints

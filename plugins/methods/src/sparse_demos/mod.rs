@@ -136,10 +136,7 @@ impl Method for SparseDemos {
             reason,
         };
         let observation = observation(task, settings.text("observation")).map_err(setup)?;
-        let opts = DdpOptions {
-            tolerance: settings.float("tolerance"),
-            ..DdpOptions::default()
-        };
+        let opts = solver_options(settings);
         let x0 = task.x0[0].as_slice();
         let (dt, horizon) = (task.disc.dt, task.horizon);
         let cold = task.env.cold_start(&task.params, horizon);
@@ -339,6 +336,14 @@ fn demonstration_settings() -> Vec<SettingSpec> {
         )
         .at_least(0.0),
     ]
+}
+
+/// DDP with the `tolerance` setting (both methods have it).
+fn solver_options(settings: &Settings) -> DdpOptions {
+    DdpOptions {
+        tolerance: settings.float("tolerance"),
+        ..DdpOptions::default()
+    }
 }
 
 /// The waypoints the settings give: listed, or drawn from θ*'s optimal trajectory.
