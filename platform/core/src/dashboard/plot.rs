@@ -131,13 +131,17 @@ pub fn line_chart_svg(chart: &LineChart) -> Result<String, DashboardError> {
             )
             .map_err(&err)?;
         } else {
-            // Halves first: y1 − y0 overflows for values near ±f64::MAX.
-            let pad = if y1 > y0 {
-                0.12 * (0.5 * y1 - 0.5 * y0)
+            // In halves: y1 − y0 overflows for values near ±f64::MAX, and an axis whose width
+            // is not finite makes plotters' tick search loop forever (a value of -1.7e308
+            // beside values near 1, found by fuzzing): the half-width stays below
+            // f64::MAX / 2, so a value that far out is drawn at the axis' edge.
+            let (centre, half) = if y1 > y0 {
+                (0.5 * y0 + 0.5 * y1, 0.62 * (0.5 * y1 - 0.5 * y0))
             } else {
-                0.5 * y0.abs().max(1.0)
+                (y0, 0.5 * y0.abs().max(1.0))
             };
-            let axis = (y0 - pad).max(f64::MIN)..(y1 + pad).min(f64::MAX);
+            let half = half.min(0.49 * f64::MAX);
+            let axis = (centre - half)..(centre + half);
             let y_fmt = |v: &f64| fmt_num(*v);
             let span = (y0, y1);
             draw_lines(&root, chart, x0..x1, axis, span, linear, &y_fmt).map_err(&err)?;
@@ -401,17 +405,28 @@ mod tests {
     }
 
     /// A diverged run beside a converged one (issue 22: 300 decades made the dashboard hang):
-    /// every span of positive values renders, in bounded time, with its extremes on the axis.
+    /// every span renders, in bounded time, with its extremes on the axis. The spans of mixed
+    /// signs (a linear axis) up to ±f64::MAX were found by fuzzing (fuzz/, target `plot`).
     #[test]
     fn metrics_spanning_hundreds_of_decades_render() {
+        let spans = [
+            (7e-30, 5.8e289),
+            (1e-300, 1e300),
+            (1e-3, 1e25),
+            (0.5, 2e3),
+            (-1.7432711650807207e308, 10.0),
+            (-1e308, 1e308),
+            (f64::MIN, f64::MAX),
+            (-4.98e187, 3.25e273),
+        ];
         let (tx, rx) = std::sync::mpsc::channel();
         std::thread::spawn(move || {
-            for (lo, hi) in [(7e-30, 5.8e289), (1e-300, 1e300), (1e-3, 1e25), (0.5, 2e3)] {
-                let svg = run_metric_svg("x", "loss", &[(0, hi), (1, 1.0), (2, lo)]);
+            for (lo, hi) in spans {
+                let svg = run_metric_svg("x", "loss", &[(0, hi), (1, 1.0), (2, lo), (3, 0.03)]);
                 tx.send((lo, hi, svg)).unwrap();
             }
         });
-        for _ in 0..4 {
+        for _ in spans {
             let (lo, hi, svg) = rx
                 .recv_timeout(std::time::Duration::from_secs(20))
                 .expect("a chart did not render within 20 s");
