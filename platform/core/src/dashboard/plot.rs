@@ -131,16 +131,17 @@ pub fn line_chart_svg(chart: &LineChart) -> Result<String, DashboardError> {
             )
             .map_err(&err)?;
         } else {
-            // In halves: y1 − y0 overflows for values near ±f64::MAX, and an axis whose width
-            // is not finite makes plotters' tick search loop forever (a value of -1.7e308
-            // beside values near 1, found by fuzzing): the half-width stays below
-            // f64::MAX / 2, so a value that far out is drawn at the axis' edge.
+            // The axis and its width must be finite, or plotters' tick search loops forever
+            // (found by fuzzing: -1.7e308 beside values near 1, or one value of 1.8e308). The
+            // extremes are clamped to ±LIMIT first, so every sum below stays finite; a value
+            // farther out is drawn at the axis' edge.
+            const LIMIT: f64 = 0.49 * f64::MAX;
+            let (y0, y1) = (y0.clamp(-LIMIT, LIMIT), y1.clamp(-LIMIT, LIMIT));
             let (centre, half) = if y1 > y0 {
                 (0.5 * y0 + 0.5 * y1, 0.62 * (0.5 * y1 - 0.5 * y0))
             } else {
                 (y0, 0.5 * y0.abs().max(1.0))
             };
-            let half = half.min(0.49 * f64::MAX);
             let axis = (centre - half)..(centre + half);
             let y_fmt = |v: &f64| fmt_num(*v);
             let span = (y0, y1);
@@ -260,8 +261,18 @@ pub fn bar_chart_svg(
     if bars.is_empty() {
         return Err(err("no bars".into()));
     }
-    let max = bars.iter().map(|b| b.2).fold(0.0, f64::max);
-    let max = if max > 0.0 { max * 1.25 } else { 1.0 };
+    // Only finite lengths span the axis, and its end stays finite (an infinite axis makes
+    // plotters' tick search loop forever).
+    let max = bars
+        .iter()
+        .map(|b| b.2)
+        .filter(|v| v.is_finite())
+        .fold(0.0, f64::max);
+    let max = if max > 0.0 {
+        (max * 1.25).min(f64::MAX)
+    } else {
+        1.0
+    };
     let longest = bars.iter().map(|b| b.0.chars().count()).max().unwrap_or(4);
     let names: Vec<String> = bars.iter().map(|b| b.0.clone()).collect();
     let height = (110 + 46 * bars.len() as u32).max(200);
@@ -406,7 +417,8 @@ mod tests {
 
     /// A diverged run beside a converged one (issue 22: 300 decades made the dashboard hang):
     /// every span renders, in bounded time, with its extremes on the axis. The spans of mixed
-    /// signs (a linear axis) up to ±f64::MAX were found by fuzzing (fuzz/, target `plot`).
+    /// signs (a linear axis) up to ±f64::MAX, the lone values near it and the infinite bar
+    /// were found by fuzzing (fuzz/, target `plot`) or beside its findings.
     #[test]
     fn metrics_spanning_hundreds_of_decades_render() {
         let spans = [
@@ -418,23 +430,33 @@ mod tests {
             (-1e308, 1e308),
             (f64::MIN, f64::MAX),
             (-4.98e187, 3.25e273),
+            (1e290, 1.7e308),
         ];
+        let alone = [-1.79e308, 1.79e308, f64::MAX, f64::MIN, 1e-320, 0.0];
+        let bar = [f64::MAX, f64::INFINITY, f64::NAN, -1e308];
         let (tx, rx) = std::sync::mpsc::channel();
         std::thread::spawn(move || {
             for (lo, hi) in spans {
-                let svg = run_metric_svg("x", "loss", &[(0, hi), (1, 1.0), (2, lo), (3, 0.03)]);
-                tx.send((lo, hi, svg)).unwrap();
+                let points = [(0, hi), (1, 1.0), (2, lo), (3, 0.03)];
+                let svg = run_metric_svg("x", "loss", &points);
+                tx.send((format!("[{lo:e}, {hi:e}]"), svg, "<polyline")).unwrap();
+            }
+            for v in alone {
+                let svg = run_metric_svg("x", "loss", &[(0, v), (1, v)]);
+                tx.send((format!("{v:e} alone"), svg, "<polyline")).unwrap();
+            }
+            for v in bar {
+                let bars = [("a".into(), PALETTE[0], 1.0), ("b".into(), PALETTE[1], v)];
+                let svg = bar_chart_svg("t", "ms", &bars);
+                tx.send((format!("a bar of {v:e}"), svg, "<rect")).unwrap();
             }
         });
-        for _ in spans {
-            let (lo, hi, svg) = rx
+        for _ in 0..spans.len() + alone.len() + bar.len() {
+            let (case, svg, tag) = rx
                 .recv_timeout(std::time::Duration::from_secs(20))
                 .expect("a chart did not render within 20 s");
-            let svg = svg.unwrap_or_else(|e| panic!("[{lo:e}, {hi:e}]: {e}"));
-            assert!(
-                svg.starts_with("<svg") && svg.contains("<polyline"),
-                "[{lo:e}, {hi:e}]"
-            );
+            let svg = svg.unwrap_or_else(|e| panic!("{case}: {e}"));
+            assert!(svg.starts_with("<svg") && svg.contains(tag), "{case}");
         }
     }
 }
