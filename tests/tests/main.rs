@@ -6,6 +6,11 @@ mod corrections;
 mod engine_errors;
 mod environments;
 mod fixed_end;
+/// The fuzz targets' checks (fuzz/src), replayed on their kept corpus.
+#[path = "../../fuzz/src/lib.rs"]
+mod fuzz_checks;
+#[path = "../../fuzz/src/plugins.rs"]
+mod fuzz_plugin_checks;
 mod harness;
 mod ioc;
 mod pdp;

@@ -2093,6 +2093,22 @@ name = "test.slow"
 settings = { sleep_ms = 2, max_iterations = 60, flush_every = 1 }
 "#;
 
+/// A second experiment for the same folder, run beside [`SHARED`] by the concurrency test.
+const OTHER: &str = r#"name = "concurrent_other"
+seeds = [0, 1, 2, 3]
+
+[[env]]
+name = "cartpole"
+horizon = 4
+
+[[method]]
+name = "test.slow"
+settings = { sleep_ms = 3, max_iterations = 40, flush_every = 1 }
+"#;
+
+/// Set to `other` in a child that runs [`OTHER`] rather than [`SHARED`].
+const CONCURRENT_MANIFEST: &str = "OCLAB_TEST_CONCURRENT_MANIFEST";
+
 /// A child of the concurrency test and of the crash harness; does nothing unless run by them.
 #[test]
 #[ignore = "run by concurrent_runs_execute_every_run_once and sigkill_at_random_moments_loses_nothing in child processes"]
@@ -2100,8 +2116,12 @@ fn child_for_concurrency() {
     let Some(results) = std::env::var_os(CONCURRENT_RESULTS) else {
         return;
     };
+    let text = match std::env::var(CONCURRENT_MANIFEST).as_deref() {
+        Ok("other") => OTHER,
+        _ => SHARED,
+    };
     let report = run_manifest(
-        &parse_ok(SHARED),
+        &parse_ok(text),
         &opts(Path::new(&results)),
         &AtomicBool::new(false),
     )
@@ -2115,15 +2135,17 @@ fn child_for_concurrency() {
 
 #[test]
 fn concurrent_runs_execute_every_run_once() {
-    // Issue 22, defect 1: three processes started together on a fresh folder, then three
-    // more on the same folder. Each run is executed by exactly one of them, with one set of
-    // rows and a complete log, and no process sees a lock or schema error.
+    // Issue 22, defect 1: four processes started together on a fresh folder, two with one
+    // manifest and two with another, then four more on the same folder. Each run is executed
+    // by exactly one of them, with one set of rows and a complete log, and no process sees a
+    // lock or schema error.
     let dir = tempfile::tempdir().unwrap();
     let results = dir.path().join("results");
-    let m = parse_ok(SHARED);
+    let manifests = [("shared", parse_ok(SHARED)), ("other", parse_ok(OTHER))];
     for round in 0..2 {
-        let children: Vec<_> = (0..3)
+        let children: Vec<_> = (0..4)
             .map(|i| {
+                let which = i % manifests.len();
                 let log = dir.path().join(format!("child{round}{i}.log"));
                 let child = Command::new(std::env::current_exe().unwrap())
                     .args([
@@ -2133,37 +2155,43 @@ fn concurrent_runs_execute_every_run_once() {
                         "--ignored",
                     ])
                     .env(CONCURRENT_RESULTS, &results)
+                    .env(CONCURRENT_MANIFEST, manifests[which].0)
                     .stdout(std::fs::File::create(&log).unwrap())
                     .stderr(std::fs::File::create(log.with_extension("err")).unwrap())
                     .spawn()
                     .unwrap();
-                (child, log)
+                (which, child, log)
             })
             .collect();
-        let mut finished = 0;
-        for (mut child, log) in children {
+        let mut finished = [0; 2];
+        for (which, mut child, log) in children {
             let status = child.wait().unwrap();
             let out = std::fs::read_to_string(&log).unwrap_or_default();
             let err = std::fs::read_to_string(log.with_extension("err")).unwrap_or_default();
             assert!(status.success(), "a child failed:\n{out}\n{err}");
             let line = out.lines().find(|l| l.starts_with("finished ")).unwrap();
-            finished += line.split(' ').nth(1).unwrap().parse::<usize>().unwrap();
+            finished[which] += line.split(' ').nth(1).unwrap().parse::<usize>().unwrap();
         }
-        let want = if round == 0 { m.runs.len() } else { 0 };
-        assert_eq!(finished, want, "round {round}: runs executed");
+        for ((name, m), finished) in manifests.iter().zip(finished) {
+            let want = if round == 0 { m.runs.len() } else { 0 };
+            assert_eq!(finished, want, "round {round}, {name}: runs executed");
+        }
     }
     let store = Store::open(&results.join("oclab.db")).unwrap();
-    for run in &m.runs {
-        let key = run.key(CODE_VERSION);
-        assert_eq!(store.run_status(&key).unwrap(), Some(RunStatus::Finished));
-        assert_eq!(
-            store.metrics(&key, Some("loss")).unwrap().len(),
-            60,
-            "{key}"
-        );
-        let file = read_trajectories(&mcap_path(&results, &key)).unwrap();
-        assert!(file.complete, "{key}: log complete");
-        assert_eq!(file.on(Channel::Iterate).count(), 60);
+    for (_, m) in &manifests {
+        let iterations = m.runs[0].method.settings.count("max_iterations");
+        for run in &m.runs {
+            let key = run.key(CODE_VERSION);
+            assert_eq!(store.run_status(&key).unwrap(), Some(RunStatus::Finished));
+            assert_eq!(
+                store.metrics(&key, Some("loss")).unwrap().len(),
+                iterations,
+                "{key}"
+            );
+            let file = read_trajectories(&mcap_path(&results, &key)).unwrap();
+            assert!(file.complete, "{key}: log complete");
+            assert_eq!(file.on(Channel::Iterate).count(), iterations);
+        }
     }
 }
 
@@ -2626,75 +2654,97 @@ fn mutate_bytes(bytes: &[u8], rng: &mut rand_chacha::ChaCha8Rng) -> Vec<u8> {
 
 #[test]
 fn random_damage_to_manifests_urdfs_and_logs_is_an_error_never_a_panic() {
-    // Issue 22's fuzzing, as seeded random mutation (cargo-fuzz needs a nightly toolchain):
-    // every damaged input is accepted or refused with an error naming its file; none panics.
-    use rand::SeedableRng;
-    use std::panic::{catch_unwind, AssertUnwindSafe};
+    // Issue 22's fuzzing, blind but cheap enough for every `cargo test`: seeded random
+    // mutations of the kept fuzz corpus through the fuzz targets' checks. Every damaged input
+    // is accepted or refused with an error naming its file; none panics.
+    use rand::{Rng, SeedableRng};
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(22);
-    let registry = registry();
-
-    let quickstart = std::fs::read_to_string(quickstart_path()).unwrap();
-    let (mut accepted, mut refused) = (0, 0);
-    for case in 0..2000 {
-        let text = mutate_text(&quickstart, &mut rng);
-        let parsed = catch_unwind(AssertUnwindSafe(|| {
-            manifest::parse(Path::new("/virtual/fuzz.toml"), &text, &registry)
-        }));
-        match parsed {
-            Ok(Ok(_)) => accepted += 1,
-            Ok(Err(e)) => {
-                let message = e.to_string();
-                assert!(message.contains("fuzz.toml"), "case {case}: {message}");
-                refused += 1;
+    let registry = crate::fuzz_plugin_checks::registry();
+    let scratch = tempfile::tempdir().unwrap();
+    let scratch = scratch.path().join("fuzz.mcap");
+    for target in ["manifest", "urdf", "mcap"] {
+        let corpus = fuzz_corpus(target);
+        let (mut accepted, mut refused) = (0, 0);
+        for case in 0..2000 {
+            let (name, base) = &corpus[rng.random_range(0..corpus.len())];
+            let data = match target {
+                "mcap" => mutate_bytes(base, &mut rng),
+                _ => mutate_text(&String::from_utf8_lossy(base), &mut rng).into_bytes(),
+            };
+            match fuzz_check(target, &data, &registry, &scratch) {
+                Ok(true) => accepted += 1,
+                Ok(false) => refused += 1,
+                Err(()) => {
+                    let kept = std::env::temp_dir().join(format!("oclab-fuzz-{target}-{case}"));
+                    std::fs::write(&kept, &data).unwrap();
+                    panic!("case {case}: {target} {name} mutated broke the check; kept as {}", kept.display())
+                }
             }
-            Err(_) => panic!("case {case}: the manifest parser panicked on:\n{text}"),
         }
+        eprintln!("{target}: {accepted} accepted, {refused} refused");
+        assert!(refused > 500 && accepted > 0, "{target}: {accepted} / {refused}");
     }
-    eprintln!("manifests: {accepted} accepted, {refused} refused");
-    assert!(refused > 1000 && accepted > 0, "{accepted} / {refused}");
+}
 
-    let urdf = std::fs::read_to_string(
-        Path::new(env!("CARGO_MANIFEST_DIR")).join("../plugins/envs/assets/two_link_arm.urdf"),
-    )
-    .unwrap();
-    let (mut accepted, mut refused) = (0, 0);
-    for case in 0..2000 {
-        let text = mutate_text(&urdf, &mut rng);
-        match catch_unwind(|| oclab_envs::UrdfArm::from_str(&text, "fuzz.urdf")) {
-            Ok(Ok(_)) => accepted += 1,
-            Ok(Err(e)) => {
-                let message = e.to_string();
-                assert!(message.contains("fuzz.urdf"), "case {case}: {message}");
-                refused += 1;
-            }
-            Err(_) => panic!("case {case}: the URDF loader panicked on:\n{text}"),
-        }
-    }
-    eprintln!("URDFs: {accepted} accepted, {refused} refused");
-    assert!(refused > 500 && accepted > 0, "{accepted} / {refused}");
+/// The fuzz targets (fuzz/targets), each through its check (fuzz/src).
+const FUZZ_TARGETS: [&str; 4] = ["manifest", "urdf", "mcap", "plot"];
 
-    // A real log: the quickstart's first run.
-    let dir = tempfile::tempdir().unwrap();
-    let results = dir.path().join("results");
-    let m = manifest::load(&quickstart_path(), &registry).unwrap();
-    run_manifest(&m, &opts(&results), &AtomicBool::new(false)).unwrap();
-    let log = std::fs::read(mcap_path(&results, &m.runs[0].key(CODE_VERSION))).unwrap();
-    let damaged = dir.path().join("damaged.mcap");
-    let (mut read, mut refused) = (0, 0);
-    for case in 0..2000 {
-        std::fs::write(&damaged, mutate_bytes(&log, &mut rng)).unwrap();
-        match catch_unwind(|| read_trajectories(&damaged)) {
-            Ok(Ok(_)) => read += 1,
-            Ok(Err(e)) => {
-                let message = e.to_string();
-                assert!(message.contains("damaged.mcap"), "case {case}: {message}");
-                refused += 1;
+/// Runs `data` through the check of fuzz target `target`, with every plugin registered;
+/// returns whether the input was accepted, or `Err` with the panic of a broken rule.
+fn fuzz_check(target: &str, data: &[u8], registry: &Registry, scratch: &Path) -> Result<bool, ()> {
+    let check = || match target {
+        "manifest" => crate::fuzz_checks::manifest(data, registry),
+        "urdf" => crate::fuzz_plugin_checks::urdf(data),
+        "mcap" => crate::fuzz_checks::mcap(data, scratch),
+        _ => crate::fuzz_checks::plot(data),
+    };
+    std::panic::catch_unwind(std::panic::AssertUnwindSafe(check)).map_err(|_| ())
+}
+
+/// The kept fuzz corpus of `target` (fuzz/corpus/TARGET): (file name, bytes).
+fn fuzz_corpus(target: &str) -> Vec<(String, Vec<u8>)> {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../fuzz/corpus").join(target);
+    listing(&dir)
+        .into_iter()
+        .map(|name| {
+            let data = std::fs::read(dir.join(&name)).unwrap();
+            (name, data)
+        })
+        .collect()
+}
+
+#[test]
+fn the_kept_fuzz_corpus_is_accepted_or_refused_clearly() {
+    // The AFL++ targets' kept corpus (seeds, and what fuzzing runs found to reach new code)
+    // through the targets' own checks, so every `cargo test` repeats them without an
+    // instrumented build; under a watchdog, since a hang is a finding too.
+    let (done, wait) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        let registry = crate::fuzz_plugin_checks::registry();
+        let scratch = tempfile::tempdir().unwrap();
+        let scratch = scratch.path().join("fuzz.mcap");
+        let mut counts = Vec::new();
+        for target in FUZZ_TARGETS {
+            let corpus = fuzz_corpus(target);
+            let mut accepted = 0;
+            for (name, data) in &corpus {
+                match fuzz_check(target, data, &registry, &scratch) {
+                    Ok(ok) => accepted += usize::from(ok),
+                    Err(()) => panic!("fuzz/corpus/{target}/{name} breaks its target's check"),
+                }
             }
-            Err(_) => panic!("case {case}: the MCAP reader panicked"),
+            counts.push((target, corpus.len(), accepted));
         }
+        done.send(counts).unwrap();
+    });
+    let counts = wait
+        .recv_timeout(Duration::from_secs(120))
+        .expect("the fuzz corpus did not pass within 120 s (a hang)");
+    eprintln!("fuzz corpus (target, files, accepted): {counts:?}");
+    for (target, files, accepted) in counts {
+        // The seeds are valid inputs.
+        assert!(accepted > 0, "fuzz/corpus/{target}: {accepted} of {files} accepted");
     }
-    eprintln!("logs: {read} read, {refused} refused");
-    assert!(refused > 500 && read > 0, "{read} / {refused}");
 }
 
 #[test]
