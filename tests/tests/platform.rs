@@ -2677,12 +2677,18 @@ fn random_damage_to_manifests_urdfs_and_logs_is_an_error_never_a_panic() {
                 Err(()) => {
                     let kept = std::env::temp_dir().join(format!("oclab-fuzz-{target}-{case}"));
                     std::fs::write(&kept, &data).unwrap();
-                    panic!("case {case}: {target} {name} mutated broke the check; kept as {}", kept.display())
+                    panic!(
+                        "case {case}: {target} {name} mutated broke the check; kept as {}",
+                        kept.display()
+                    )
                 }
             }
         }
         eprintln!("{target}: {accepted} accepted, {refused} refused");
-        assert!(refused > 500 && accepted > 0, "{target}: {accepted} / {refused}");
+        assert!(
+            refused > 500 && accepted > 0,
+            "{target}: {accepted} / {refused}"
+        );
     }
 }
 
@@ -2703,7 +2709,9 @@ fn fuzz_check(target: &str, data: &[u8], registry: &Registry, scratch: &Path) ->
 
 /// The kept fuzz corpus of `target` (fuzz/corpus/TARGET): (file name, bytes).
 fn fuzz_corpus(target: &str) -> Vec<(String, Vec<u8>)> {
-    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../fuzz/corpus").join(target);
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../fuzz/corpus")
+        .join(target);
     listing(&dir)
         .into_iter()
         .map(|name| {
@@ -2743,7 +2751,10 @@ fn the_kept_fuzz_corpus_is_accepted_or_refused_clearly() {
     eprintln!("fuzz corpus (target, files, accepted): {counts:?}");
     for (target, files, accepted) in counts {
         // The seeds are valid inputs.
-        assert!(accepted > 0, "fuzz/corpus/{target}: {accepted} of {files} accepted");
+        assert!(
+            accepted > 0,
+            "fuzz/corpus/{target}: {accepted} of {files} accepted"
+        );
     }
 }
 

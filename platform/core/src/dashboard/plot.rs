@@ -439,7 +439,8 @@ mod tests {
             for (lo, hi) in spans {
                 let points = [(0, hi), (1, 1.0), (2, lo), (3, 0.03)];
                 let svg = run_metric_svg("x", "loss", &points);
-                tx.send((format!("[{lo:e}, {hi:e}]"), svg, "<polyline")).unwrap();
+                tx.send((format!("[{lo:e}, {hi:e}]"), svg, "<polyline"))
+                    .unwrap();
             }
             for v in alone {
                 let svg = run_metric_svg("x", "loss", &[(0, v), (1, v)]);
