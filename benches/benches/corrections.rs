@@ -9,7 +9,8 @@
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
 use nalgebra::DVector;
-use oclab_envs::features::{ArmFamily, ArmFeatures, Family, FeatureModel};
+use oclab_envs::arm::{ArmFamily, ArmFeatures};
+use oclab_envs::kit::features::{Family, FeatureModel};
 use oclab_envs::UrdfArm;
 use oclab_methods::corrections::{centre, Ellipsoid, Polytope, ReducedGradient};
 use oclab_oc::{Discretization, DynModel, Problem};

@@ -9,7 +9,8 @@
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
 use nalgebra::DVector;
-use oclab_envs::features::{ArmFamily, ArmFeatures, FeatureModel};
+use oclab_envs::arm::{ArmFamily, ArmFeatures};
+use oclab_envs::kit::features::FeatureModel;
 use oclab_envs::UrdfArm;
 use oclab_methods::ioc::{window_estimates, Form, Jacobians, RankTest, WeightSolver, Windows};
 use oclab_oc::{solve_fixed_end, DdpOptions, DynModel, FixedEndOptions, Problem, Trajectory};

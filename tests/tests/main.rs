@@ -5,6 +5,7 @@ mod compare;
 mod corrections;
 mod engine_errors;
 mod environments;
+mod envs;
 mod fixed_end;
 /// The fuzz targets' checks (fuzz/src), replayed on their kept corpus.
 #[path = "../../fuzz/src/lib.rs"]

@@ -2,7 +2,7 @@
 //! or the rollout, and the Riccati solution against a dense solve of the differential PMP.
 
 use nalgebra::DVector;
-use oclab_envs::quadrotor::quaternion_from_axis_angle;
+use oclab_envs::kit::rigid_body::quaternion_from_axis_angle;
 use oclab_envs::{ArmClosedForm, CartPole, Pendulum, Quadrotor, Rocket, UrdfArm};
 use oclab_oc::{
     closed_loop_sensitivity, finite_diff, optimal_sensitivity, rollout_sensitivity, solve,

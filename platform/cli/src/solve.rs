@@ -230,7 +230,7 @@ fn solved(args: &SolveArgs) -> Result<Solved, Failure> {
 mod tests {
     use super::*;
     use clap::Parser;
-    use oclab_envs::quadrotor::quaternion_from_axis_angle;
+    use oclab_envs::kit::rigid_body::quaternion_from_axis_angle;
 
     #[derive(Parser)]
     struct Command {

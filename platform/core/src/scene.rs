@@ -120,7 +120,7 @@ pub struct Clearance {
     pub gates_passed: usize,
 }
 
-/// Physics-engine checks an environment offers (implemented with rapier3d in `oclab-envs`).
+/// Physics-engine checks an environment offers (implemented with rapier3d in `oclab-env-kit`).
 pub trait PhysicsChecks: Send + Sync {
     /// Simulates `x0` under `controls` (zero-order hold over steps of `dt`) in the physics
     /// engine and returns the states at the step boundaries (length T+1).

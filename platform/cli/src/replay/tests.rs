@@ -184,7 +184,7 @@ fn recordings_draw_every_environment_and_its_scene() {
         0
     );
     let store = Store::open(&results.join("oclab.db")).unwrap();
-    // The bodies each environment's geometry names (plugins/envs/src/geometry.rs), and the
+    // The bodies each environment's geometry names (plugins/envs/*/src/geometry.rs), and the
     // arm's links from its URDF.
     let arm_links: Vec<String> = {
         let arm = registry.env("arm").unwrap();

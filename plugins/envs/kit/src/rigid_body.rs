@@ -1,0 +1,69 @@
+//! Rigid-body attitude kinematics shared by the quadrotor and the rocket (the conventions of
+//! the reference code, spec §6.4): quaternions are scalar-first `[q0, q1, q2, q3]`,
+//! `C_{B/I}(q)` maps inertial vectors into the body frame and `C_{I/B} = C_{B/I}ᵀ`,
+//! `q̇ = ½ Ω(ω_B) q` with `ω_B` the body angular rate, `J = diag(Jx, Jy, Jz)`.
+
+use oclab_oc::Scalar;
+
+/// The direction cosine matrix `C_{B/I}(q)` (inertial → body) of a scalar-first quaternion,
+/// exactly as in the reference; `m[i][j]` is row i, column j.
+///
+/// It is not normalized by `‖q‖`: the dynamics keep `‖q‖ = 1` only up to integration error,
+/// and the reference's costs use this same unnormalized form.
+pub fn dcm_body_from_inertial<D: Scalar>(q: &[D]) -> [[D; 3]; 3] {
+    let (q0, q1, q2, q3) = (q[0], q[1], q[2], q[3]);
+    let one = D::from(1.0);
+    [
+        [
+            one - (q2 * q2 + q3 * q3) * 2.0,
+            (q1 * q2 + q0 * q3) * 2.0,
+            (q1 * q3 - q0 * q2) * 2.0,
+        ],
+        [
+            (q1 * q2 - q0 * q3) * 2.0,
+            one - (q1 * q1 + q3 * q3) * 2.0,
+            (q2 * q3 + q0 * q1) * 2.0,
+        ],
+        [
+            (q1 * q3 + q0 * q2) * 2.0,
+            (q2 * q3 - q0 * q1) * 2.0,
+            one - (q1 * q1 + q2 * q2) * 2.0,
+        ],
+    ]
+}
+
+/// Attitude part of a rigid body's state derivative: writes `q̇ = ½ Ω(ω) q` into `dq` (length 4)
+/// and `ω̇ = J⁻¹(M − ω × Jω)` into `dw` (length 3), with `J = diag(j)` and body torque `torque`.
+pub fn attitude_rates<D: Scalar>(
+    q: &[D],
+    w: &[D],
+    j: [D; 3],
+    torque: [D; 3],
+    dq: &mut [D],
+    dw: &mut [D],
+) {
+    let (q0, q1, q2, q3) = (q[0], q[1], q[2], q[3]);
+    let (wx, wy, wz) = (w[0], w[1], w[2]);
+    // Rows of Ω(ω) = [[0,−ωx,−ωy,−ωz],[ωx,0,ωz,−ωy],[ωy,−ωz,0,ωx],[ωz,ωy,−ωx,0]] times q.
+    dq[0] = (-wx * q1 - wy * q2 - wz * q3) * 0.5;
+    dq[1] = (wx * q0 + wz * q2 - wy * q3) * 0.5;
+    dq[2] = (wy * q0 - wz * q1 + wx * q3) * 0.5;
+    dq[3] = (wz * q0 + wy * q1 - wx * q2) * 0.5;
+    // [ω]× Jω written out for a diagonal J.
+    let (jx, jy, jz) = (j[0], j[1], j[2]);
+    dw[0] = (torque[0] - (jz - jy) * wy * wz) / jx;
+    dw[1] = (torque[1] - (jx - jz) * wz * wx) / jy;
+    dw[2] = (torque[2] - (jy - jx) * wx * wy) / jz;
+}
+
+/// The scalar-first unit quaternion of a rotation by `angle` radians about `axis`:
+/// `[cos(a/2), sin(a/2)·axis/‖axis‖]` (the reference's `toQuaternion`).
+///
+/// The axis is normalized here, so its length does not matter; a zero axis has no direction
+/// and gives NaN entries (as in the reference), which `Problem::new` rejects as a non-finite
+/// initial state.
+pub fn quaternion_from_axis_angle(angle: f64, axis: [f64; 3]) -> [f64; 4] {
+    let norm = (axis[0] * axis[0] + axis[1] * axis[1] + axis[2] * axis[2]).sqrt();
+    let s = (angle / 2.0).sin() / norm;
+    [(angle / 2.0).cos(), s * axis[0], s * axis[1], s * axis[2]]
+}
