@@ -151,21 +151,37 @@ impl Store {
     /// A run's metric rows (all, or only metric `name`), ordered by name, step
     /// and then logging order. NaN stands for a stored NULL.
     pub fn metrics(&self, key: &str, name: Option<&str>) -> Result<Vec<MetricRow>, StoreError> {
-        self.rows(
-            "reading metrics",
-            "SELECT name, step, value, wall_s FROM metrics
-             WHERE run_key = ?1 AND (?2 IS NULL OR name = ?2)
-             ORDER BY name, step, rowid",
-            params![key, name],
-            |r| {
-                Ok(MetricRow {
-                    name: r.get(0)?,
-                    step: r.get(1)?,
-                    value: real(r, 2)?,
-                    wall_s: real(r, 3)?,
-                })
-            },
-        )
+        let row = |r: &Row<'_>| {
+            Ok(MetricRow {
+                name: r.get(0)?,
+                step: r.get(1)?,
+                value: real(r, 2)?,
+                wall_s: r
+                    .get::<_, Option<i64>>(3)?
+                    .map_or(f64::NAN, |us| us as f64 / 1e6),
+            })
+        };
+        // Two statements, so that each reads the (run, metric) range of the clustered table.
+        match name {
+            Some(name) => self.rows(
+                "reading metrics",
+                "SELECT n.name, v.step, v.value, v.wall_us
+                 FROM metric_names n CROSS JOIN metric_values v ON v.metric = n.id
+                 WHERE n.name = ?2 AND v.run = (SELECT id FROM run_ids WHERE key = ?1)
+                 ORDER BY v.step, v.seq",
+                params![key, name],
+                row,
+            ),
+            None => self.rows(
+                "reading metrics",
+                "SELECT n.name, v.step, v.value, v.wall_us
+                 FROM metric_values v JOIN metric_names n ON n.id = v.metric
+                 WHERE v.run = (SELECT id FROM run_ids WHERE key = ?1)
+                 ORDER BY n.name, v.step, v.seq",
+                [key],
+                row,
+            ),
+        }
     }
 
     /// For each metric of a run, ordered by name: `(name, value, step)` of its
@@ -173,11 +189,21 @@ impl Store {
     pub fn final_metrics(&self, key: &str) -> Result<Vec<(String, f64, u64)>, StoreError> {
         self.rows(
             "reading final metrics",
-            "SELECT name, value, step FROM (
-                 SELECT name, value, step, row_number() OVER
-                     (PARTITION BY name ORDER BY step DESC, rowid DESC) AS rank
-                 FROM metrics WHERE run_key = ?1)
-             WHERE rank = 1 ORDER BY name",
+            // Per metric name, the last row of its (run, metric) range: index seeks, where a
+            // window over the run's rows sorts all of them (CROSS JOIN keeps names outermost:
+            // without statistics the planner would scan the run's rows instead).
+            "WITH run AS (SELECT id FROM run_ids WHERE key = ?1),
+             last AS (
+                 SELECT n.id AS metric, n.name,
+                        (SELECT step FROM metric_values WHERE run = (SELECT id FROM run)
+                         AND metric = n.id ORDER BY step DESC, seq DESC LIMIT 1) AS step,
+                        (SELECT seq FROM metric_values WHERE run = (SELECT id FROM run)
+                         AND metric = n.id ORDER BY step DESC, seq DESC LIMIT 1) AS seq
+                 FROM metric_names n)
+             SELECT last.name, v.value, v.step FROM last CROSS JOIN metric_values v
+                 ON v.run = (SELECT id FROM run) AND v.metric = last.metric
+                 AND v.step = last.step AND v.seq = last.seq
+             ORDER BY last.name",
             [key],
             |r| Ok((r.get(0)?, real(r, 1)?, r.get(2)?)),
         )
@@ -187,7 +213,10 @@ impl Store {
     pub fn metric_names(&self, key: &str) -> Result<Vec<String>, StoreError> {
         self.rows(
             "reading metric names",
-            "SELECT DISTINCT name FROM metrics WHERE run_key = ?1 ORDER BY name",
+            "SELECT n.name FROM metric_names n
+             WHERE EXISTS (SELECT 1 FROM metric_values v WHERE v.metric = n.id
+                           AND v.run = (SELECT id FROM run_ids WHERE key = ?1))
+             ORDER BY n.name",
             [key],
             |r| r.get(0),
         )
@@ -198,8 +227,10 @@ impl Store {
     pub fn metric_step_counts(&self, key: &str) -> Result<Vec<(String, u64)>, StoreError> {
         self.rows(
             "counting metric steps",
-            "SELECT name, count(DISTINCT step) FROM metrics WHERE run_key = ?1
-             GROUP BY name ORDER BY name",
+            "SELECT n.name, count(DISTINCT v.step)
+             FROM metric_values v JOIN metric_names n ON n.id = v.metric
+             WHERE v.run = (SELECT id FROM run_ids WHERE key = ?1)
+             GROUP BY v.metric ORDER BY n.name",
             [key],
             |r| Ok((r.get(0)?, r.get(1)?)),
         )

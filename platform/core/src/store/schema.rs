@@ -8,13 +8,14 @@ use super::error::StoreError;
 
 /// Migration scripts, oldest first; script `i` takes the schema from version `i` to `i + 1`.
 /// Never edit a released script: append a new one (stores in the field were made by the old ones).
-pub(super) const MIGRATIONS: &[&str] = &[V1, V2];
+pub(super) const MIGRATIONS: &[&str] = &[V1, V2, V3];
 
 /// The schema version this build writes and reads.
 pub const SCHEMA_VERSION: i64 = MIGRATIONS.len() as i64;
 
 /// Times are unix seconds (REAL). Runs are identified by text keys, never
-/// autoincrement ids, so stores written on different machines can be merged.
+/// autoincrement ids, so stores written on different machines can be merged (V3's integer ids
+/// are local to one file: they only keep the metric rows small).
 const V1: &str = "
 CREATE TABLE experiments (
     name          TEXT NOT NULL PRIMARY KEY,
@@ -75,6 +76,49 @@ CREATE TABLE artifacts (
 
 /// How a finished run's learning loop ended (e.g. "iteration limit (1000 updates)").
 const V2: &str = "ALTER TABLE runs ADD COLUMN stop_reason TEXT;";
+
+/// Metric rows of ~30 bytes instead of ~200: the run key (64 characters) and the metric name
+/// were repeated in every row and again in its index. The rows now name their run and metric by
+/// integer ids (local to this file; `run_ids.key` and `metric_names.name` say what they are),
+/// clustered by (run, metric, step) in a `WITHOUT ROWID` table, with the wall time in whole
+/// microseconds; `seq` numbers rows that share a step (0 for the first, stored in no bytes).
+/// The view `metrics` gives the old columns, for sqlite3 and pandas.
+const V3: &str = "
+CREATE TABLE run_ids (
+    id  INTEGER PRIMARY KEY,
+    key TEXT NOT NULL UNIQUE REFERENCES runs(key) ON DELETE CASCADE
+);
+INSERT INTO run_ids (key) SELECT key FROM runs ORDER BY started_at, key;
+
+CREATE TABLE metric_names (
+    id   INTEGER PRIMARY KEY,
+    name TEXT NOT NULL UNIQUE
+);
+INSERT INTO metric_names (name) SELECT DISTINCT name FROM metrics ORDER BY name;
+
+-- value / wall_us NULL means \"not a finite number\".
+CREATE TABLE metric_values (
+    run     INTEGER NOT NULL REFERENCES run_ids(id) ON DELETE CASCADE,
+    metric  INTEGER NOT NULL REFERENCES metric_names(id),
+    step    INTEGER NOT NULL,
+    seq     INTEGER NOT NULL,
+    value   REAL,
+    wall_us INTEGER,
+    PRIMARY KEY (run, metric, step, seq)
+) WITHOUT ROWID;
+INSERT INTO metric_values (run, metric, step, seq, value, wall_us)
+SELECT r.id, n.id, m.step,
+       row_number() OVER (PARTITION BY m.run_key, m.name, m.step ORDER BY m.rowid) - 1,
+       m.value, CAST(round(m.wall_s * 1e6) AS INTEGER)
+FROM metrics m JOIN run_ids r ON r.key = m.run_key JOIN metric_names n ON n.name = m.name;
+
+DROP INDEX metrics_by_run;
+DROP TABLE metrics;
+
+CREATE VIEW metrics (run_key, name, step, value, wall_s) AS
+SELECT r.key, n.name, v.step, v.value, v.wall_us / 1e6
+FROM metric_values v JOIN run_ids r ON r.id = v.run JOIN metric_names n ON n.id = v.metric;
+";
 
 /// Reads the schema version. This is the first statement run on a file, so a
 /// file that is not a database is recognised here, before anything writes.

@@ -118,15 +118,28 @@ fn creates_schema_and_reopens() {
 fn migrations_apply_in_order_and_record_the_version() {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("oclab.db");
-    // A store of the first schema, with a run, upgrades and keeps it.
+    // A store of the first schema, with a run (written as v1 wrote it: this build's writer
+    // knows only the newest schema), upgrades and keeps it.
     {
         let v1 = Store::open_with(&path, &schema::MIGRATIONS[..1]).unwrap();
         v1.upsert_experiment("exp", "", "a.toml", "a").unwrap();
-        v1.begin_run(&new_run("old", 3)).unwrap();
+        v1.conn()
+            .execute_batch(
+                "INSERT INTO runs (key, experiment, env, method, seed, settings_json, status,
+                                   started_at, code_version, host, pid)
+                 VALUES ('old', 'exp', 'pendulum', 'm', 3, '{}', 'running', 1, 'v', 'h', 1);",
+            )
+            .unwrap();
     }
     let store = Store::open(&path).unwrap();
     let old = store.find_run("old").unwrap();
     assert_eq!((old.seed, old.stop_reason), (3, None));
+    // v3 gave it an id: it takes metric rows.
+    store.log_metrics("old", &[metric("loss", 0, 1.0)]).unwrap();
+    assert_eq!(
+        store.metrics("old", None).unwrap(),
+        [metric("loss", 0, 1.0)]
+    );
     store
         .set_stop_reason("old", "iteration limit (3 updates)")
         .unwrap();
@@ -490,6 +503,114 @@ fn logs_100k_metric_rows() {
             ("loss".to_string(), 99_998.0 * 0.25, 49_999),
         ]
     );
+}
+
+#[test]
+fn version_2_metric_rows_migrate_to_integer_ids() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("oclab.db");
+    // A store of schema v2, its metric rows as v2 wrote them: text keys and names, a repeated
+    // step, a non-finite value, wall times finer than a microsecond.
+    {
+        let v2 = Store::open_with(&path, &schema::MIGRATIONS[..2]).unwrap();
+        v2.upsert_experiment("exp", "", "a.toml", "a").unwrap();
+        v2.conn()
+            .execute_batch(
+                "INSERT INTO runs (key, experiment, env, method, seed, settings_json, status,
+                                   started_at, code_version, host, pid)
+                 VALUES ('run-a', 'exp', 'pendulum', 'm', 0, '{}', 'finished', 1, 'v', 'h', 1),
+                        ('run-b', 'exp', 'pendulum', 'm', 1, '{}', 'finished', 2, 'v', 'h', 1);
+                 INSERT INTO metrics (run_key, name, step, value, wall_s) VALUES
+                     ('run-a', 'loss', 0, 3.0, 0.1234564),
+                     ('run-a', 'loss', 1, 2.0, 0.25),
+                     ('run-a', 'loss', 1, 1.5, 0.26),
+                     ('run-a', 'grad_norm', 0, NULL, NULL),
+                     ('run-b', 'loss', 0, 7.0, 1.0);",
+            )
+            .unwrap();
+    }
+    let store = Store::open(&path).unwrap();
+    let row = |name: &str, step, value, wall_s| MetricRow {
+        name: name.to_string(),
+        step,
+        value,
+        wall_s,
+    };
+    let a = store.metrics("run-a", None).unwrap();
+    assert_eq!(a[0].name, "grad_norm");
+    assert!(a[0].value.is_nan() && a[0].wall_s.is_nan());
+    assert_eq!(
+        a[1..],
+        [
+            row("loss", 0, 3.0, 0.123456),
+            row("loss", 1, 2.0, 0.25),
+            row("loss", 1, 1.5, 0.26),
+        ]
+    );
+    assert_eq!(
+        store.metrics("run-b", Some("loss")).unwrap(),
+        [row("loss", 0, 7.0, 1.0)]
+    );
+    assert_eq!(
+        store.final_metrics("run-a").unwrap()[1],
+        ("loss".to_string(), 1.5, 1)
+    );
+    // The view keeps the old columns for sqlite3 and pandas; new rows appear in it too.
+    store
+        .log_metrics("run-b", &[metric("loss", 1, 6.0)])
+        .unwrap();
+    let view: Vec<(String, String, i64, f64, f64)> = {
+        let conn = store.conn();
+        let mut stmt = conn
+            .prepare(
+                "SELECT run_key, name, step, value, wall_s FROM metrics
+                 WHERE run_key = 'run-b' ORDER BY step",
+            )
+            .unwrap();
+        let rows = stmt
+            .query_map([], |r| {
+                Ok((r.get(0)?, r.get(1)?, r.get(2)?, r.get(3)?, r.get(4)?))
+            })
+            .unwrap();
+        rows.map(Result::unwrap).collect()
+    };
+    assert_eq!(
+        view,
+        [
+            ("run-b".into(), "loss".into(), 0, 7.0, 1.0),
+            ("run-b".into(), "loss".into(), 1, 6.0, 0.5)
+        ]
+    );
+    // Deleting a run still takes its rows along.
+    assert!(store.delete_run("run-a").unwrap());
+    assert_eq!(count(&store, "metrics", "run-a"), 0);
+    assert_eq!(count(&store, "metrics", "run-b"), 2);
+}
+
+#[test]
+fn metric_rows_take_at_most_32_bytes_on_disk() {
+    // As runs log them: 20 metrics per iteration, flushed 500 rows at a time, two runs.
+    let (dir, store) = store_with_runs(&["a", "b"]);
+    let names: Vec<String> = (0..20).map(|j| format!("theta/w_{j}")).collect();
+    for key in ["a", "b"] {
+        let rows: Vec<MetricRow> = (0..2_000u64)
+            .flat_map(|k| {
+                names
+                    .iter()
+                    .map(move |n| metric(n, k, 1.0 / (k as f64 + 1.5)))
+            })
+            .collect();
+        for batch in rows.chunks(500) {
+            store.log_metrics(key, batch).unwrap();
+        }
+    }
+    drop(store); // the last connection checkpoints the write-ahead log into the file
+    let bytes = std::fs::metadata(dir.path().join("oclab.db"))
+        .unwrap()
+        .len();
+    let per_row = bytes as f64 / 80_000.0;
+    eprintln!("{bytes} bytes for 80 000 metric rows: {per_row:.1} bytes/row");
+    assert!(per_row <= 32.0, "{per_row} bytes per metric row");
 }
 
 #[test]

@@ -1,5 +1,7 @@
 //! Everything that changes the store. Each method is one transaction.
 
+use std::collections::HashMap;
+
 use rusqlite::{params, OptionalExtension, TransactionBehavior};
 
 use super::{finite, host_name, is_foreign_key_violation, now, process_alive};
@@ -127,6 +129,8 @@ impl Store {
                 err(e)
             }
         })?;
+        tx.execute("INSERT INTO run_ids (key) VALUES (?1)", [&rec.key])
+            .map_err(&err)?;
         Ok(())
     }
 
@@ -236,7 +240,8 @@ impl Store {
     }
 
     /// Appends metric rows to a run, in one transaction. Non-finite values and
-    /// wall times are stored as NULL ("not a finite number").
+    /// wall times are stored as NULL ("not a finite number"); wall times are kept to the
+    /// microsecond.
     pub fn log_metrics(&self, key: &str, rows: &[MetricRow]) -> Result<(), StoreError> {
         self.writable("log metrics")?;
         if rows.is_empty() {
@@ -246,24 +251,49 @@ impl Store {
         let mut conn = self.conn();
         let tx = conn.transaction_with_behavior(WRITE).map_err(&err)?;
         {
-            let mut stmt = tx
+            let run: i64 = tx
+                .query_row("SELECT id FROM run_ids WHERE key = ?1", [key], |r| r.get(0))
+                .optional()
+                .map_err(&err)?
+                .ok_or_else(|| self.unknown_run(key, "metrics"))?;
+            let mut name_id = tx
                 .prepare_cached(
-                    "INSERT INTO metrics (run_key, name, step, value, wall_s)
-                     VALUES (?1, ?2, ?3, ?4, ?5)",
+                    "INSERT INTO metric_names (name) VALUES (?1)
+                     ON CONFLICT (name) DO UPDATE SET name = name RETURNING id",
+                )
+                .map_err(&err)?;
+            let mut ids: HashMap<&str, i64> = HashMap::new();
+            let mut first = tx
+                .prepare_cached(
+                    "INSERT INTO metric_values (run, metric, step, seq, value, wall_us)
+                     VALUES (?1, ?2, ?3, 0, ?4, ?5) ON CONFLICT DO NOTHING",
+                )
+                .map_err(&err)?;
+            // A second row at the same step (rare): after the ones already there.
+            let mut again = tx
+                .prepare_cached(
+                    "INSERT INTO metric_values (run, metric, step, seq, value, wall_us)
+                     SELECT ?1, ?2, ?3, max(seq) + 1, ?4, ?5 FROM metric_values
+                     WHERE run = ?1 AND metric = ?2 AND step = ?3",
                 )
                 .map_err(&err)?;
             for row in rows {
                 let step = self.to_i64(row.step, || {
                     format!("step {} of metric `{}` of run `{key}`", row.step, row.name)
                 })?;
-                stmt.execute(params![
-                    key,
-                    row.name,
-                    step,
-                    finite(row.value),
-                    finite(row.wall_s)
-                ])
-                .map_err(|e| self.fk_or(e, key, "metrics", &err))?;
+                let metric = match ids.get(row.name.as_str()) {
+                    Some(&id) => id,
+                    None => {
+                        let id = name_id.query_row([&row.name], |r| r.get(0)).map_err(&err)?;
+                        ids.insert(&row.name, id);
+                        id
+                    }
+                };
+                let wall_us = finite(row.wall_s).map(|w| (w * 1e6).round() as i64);
+                let args = params![run, metric, step, finite(row.value), wall_us];
+                if first.execute(args).map_err(&err)? == 0 {
+                    again.execute(args).map_err(&err)?;
+                }
             }
         }
         tx.commit().map_err(&err)?;
