@@ -115,7 +115,14 @@ impl Store {
         // power loss can drop the last commits. That is fine for run records.
         conn.pragma_update(None, "synchronous", "NORMAL")
             .map_err(cannot_open)?;
-        schema::migrate(&mut conn, path, migrations)?;
+        let before = schema::migrate(&mut conn, path, migrations)?;
+        if (1..schema::REWRITES_METRICS).contains(&before)
+            && migrations.len() as i64 >= schema::REWRITES_METRICS
+        {
+            // Best effort: the rows are migrated already; a failed VACUUM (a full disk) only
+            // leaves the file at its old size.
+            let _ = conn.execute_batch("VACUUM");
+        }
         Ok(Store {
             conn: Mutex::new(conn),
             path: path.to_path_buf(),

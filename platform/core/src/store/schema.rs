@@ -171,14 +171,20 @@ pub(super) fn check_version(
     Ok(())
 }
 
+/// The schema version whose migration rewrites every metric row (v3): a store upgraded across
+/// it is vacuumed afterwards, to give back the old rows' pages (six sevenths of the file).
+pub(super) const REWRITES_METRICS: i64 = 3;
+
 /// Applies `migrations[version..]`, each in its own transaction together with its
-/// `user_version` bump, so a failure leaves the file at the last good version.
+/// `user_version` bump, so a failure leaves the file at the last good version. Returns the
+/// version the file had before.
 pub(super) fn migrate(
     conn: &mut Connection,
     path: &Path,
     migrations: &[&str],
-) -> Result<(), StoreError> {
+) -> Result<i64, StoreError> {
     let supported = migrations.len() as i64;
+    let mut before = None;
     loop {
         let sql_err = |action| {
             let path = path.to_path_buf();
@@ -201,9 +207,10 @@ pub(super) fn migrate(
                 supported,
             });
         }
+        let from = *before.get_or_insert(version);
         let index = usize::try_from(version).map_err(|_| bad_version(path, version))?;
         let Some(script) = migrations.get(index) else {
-            return Ok(());
+            return Ok(from);
         };
         let step = |source| StoreError::Migration {
             path: path.to_path_buf(),

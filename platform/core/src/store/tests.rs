@@ -525,10 +525,18 @@ fn version_2_metric_rows_migrate_to_integer_ids() {
                      ('run-a', 'loss', 1, 2.0, 0.25),
                      ('run-a', 'loss', 1, 1.5, 0.26),
                      ('run-a', 'grad_norm', 0, NULL, NULL),
-                     ('run-b', 'loss', 0, 7.0, 1.0);",
+                     ('run-b', 'loss', 0, 7.0, 1.0);
+                 WITH RECURSIVE k(i) AS (SELECT 1 UNION ALL SELECT i + 1 FROM k WHERE i < 20000)
+                 INSERT INTO metrics (run_key, name, step, value, wall_s)
+                 SELECT 'run-b', 'bulk', i, i * 0.5, i * 1e-3 FROM k;",
             )
             .unwrap();
     }
+    let v2_bytes = std::fs::metadata(&path).unwrap().len();
+    drop(Store::open(&path).unwrap());
+    // Upgraded and vacuumed: the old rows' pages are given back (without it the file grows).
+    let v3_bytes = std::fs::metadata(&path).unwrap().len();
+    assert!(v3_bytes * 2 < v2_bytes, "{v2_bytes} -> {v3_bytes} bytes");
     let store = Store::open(&path).unwrap();
     let row = |name: &str, step, value, wall_s| MetricRow {
         name: name.to_string(),
@@ -564,7 +572,7 @@ fn version_2_metric_rows_migrate_to_integer_ids() {
         let mut stmt = conn
             .prepare(
                 "SELECT run_key, name, step, value, wall_s FROM metrics
-                 WHERE run_key = 'run-b' ORDER BY step",
+                 WHERE run_key = 'run-b' AND name = 'loss' ORDER BY step",
             )
             .unwrap();
         let rows = stmt
@@ -584,7 +592,7 @@ fn version_2_metric_rows_migrate_to_integer_ids() {
     // Deleting a run still takes its rows along.
     assert!(store.delete_run("run-a").unwrap());
     assert_eq!(count(&store, "metrics", "run-a"), 0);
-    assert_eq!(count(&store, "metrics", "run-b"), 2);
+    assert_eq!(count(&store, "metrics", "run-b"), 20_002);
 }
 
 #[test]
