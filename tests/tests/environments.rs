@@ -332,6 +332,7 @@ name = "oc.ddp"
         jobs: 1,
         force: false,
         progress: false,
+        shard: None,
     };
     let report = run_manifest(&m, &opts, &AtomicBool::new(false)).unwrap();
     assert_eq!(report.finished, 1, "{:?}", report.failed);
@@ -389,6 +390,7 @@ fn the_example_obstacles_manifest_runs_and_the_arm_hits_the_block() {
         jobs: 1,
         force: false,
         progress: false,
+        shard: None,
     };
     let report = run_manifest(&m, &opts, &AtomicBool::new(false)).unwrap();
     assert_eq!(report.finished, 2, "{:?}", report.failed);

@@ -103,6 +103,7 @@ fn run_manifest_in_tempdir(manifest: Manifest, may_fail: bool) -> Ran {
         jobs: 1,
         force: false,
         progress: false,
+        shard: None,
     };
     let report = run_manifest(&manifest, &opts, &AtomicBool::new(false)).unwrap();
     if !may_fail {

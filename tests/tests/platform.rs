@@ -198,6 +198,7 @@ fn opts(results: &Path) -> RunOptions {
         jobs: 2,
         force: false,
         progress: false,
+        shard: None,
     }
 }
 
@@ -2813,4 +2814,47 @@ fn plots_of_any_values_render_or_say_why() {
         .expect("plotting 1000 random series did not end within 120 s (a hang)");
     eprintln!("plots: {drawn} drawn, {refused} refused");
     assert!(drawn > 500, "{drawn} / {refused}");
+}
+
+#[test]
+fn shards_run_disjoint_parts_whose_union_is_the_whole_manifest() {
+    let dir = tempfile::tempdir().unwrap();
+    // 2 methods × 3 seeds = 6 runs (each with both initial states), into 5 shards.
+    let text = SMALL
+        .replace("seeds = [0]", "seeds = [0, 1, 2]")
+        .replace("x0 = [1.0, 0.0]", "x0 = [[1.0, 0.0], [0.5, 0.0]]");
+    let path = write_manifest(dir.path(), "sharded.toml", &text);
+    let manifest = parse_ok(&text);
+    let n = manifest.runs.len();
+    assert!(n > 5, "{n} runs");
+    let keys = |results: &Path| -> Vec<String> {
+        let store = Store::open(&results.join("oclab.db")).unwrap();
+        let runs = store.list_runs(&RunFilter::default()).unwrap();
+        assert!(runs.iter().all(|r| r.status == RunStatus::Finished));
+        runs.into_iter().map(|r| r.key).collect()
+    };
+    let mut union = Vec::new();
+    for i in 1..=5 {
+        let results = dir.path().join(format!("shard{i}"));
+        let shard = format!("{i}/5");
+        let args = [
+            "run",
+            s(&path),
+            "--shard",
+            &shard,
+            "--results",
+            s(&results),
+            "-q",
+        ];
+        assert_eq!(cli(&args), 0);
+        let mine = keys(&results);
+        assert_eq!(mine.len(), (n + 5 - i) / 5, "shard {i} of {n} runs");
+        union.extend(mine);
+    }
+    let mut whole: Vec<String> = manifest.runs.iter().map(|r| r.key(CODE_VERSION)).collect();
+    whole.sort();
+    union.sort();
+    assert_eq!(union, whole, "every run in exactly one shard");
+    // A bad shard is refused before anything runs.
+    assert_eq!(cli(&["run", s(&path), "--shard", "6/5", "-q"]), 2);
 }

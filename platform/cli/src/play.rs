@@ -272,6 +272,7 @@ fn run_round(manifest: &manifest::Manifest, results: &Path) -> Result<Shown, Fai
         jobs: 1,
         force: false,
         progress: false,
+        shard: None,
     };
     run_manifest(manifest, &opts, &AtomicBool::new(false)).map_err(Failure::input)?;
     let spec: &RunSpec = &manifest.runs[0];

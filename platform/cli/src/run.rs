@@ -3,6 +3,7 @@
 use crate::{registry, Failure};
 use oclab_core::manifest;
 use oclab_core::runner::{run_manifest, RunOptions};
+use oclab_core::shard::Shard;
 use std::io::IsTerminal;
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -13,9 +14,14 @@ use std::sync::Arc;
 pub struct RunArgs {
     /// The experiment manifest (TOML).
     manifest: PathBuf,
-    /// Results folder: the store `oclab.db` and `runs/<run-id>/` go there.
-    #[arg(long, default_value = "results")]
-    results: PathBuf,
+    /// Results folder: the store `oclab.db` and `runs/<run-id>/` go there (default `results`;
+    /// with --shard I/N, `results/shard-I-of-N`).
+    #[arg(long)]
+    results: Option<PathBuf>,
+    /// Run only the I-th of N disjoint parts of the manifest's runs (run i of the expanded
+    /// list goes to part i mod N + 1), e.g. one task of a scheduler's array job: `--shard 2/8`.
+    #[arg(long, value_name = "I/N")]
+    shard: Option<Shard>,
     /// Runs executed in parallel (default: all cores).
     #[arg(long, short)]
     jobs: Option<usize>,
@@ -61,18 +67,21 @@ pub fn run(args: RunArgs) -> Result<(), Failure> {
         .jobs
         .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
     let opts = RunOptions {
-        results: args.results.clone(),
+        results: results_folder(args.results.clone(), args.shard),
         jobs,
         force: args.force,
         progress: !args.quiet && std::io::stderr().is_terminal(),
+        shard: args.shard,
     };
     let report = run_manifest(&manifest, &opts, &cancel).map_err(Failure::input)?;
     if report.stale > 0 {
         eprintln!("note: {} run(s) of a process that stopped before they finished are now marked interrupted", report.stale);
     }
     println!(
-        "{}: {} finished, {} skipped (already finished), {} failed, {} interrupted{}",
+        "{}{}: {} finished, {} skipped (already finished), {} failed, {} interrupted{}",
         manifest.name,
+        args.shard
+            .map_or(String::new(), |s| format!(" (shard {s})")),
         report.finished,
         report.skipped,
         report.failed.len(),
@@ -94,22 +103,31 @@ pub fn run(args: RunArgs) -> Result<(), Failure> {
     }
     #[cfg(feature = "rerun")]
     if args.rerun {
-        let n = crate::replay::after_run(&manifest, &registry, &args.results);
+        let n = crate::replay::after_run(&manifest, &registry, &opts.results);
         println!(
             "rerun: {n} recording(s) written ({}/runs/<run-id>/run.rrd; view one with `rerun FILE`)",
-            args.results.display()
+            opts.results.display()
         );
     }
     println!(
         "results in {} (see `oclab runs --results {}`)",
-        args.results.display(),
-        args.results.display()
+        opts.results.display(),
+        opts.results.display()
     );
     if report.failed.is_empty() && report.interrupted == 0 && report.not_started == 0 {
         Ok(())
     } else {
         Err(Failure::runs(""))
     }
+}
+
+/// The results folder: `given`, else `results`, or `results/shard-I-of-N` for a shard (its
+/// own folder, so that shards on a shared file system never write one store).
+fn results_folder(given: Option<PathBuf>, shard: Option<Shard>) -> PathBuf {
+    given.unwrap_or_else(|| match shard {
+        Some(s) => PathBuf::from(format!("results/shard-{}-of-{}", s.index, s.count)),
+        None => PathBuf::from("results"),
+    })
 }
 
 pub fn validate(files: &[PathBuf]) -> Result<(), Failure> {
@@ -133,5 +151,23 @@ pub fn validate(files: &[PathBuf]) -> Result<(), Failure> {
         Ok(())
     } else {
         Err(Failure::input(""))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::path::Path;
+
+    #[test]
+    fn a_shard_without_results_gets_its_own_folder() {
+        let shard = "2/8".parse().ok();
+        assert_eq!(
+            results_folder(None, shard),
+            Path::new("results/shard-2-of-8")
+        );
+        assert_eq!(results_folder(None, None), Path::new("results"));
+        let given = PathBuf::from("/scratch/r");
+        assert_eq!(results_folder(Some(given.clone()), shard), given);
     }
 }

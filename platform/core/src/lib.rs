@@ -23,6 +23,7 @@ pub mod registry;
 pub mod runner;
 pub mod scene;
 pub mod settings;
+pub mod shard;
 pub mod store;
 pub mod suggest;
 pub mod trajlog;

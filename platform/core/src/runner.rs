@@ -7,6 +7,7 @@ use crate::data;
 use crate::identity::{run_id, CODE_VERSION};
 use crate::manifest::{Manifest, RunSpec};
 use crate::plugin::Task;
+use crate::shard::Shard;
 use crate::store::{
     host_name, sha256_file, Claim, NewRun, ParamKind, RunStatus, Store, StoreError,
 };
@@ -29,6 +30,8 @@ pub struct RunOptions {
     pub force: bool,
     /// Draw progress bars (off in tests and when stderr is not a terminal).
     pub progress: bool,
+    /// Run only this shard's part of the run list (`oclab run --shard I/N`); `None`: all.
+    pub shard: Option<Shard>,
 }
 
 /// What happened to the runs of a manifest.
@@ -136,7 +139,8 @@ pub fn run_manifest(
         &manifest.text,
     )?;
     let mut todo = Vec::new();
-    for spec in &manifest.runs {
+    let mine = |i: &usize| opts.shard.is_none_or(|s| s.selects(*i));
+    for (_, spec) in manifest.runs.iter().enumerate().filter(|(i, _)| mine(i)) {
         let key = spec.key(CODE_VERSION);
         let done = store.run_status(&key)? == Some(RunStatus::Finished);
         if done && !opts.force {
