@@ -56,7 +56,7 @@ pub fn cost_options_with(
 }
 
 /// The time warp the options ask for, and the RK4 steps per step.
-pub fn time_warp(options: &Settings) -> Result<Option<(TimeWarp, usize)>, String> {
+fn time_warp(options: &Settings) -> Result<Option<(TimeWarp, usize)>, String> {
     let int = |name: &str, default: i64| match options.0.get(name) {
         Some(SettingValue::Int(v)) => *v,
         _ => default,
