@@ -2858,3 +2858,73 @@ fn shards_run_disjoint_parts_whose_union_is_the_whole_manifest() {
     // A bad shard is refused before anything runs.
     assert_eq!(cli(&["run", s(&path), "--shard", "6/5", "-q"]), 2);
 }
+
+/// The leaderboard of a results folder as CSV, without its wall-time columns (the last two).
+fn board_without_times(results: &Path) -> String {
+    let out = results.join("board.csv");
+    let args = [
+        "leaderboard",
+        "--format",
+        "csv",
+        "--results",
+        s(results),
+        "--out",
+        s(&out),
+    ];
+    assert_eq!(cli(&args), 0);
+    let text = std::fs::read_to_string(&out).unwrap();
+    text.lines()
+        .map(|l| l.rsplitn(3, ',').nth(2).unwrap_or(l).to_string())
+        .collect::<Vec<_>>()
+        .join("\n")
+}
+
+#[test]
+fn merged_shards_give_the_leaderboard_of_one_local_run() {
+    let dir = tempfile::tempdir().unwrap();
+    let text = SMALL.replace("seeds = [0]", "seeds = [0, 1, 2]");
+    let path = write_manifest(dir.path(), "merged.toml", &text);
+    let local = dir.path().join("local");
+    assert_eq!(cli(&["run", s(&path), "--results", s(&local), "-q"]), 0);
+    let shards: Vec<PathBuf> = (1..=3)
+        .map(|i| {
+            let results = dir.path().join(format!("shard-{i}"));
+            let shard = format!("{i}/3");
+            let args = [
+                "run",
+                s(&path),
+                "--shard",
+                &shard,
+                "--results",
+                s(&results),
+                "-q",
+            ];
+            assert_eq!(cli(&args), 0);
+            results
+        })
+        .collect();
+    let merged = dir.path().join("merged");
+    let merge = |extra: &[&Path]| {
+        let mut args = vec!["merge"];
+        args.extend(shards.iter().map(|p| s(p)));
+        args.extend(extra.iter().map(|p| s(p)));
+        args.extend(["--into", s(&merged)]);
+        cli(&args)
+    };
+    assert_eq!(merge(&[]), 0);
+    let board = board_without_times(&merged);
+    assert!(board.lines().count() == 3, "two methods ranked:\n{board}");
+    assert_eq!(board, board_without_times(&local));
+    // Every run folder came along: the merged store replays as the local one.
+    let store = Store::open(&merged.join("oclab.db")).unwrap();
+    let runs = store.list_runs(&RunFilter::default()).unwrap();
+    assert_eq!(runs.len(), 6);
+    for r in &runs {
+        assert!(mcap_path(&merged, &r.key).is_file(), "{}", r.key);
+    }
+    drop(store);
+    // Merging again changes nothing; a missing shard is reported (exit 1), the rest merged.
+    let nowhere = dir.path().join("shard-4");
+    assert_eq!(merge(&[&nowhere]), 1);
+    assert_eq!(board_without_times(&merged), board);
+}

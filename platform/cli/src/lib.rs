@@ -4,6 +4,7 @@
 
 mod inspect;
 mod leaderboard;
+mod merge;
 mod play;
 mod plugins;
 mod replay;
@@ -30,6 +31,15 @@ enum Command {
     ///
     /// Example: oclab run experiments/quickstart.toml --jobs 2
     Run(run::RunArgs),
+    /// Merge results folders (the shards of `oclab run --shard I/N`) into one store.
+    ///
+    /// Runs are matched by key: missing ones are copied with their run folders, unfinished
+    /// ones replaced by finished ones; a run finished in two folders with different results
+    /// is reported, never overwritten. Merging twice changes nothing. Exit code 1 when a run
+    /// conflicts or did not finish in its shard.
+    ///
+    /// Example: oclab merge results/shard-*-of-4 --into results
+    Merge(merge::MergeArgs),
     /// Check manifests without running them; reports every error with file, line and field.
     ///
     /// Example: oclab validate experiments/*.toml
@@ -145,6 +155,7 @@ pub fn run(args: impl IntoIterator<Item = impl Into<OsString> + Clone>) -> u8 {
     };
     let result = match cli.command {
         Command::Run(args) => run::run(args),
+        Command::Merge(args) => merge::merge(args),
         Command::Validate { files } => run::validate(&files),
         Command::Plugins { name } => plugins::show(name.as_deref()),
         Command::Runs(args) => inspect::runs(args),

@@ -14,6 +14,7 @@
 //! back as NaN.
 
 mod error;
+mod merge;
 mod query;
 mod schema;
 mod types;
@@ -32,6 +33,7 @@ use rusqlite::{Connection, OpenFlags};
 use sha2::{Digest, Sha256};
 
 pub use error::{ParseNameError, StoreError};
+pub use merge::{MergeConflict, MergeReport, UnfinishedRun};
 pub use schema::SCHEMA_VERSION;
 pub use types::{
     ArtifactRow, Claim, ExperimentRow, MetricRow, NewRun, ParamKind, RunFilter, RunRow, RunStatus,

@@ -210,6 +210,17 @@ pub enum StoreError {
         detail: String,
     },
 
+    /// A file beside the store (a run folder) could not be written.
+    #[error("{action}: {} failed: {source}; check the disk space and permissions, then retry", path.display())]
+    Io {
+        /// The file or folder.
+        path: PathBuf,
+        /// What was being done.
+        action: &'static str,
+        /// What the system reported.
+        source: std::io::Error,
+    },
+
     /// Any other SQLite failure.
     #[error("{action} in the store {} failed: {source}{}", path.display(), hint(source))]
     Sqlite {
