@@ -849,6 +849,183 @@ values = [50, 100]
     assert_eq!((ddp, ilqr), (2, 1), "{labels:?}");
 }
 
+/// A random sweep over the pendulum's weights, the horizon (integers) and DDP's line search.
+fn random_sweep(count: usize, seed: u64) -> String {
+    format!(
+        r#"name = "random"
+seeds = [0, 1]
+
+[[env]]
+name = "pendulum"
+x0 = [1.0, 0.0]
+horizon = 20
+
+[[method]]
+name = "oc.ddp"
+
+[[method]]
+name = "oc.ilqr"
+
+[[sweep]]
+kind = "random"
+count = {count}
+seed = {seed}
+settings = [
+    {{ target = "pendulum", setting = "params.wq", log_uniform = [0.1, 10.0] }},
+    {{ target = "pendulum", setting = "horizon", uniform = [10, 30] }},
+    {{ target = "oc.ddp", setting = "max_iterations", choice = [50, 100, 200] }},
+]
+"#
+    )
+}
+
+#[test]
+fn manifest_random_sweeps_draw_stable_points_from_their_distributions() {
+    let m = parse_ok(&random_sweep(40, 7));
+    // Both methods over 40 points × 2 seeds (iLQR takes the env's draws only).
+    assert_eq!(m.runs.len(), 2 * 40 * 2);
+    let (mut wq, mut horizons, mut iterations) = (Vec::new(), BTreeSet::new(), BTreeSet::new());
+    for r in m.runs.iter().filter(|r| r.method.label == "oc.ddp") {
+        let w = r.env.params["wq"];
+        assert!((0.1..=10.0).contains(&w), "{w}");
+        wq.push(w);
+        assert!((10..=30).contains(&r.env.horizon), "{}", r.env.horizon);
+        horizons.insert(r.env.horizon);
+        match &r.method.settings.0["max_iterations"] {
+            SettingValue::Int(i) => assert!([50, 100, 200].contains(i), "{i}"),
+            other => panic!("max_iterations = {other:?}"),
+        }
+        iterations.insert(format!("{:?}", r.method.settings.0["max_iterations"]));
+        assert_eq!(r.sweep.len(), 3, "{:?}", r.sweep);
+    }
+    // Log-uniform: about half the draws below 1 (the geometric middle), never all on one side.
+    let below = wq.iter().filter(|w| **w < 1.0).count();
+    assert!(
+        (20..=60).contains(&below),
+        "{below} of {} below 1",
+        wq.len()
+    );
+    assert!(
+        horizons.len() > 5 && iterations.len() == 3,
+        "{horizons:?} {iterations:?}"
+    );
+    let ilqr: Vec<&Vec<String>> = m
+        .runs
+        .iter()
+        .filter(|r| r.method.label == "oc.ilqr")
+        .map(|r| &r.sweep)
+        .collect();
+    assert!(
+        ilqr.iter().all(|s| s.len() == 2),
+        "iLQR has no max_iterations draw"
+    );
+
+    let keys =
+        |m: &Manifest| -> Vec<String> { m.runs.iter().map(|r| r.key(CODE_VERSION)).collect() };
+    let all = keys(&m);
+    assert_eq!(
+        all.iter().collect::<BTreeSet<_>>().len(),
+        all.len(),
+        "distinct runs"
+    );
+    assert_eq!(
+        keys(&parse_ok(&random_sweep(40, 7))),
+        all,
+        "the same seed, the same runs"
+    );
+    let other = keys(&parse_ok(&random_sweep(40, 8)));
+    assert!(
+        other.iter().all(|k| !all.contains(k)),
+        "another seed, other points"
+    );
+    // Extending a sweep keeps its earlier points: their runs keep their keys.
+    let fewer = keys(&parse_ok(&random_sweep(25, 7)));
+    assert!(fewer.iter().all(|k| all.contains(k)));
+}
+
+#[test]
+fn extending_a_random_sweep_runs_only_the_new_points() {
+    let dir = tempfile::tempdir().unwrap();
+    let results = dir.path().join("results");
+    let run = |count: usize| {
+        let path = write_manifest(dir.path(), "random.toml", &random_sweep(count, 3));
+        let m = manifest::load(&path, &registry()).unwrap();
+        run_manifest(&m, &opts(&results), &AtomicBool::new(false)).unwrap()
+    };
+    let first = run(2);
+    assert_eq!((first.finished, first.skipped), (8, 0));
+    let second = run(3);
+    assert_eq!((second.finished, second.skipped), (4, 8));
+}
+
+#[test]
+fn manifest_random_sweep_mistakes_are_located() {
+    let text = random_sweep(4, 1);
+    let cases: [(&str, &str, &str, &str, &[&str]); 6] = [
+        (
+            "log_uniform = [0.1, 10.0]",
+            "log_uniform = [0.0, 10.0]",
+            "log_uniform = [0.0",
+            "sweep[0].settings[0].log_uniform",
+            &["0 < lo"],
+        ),
+        (
+            "uniform = [10, 30]",
+            "uniform = [30, 10]",
+            "uniform = [30",
+            "sweep[0].settings[1].uniform",
+            &["lo ≤ hi"],
+        ),
+        (
+            "uniform = [10, 30]",
+            "uniform = [10, 30], choice = [1]",
+            "uniform = [10",
+            "sweep[0].settings[1]",
+            &["exactly one distribution"],
+        ),
+        (
+            "kind = \"random\"",
+            "kind = \"randm\"",
+            "kind = ",
+            "sweep[0].kind",
+            &["did you mean `random`?"],
+        ),
+        (
+            "count = 4",
+            "count = 0",
+            "count = 0",
+            "sweep[0].count",
+            &["between 1 and"],
+        ),
+        (
+            "setting = \"horizon\"",
+            "setting = \"params.wq\"",
+            "horizon\", uniform",
+            "sweep[0].settings[1].setting",
+            &["swept twice"],
+        ),
+    ];
+    for (from, to, at, field, says) in cases {
+        let bad = text.replace(from, to);
+        let e = only_error(&bad);
+        let needle = match at {
+            "horizon\", uniform" => "setting = \"params.wq\", uniform",
+            _ => at,
+        };
+        assert_error(&e, &bad, needle, field, says);
+    }
+    // A random sweep without its seed; a grid sweep with a random sweep's field.
+    let e = only_error(&text.replace("seed = 1\n", ""));
+    assert_eq!(e.field, "sweep[0].seed", "{e:?}");
+    let grid = text.replace("kind = \"random\"\n", "");
+    let e = errors(&grid);
+    assert!(
+        e.iter()
+            .any(|e| e.field == "sweep[0].count" && e.reason.contains("only a random sweep")),
+        "{e:#?}"
+    );
+}
+
 const KEYED: &str = r#"name = "keys"
 description = "run keys"
 seeds = [0]

@@ -29,15 +29,31 @@ pub(super) fn yes() -> bool {
     true
 }
 
+/// A `[[sweep]]` table: a grid axis (`target`, `setting`, `values`) or, with
+/// `kind = "random"`, `count` points drawn (seeded by `seed`) from the `settings` list.
 #[derive(Deserialize, Clone)]
 #[serde(deny_unknown_fields)]
 pub(super) struct RawSweep {
+    pub(super) kind: Option<Spanned<String>>,
+    pub(super) target: Option<Spanned<String>>,
+    pub(super) setting: Option<Spanned<String>>,
+    pub(super) values: Option<Spanned<Vec<toml::Value>>>,
+    pub(super) count: Option<Spanned<i64>>,
+    pub(super) seed: Option<Spanned<i64>>,
+    #[serde(default)]
+    pub(super) settings: Vec<RawDraw>,
+}
+
+/// One setting of a random sweep and the distribution it is drawn from (exactly one of
+/// `uniform`, `log_uniform`, `choice`).
+#[derive(Deserialize, Clone)]
+#[serde(deny_unknown_fields)]
+pub(super) struct RawDraw {
     pub(super) target: Spanned<String>,
     pub(super) setting: Spanned<String>,
-    pub(super) values: Spanned<Vec<toml::Value>>,
-    /// A `--set` override from the command line (a one-value sweep not in the file).
-    #[serde(skip)]
-    pub(super) overrides: bool,
+    pub(super) uniform: Option<Spanned<Vec<toml::Value>>>,
+    pub(super) log_uniform: Option<Spanned<Vec<toml::Value>>>,
+    pub(super) choice: Option<Spanned<Vec<toml::Value>>>,
 }
 
 #[derive(Deserialize, Clone)]

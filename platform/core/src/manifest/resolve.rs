@@ -10,7 +10,7 @@ use super::{entries::*, error::*, raw::*, spec::*, sweep::*};
 
 /// Semantic checks and resolution of the parsed entries.
 pub(super) fn check(
-    mut header: RawHeader,
+    header: RawHeader,
     envs: Vec<RawEnv>,
     methods: Vec<RawMethod>,
     overrides: &[Override],
@@ -84,23 +84,34 @@ pub(super) fn check(
         report,
     );
 
-    // Sweep grid: every combination of every sweep entry's values.
+    // Sweep axes: grid sweeps, random sweeps and `--set` overrides.
     let env_labels: Vec<String> = envs.iter().map(|e| label_of(&e.name, &e.label).0).collect();
     let method_labels: Vec<String> = methods
         .iter()
         .map(|m| label_of(&m.name, &m.label).0)
         .collect();
+    let mut axes = axes(&header.sweep, report);
     for o in overrides {
-        if let Some(sweep) = override_sweep(o, &env_labels, &method_labels, &header.sweep, report) {
-            header.sweep.push(sweep);
+        if let Some(axis) = override_axis(o, &env_labels, &method_labels, &axes, report) {
+            axes.push(axis);
         }
     }
-    for (i, s) in header.sweep.iter().enumerate() {
+    let mut swept: Vec<(&str, &str)> = Vec::new();
+    for s in axes.iter().flat_map(|a| &a.dims) {
         let target = s.target.get_ref();
-        let field = |part: &str| match s.overrides {
-            true => format!("--set {target}.{}", s.setting.get_ref()),
-            false => format!("sweep[{i}].{part}"),
-        };
+        let field = |part: &str| s.field(part);
+        let path = (target.as_str(), s.setting.get_ref().as_str());
+        if swept.contains(&path) {
+            report.at(
+                Some(s.setting.span()),
+                field("setting"),
+                format!(
+                    "`{}.{}` is swept twice; sweep each setting once",
+                    path.0, path.1
+                ),
+            );
+        }
+        swept.push(path);
         if !env_labels.contains(target) && !method_labels.contains(target) {
             let all = env_labels.iter().chain(&method_labels).map(String::as_str);
             report.at(
@@ -142,27 +153,14 @@ pub(super) fn check(
                 );
             }
         }
-        if s.values.get_ref().is_empty() {
-            report.at(
-                Some(s.values.span()),
-                field("values"),
-                "must list at least one value",
-            );
-        }
     }
     // Each env × method pair runs over the grid of the sweeps that target it (and only those).
     let mut runs = Vec::new();
     for (ei, env) in envs.iter().enumerate() {
         for (mi, method) in methods.iter().enumerate() {
             let (el, ml) = (&env_labels[ei], &method_labels[mi]);
-            let relevant: Vec<RawSweep> = header
-                .sweep
-                .iter()
-                .filter(|s| s.target.get_ref() == el || s.target.get_ref() == ml)
-                .cloned()
-                .collect();
             let before = report.errors.len();
-            for point in &sweep_grid(&relevant) {
+            for point in &sweep_grid(&axes, el, ml) {
                 // Both are resolved even when the other fails, so every error is reported.
                 let env_spec =
                     resolve_env(&apply_env_sweep(env, point, el), ei, registry, base, report);
@@ -188,9 +186,9 @@ pub(super) fn check(
                 let named = |overrides: bool| -> Vec<String> {
                     point
                         .iter()
-                        .filter(|(s, _)| s.overrides == overrides)
-                        .map(|(s, v)| {
-                            format!("{}.{} = {v}", s.target.get_ref(), s.setting.get_ref())
+                        .filter(|(d, _)| d.overrides == overrides)
+                        .map(|(d, v)| {
+                            format!("{}.{} = {v}", d.target.get_ref(), d.setting.get_ref())
                         })
                         .collect()
                 };
