@@ -333,6 +333,7 @@ name = "oc.ddp"
         force: false,
         progress: false,
         shard: None,
+        take_over: false,
     };
     let report = run_manifest(&m, &opts, &AtomicBool::new(false)).unwrap();
     assert_eq!(report.finished, 1, "{:?}", report.failed);
@@ -391,6 +392,7 @@ fn the_example_obstacles_manifest_runs_and_the_arm_hits_the_block() {
         force: false,
         progress: false,
         shard: None,
+        take_over: false,
     };
     let report = run_manifest(&m, &opts, &AtomicBool::new(false)).unwrap();
     assert_eq!(report.finished, 2, "{:?}", report.failed);

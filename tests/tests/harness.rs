@@ -104,6 +104,7 @@ fn run_manifest_in_tempdir(manifest: Manifest, may_fail: bool) -> Ran {
         force: false,
         progress: false,
         shard: None,
+        take_over: false,
     };
     let report = run_manifest(&manifest, &opts, &AtomicBool::new(false)).unwrap();
     if !may_fail {

@@ -199,6 +199,7 @@ fn opts(results: &Path) -> RunOptions {
         force: false,
         progress: false,
         shard: None,
+        take_over: false,
     }
 }
 
@@ -3054,6 +3055,121 @@ fn board_without_times(results: &Path) -> String {
         .map(|l| l.rsplitn(3, ',').nth(2).unwrap_or(l).to_string())
         .collect::<Vec<_>>()
         .join("\n")
+}
+
+/// A stand-in for `sbatch` or `squeue` in `dir`: appends its arguments to `calls`, prints `say`.
+fn fake_slurm_program(dir: &Path, name: &str, say: &str) -> PathBuf {
+    use std::os::unix::fs::PermissionsExt;
+    let path = dir.join(name);
+    let calls = dir.join(format!("{name}.calls"));
+    let script = format!(
+        "#!/bin/sh\necho \"$*\" >> '{}'\nprintf '%s' '{say}'\n",
+        calls.display()
+    );
+    std::fs::write(&path, script).unwrap();
+    std::fs::set_permissions(&path, std::fs::Permissions::from_mode(0o755)).unwrap();
+    path
+}
+
+#[test]
+fn slurm_writes_an_array_job_and_a_merge_job_and_retries_only_unfinished_shards() {
+    let dir = tempfile::tempdir().unwrap();
+    let text = SMALL.replace("seeds = [0]", "seeds = [0, 1, 2]");
+    let path = write_manifest(dir.path(), "cluster.toml", &text);
+    let results = dir.path().join("results");
+    let sbatch = fake_slurm_program(dir.path(), "sbatch", "4242");
+    let idle = fake_slurm_program(dir.path(), "squeue", "");
+    let base = ["slurm", s(&path), "--shards", "3", "--results", s(&results)];
+    let with = |extra: &[&str]| {
+        let mut args = base.to_vec();
+        args.extend_from_slice(extra);
+        cli(&args)
+    };
+    // Written only: both scripts, valid bash, one task per shard.
+    assert_eq!(with(&["--cpus", "2", "--time", "0:30:00"]), 0);
+    let array = results.join("slurm/oclab-small.sbatch");
+    let merge = results.join("slurm/oclab-small-merge.sbatch");
+    for script in [&array, &merge] {
+        let check = Command::new("bash").arg("-n").arg(script).status().unwrap();
+        assert!(check.success(), "{}", script.display());
+    }
+    let text = std::fs::read_to_string(&array).unwrap();
+    for line in [
+        "#SBATCH --array=1-3",
+        "#SBATCH --cpus-per-task=2",
+        "#SBATCH --time=0:30:00",
+        "--shard \"$SLURM_ARRAY_TASK_ID/3\"",
+        "--take-over",
+    ] {
+        assert!(text.contains(line), "{line} in\n{text}");
+    }
+    assert!(
+        results.join("slurm/logs").is_dir(),
+        "Slurm does not create its log folder"
+    );
+    assert!(
+        !dir.path().join("sbatch.calls").exists(),
+        "nothing submitted without --submit"
+    );
+
+    // Submitted: the array, then the merge after it.
+    assert_eq!(with(&["--submit", "--sbatch", s(&sbatch)]), 0);
+    let calls = std::fs::read_to_string(dir.path().join("sbatch.calls")).unwrap();
+    let calls: Vec<&str> = calls.lines().collect();
+    assert_eq!(calls.len(), 2, "{calls:?}");
+    assert_eq!(calls[0], format!("--parsable {}", array.display()));
+    assert_eq!(
+        calls[1],
+        format!("--parsable --dependency=afterany:4242 {}", merge.display())
+    );
+
+    // Shards 1 and 3 ran; a retry submits task 2 alone, and none while tasks are queued.
+    for i in [1, 3] {
+        let (shard, folder) = (format!("{i}/3"), results.join(format!("shard-{i}-of-3")));
+        assert_eq!(
+            cli(&[
+                "run",
+                s(&path),
+                "--shard",
+                &shard,
+                "--results",
+                s(&folder),
+                "-q"
+            ]),
+            0
+        );
+    }
+    let busy = fake_slurm_program(dir.path(), "squeue-busy", "4243_2 RUNNING");
+    let retry = ["--retry-failed", "--submit", "--sbatch", s(&sbatch)];
+    assert_eq!(with(&[&retry[..], &["--squeue", s(&busy)]].concat()), 2);
+    assert_eq!(with(&[&retry[..], &["--squeue", s(&idle)]].concat()), 0);
+    let calls = std::fs::read_to_string(dir.path().join("sbatch.calls")).unwrap();
+    let last: Vec<&str> = calls.lines().skip(2).collect();
+    assert_eq!(
+        last[0],
+        format!("--parsable --array=2 {}", array.display()),
+        "{last:?}"
+    );
+    // Everything finished: nothing to submit.
+    let folder = results.join("shard-2-of-3");
+    assert_eq!(
+        cli(&[
+            "run",
+            s(&path),
+            "--shard",
+            "2/3",
+            "--results",
+            s(&folder),
+            "-q"
+        ]),
+        0
+    );
+    assert_eq!(with(&[&retry[..], &["--squeue", s(&idle)]].concat()), 0);
+    let calls = std::fs::read_to_string(dir.path().join("sbatch.calls")).unwrap();
+    assert_eq!(calls.lines().count(), 4, "{calls}");
+    // Bad shard counts are refused.
+    let bad = |n: &str| cli(&["slurm", s(&path), "--shards", n, "--results", s(&results)]);
+    assert_eq!((bad("0"), bad("7")), (2, 2));
 }
 
 #[test]

@@ -9,6 +9,7 @@ mod play;
 mod plugins;
 mod replay;
 mod run;
+mod slurm;
 mod solve;
 
 use clap::{CommandFactory, FromArgMatches, Parser, Subcommand};
@@ -40,6 +41,15 @@ enum Command {
     ///
     /// Example: oclab merge results/shard-*-of-4 --into results
     Merge(merge::MergeArgs),
+    /// Run a manifest on a Slurm cluster: an array job of N shards and a merge job after it.
+    ///
+    /// Writes RESULTS/slurm/oclab-NAME.sbatch (task I: `oclab run FILE --shard I/N` into
+    /// RESULTS/shard-I-of-N) and oclab-NAME-merge.sbatch (`oclab merge` of the shards into
+    /// RESULTS, then the leaderboard); --submit submits both, the merge after every task.
+    /// --retry-failed submits again only the shards whose runs did not all finish.
+    ///
+    /// Example: oclab slurm experiments/sweeps/pendulum_random.toml --shards 8 --cpus 4 --time 1:00:00 --submit
+    Slurm(slurm::SlurmArgs),
     /// Check manifests without running them; reports every error with file, line and field.
     ///
     /// Example: oclab validate experiments/*.toml
@@ -156,6 +166,7 @@ pub fn run(args: impl IntoIterator<Item = impl Into<OsString> + Clone>) -> u8 {
     let result = match cli.command {
         Command::Run(args) => run::run(args),
         Command::Merge(args) => merge::merge(args),
+        Command::Slurm(args) => slurm::slurm(args),
         Command::Validate { files } => run::validate(&files),
         Command::Plugins { name } => plugins::show(name.as_deref()),
         Command::Runs(args) => inspect::runs(args),

@@ -273,6 +273,7 @@ fn run_round(manifest: &manifest::Manifest, results: &Path) -> Result<Shown, Fai
         force: false,
         progress: false,
         shard: None,
+        take_over: false,
     };
     run_manifest(manifest, &opts, &AtomicBool::new(false)).map_err(Failure::input)?;
     let spec: &RunSpec = &manifest.runs[0];

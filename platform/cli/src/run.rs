@@ -22,6 +22,11 @@ pub struct RunArgs {
     /// list goes to part i mod N + 1), e.g. one task of a scheduler's array job: `--shard 2/8`.
     #[arg(long, value_name = "I/N")]
     shard: Option<Shard>,
+    /// Take runs this results folder records as `running` in another process, on any host, as
+    /// dead and rerun them: for a folder no other process writes, such as a scheduler task's
+    /// shard folder after a cancelled task (`oclab slurm` passes it).
+    #[arg(long)]
+    take_over: bool,
     /// Runs executed in parallel (default: all cores).
     #[arg(long, short)]
     jobs: Option<usize>,
@@ -72,6 +77,7 @@ pub fn run(args: RunArgs) -> Result<(), Failure> {
         force: args.force,
         progress: !args.quiet && std::io::stderr().is_terminal(),
         shard: args.shard,
+        take_over: args.take_over,
     };
     let report = run_manifest(&manifest, &opts, &cancel).map_err(Failure::input)?;
     if report.stale > 0 {

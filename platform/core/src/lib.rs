@@ -24,6 +24,7 @@ pub mod runner;
 pub mod scene;
 pub mod settings;
 pub mod shard;
+pub mod slurm;
 pub mod store;
 pub mod suggest;
 pub mod trajlog;

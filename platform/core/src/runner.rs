@@ -32,6 +32,9 @@ pub struct RunOptions {
     pub progress: bool,
     /// Run only this shard's part of the run list (`oclab run --shard I/N`); `None`: all.
     pub shard: Option<Shard>,
+    /// Take runs left `running` by any other process, on any host, as dead
+    /// ([`Store::take_over_runs`]): for a folder only this process writes.
+    pub take_over: bool,
 }
 
 /// What happened to the runs of a manifest.
@@ -115,7 +118,10 @@ pub fn run_manifest(
 ) -> Result<RunReport, RunnerError> {
     let store = open_results(&opts.results)?;
     let mut report = RunReport {
-        stale: store.mark_stale_runs()?,
+        stale: match opts.take_over {
+            true => store.take_over_runs()?,
+            false => store.mark_stale_runs()?,
+        },
         ..RunReport::default()
     };
     // The experiment's name is its identity in the store: a second manifest of the same name

@@ -9,7 +9,7 @@ use serde::Serialize;
 use super::error::ParseNameError;
 
 /// Where a run is in its life. Stored as the lowercase name.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize)]
 #[serde(rename_all = "lowercase")]
 pub enum RunStatus {
     /// Started and not (yet) finished.

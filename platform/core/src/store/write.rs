@@ -211,6 +211,24 @@ impl Store {
         Ok(marked)
     }
 
+    /// Marks interrupted every run recorded `running` by any process but this one, on any
+    /// host; returns how many. For a results folder that only this process writes (a
+    /// scheduler task's shard folder): a run a cancelled task left `running` on another node
+    /// is dead, though that node cannot be asked ([`Store::mark_stale_runs`] only asks this
+    /// one).
+    pub fn take_over_runs(&self) -> Result<usize, StoreError> {
+        self.writable("take over runs")?;
+        let n = self
+            .conn()
+            .execute(
+                "UPDATE runs SET status = 'interrupted', error = ?1
+                 WHERE status = 'running' AND NOT (host = ?2 AND pid = ?3)",
+                params![STALE_ERROR, host_name(), std::process::id()],
+            )
+            .map_err(self.sql_err("taking over runs"))?;
+        Ok(n)
+    }
+
     /// Stores parameter values of one kind for a run, replacing values of the
     /// same names; other names are kept. Non-finite values are stored as NULL.
     pub fn set_params(
