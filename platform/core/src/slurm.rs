@@ -157,7 +157,7 @@ exec {oclab} run {manifest}{sets} --shard \"$SLURM_ARRAY_TASK_ID/{n}\" \\
     pub fn merge_script(&self) -> String {
         let name = self.job_name();
         let shards: Vec<String> = (1..=self.shards)
-            .map(|i| quote(&self.shard_folder(i)))
+            .map(|i| quote(self.shard_folder(i)))
             .collect();
         format!(
             "{header}
@@ -185,8 +185,8 @@ exit \"$status\"
             workdir = quote(&self.workdir),
             oclab = quote(&self.oclab),
             shards = shards.join(" \\\n    "),
-            board = quote(&self.leaderboard_path()),
-            retry = quote(&self.retry_command()),
+            board = quote(self.leaderboard_path()),
+            retry = quote(self.retry_command()),
         )
     }
 

@@ -87,7 +87,7 @@ pub(super) fn axes(sweeps: &[RawSweep], report: &mut Report) -> Vec<Axis> {
             Some("random") => random_axis(i, s, report),
             Some(other) => {
                 let span = s.kind.as_ref().map(Spanned::span);
-                let hint = did_you_mean(other, ["grid", "random"].into_iter());
+                let hint = did_you_mean(other, ["grid", "random"]);
                 report.at(span, format!("sweep[{i}].kind"), format!("is `grid` (the default: `values` of one setting) or `random` (`count` points drawn from distributions), not `{other}`{hint}"));
                 None
             }
@@ -97,15 +97,17 @@ pub(super) fn axes(sweeps: &[RawSweep], report: &mut Report) -> Vec<Axis> {
 
 fn grid_axis(i: usize, s: &RawSweep, report: &mut Report) -> Option<Axis> {
     let field = format!("sweep[{i}]");
-    for (given, name) in [
-        (s.count.as_ref().map(Spanned::span), "count"),
-        (s.seed.as_ref().map(Spanned::span), "seed"),
-        ((!s.settings.is_empty()).then(|| 0..0), "settings"),
-    ] {
-        if let Some(span) = given {
-            let span = (span != (0..0)).then_some(span);
-            report.at(span, format!("{field}.{name}"), format!("only a random sweep has `{name}`; add `kind = \"random\"`, or give this grid sweep `target`, `setting` and `values`"));
-        }
+    // A random sweep's fields, given here: (name, its place if it has one).
+    let misplaced = [
+        ("count", s.count.as_ref().map(|v| Some(v.span()))),
+        ("seed", s.seed.as_ref().map(|v| Some(v.span()))),
+        ("settings", (!s.settings.is_empty()).then_some(None)),
+    ];
+    for (name, span) in misplaced
+        .into_iter()
+        .filter_map(|(n, g)| g.map(|span| (n, span)))
+    {
+        report.at(span, format!("{field}.{name}"), format!("only a random sweep has `{name}`; add `kind = \"random\"`, or give this grid sweep `target`, `setting` and `values`"));
     }
     let (Some(target), Some(setting), Some(values)) = (&s.target, &s.setting, &s.values) else {
         report.at(None, field, "a grid sweep needs `target`, `setting` and `values` (e.g. `target = \"pendulum\", setting = \"params.wq\", values = [1.0, 5.0]`); a random sweep says `kind = \"random\"`");
