@@ -75,7 +75,9 @@ wait_for() {
 }
 wait_for 'sinfo --noheader --states=idle --format=%n 2>/dev/null | grep -q .' 60 "the node to be idle"
 
-manifest=$here/slurm_sweep.toml
+# A copy: the test extends its sweep below.
+manifest=$work/sweep.toml
+cp "$here/slurm_sweep.toml" "$manifest"
 results=$work/results
 local=$work/local
 "$oclab" run "$manifest" --results "$local" --quiet --jobs 2 >/dev/null
@@ -110,4 +112,15 @@ $(board "$results")
 ---
 $(board "$local")"
 grep -q "pdp.ioc" "$results/slurm/oclab-slurm-ci-leaderboard.txt" || fail "the merge job wrote no leaderboard"
-echo "slurm test: passed (array job $array, a cancelled task retried, merged leaderboard = local)"
+
+# Extending the sweep submits only its new points, planned by the finished runs' wall times.
+sed -i 's/^count = 3$/count = 5/' "$manifest"
+out=$("$oclab" slurm "$manifest" --shards 3 --results "$results" --submit)
+echo "$out"
+grep -q "^plan: 4 run(s) in 3 shards (6 finished before, left out)" <<<"$out" ||
+    fail "the extended sweep's plan is not its 4 new runs"
+wait_for '! queued' 300 "the extension's tasks and merge to end"
+grep -q "4 finished, 6 skipped" <<<"$("$oclab" run "$manifest" --results "$local" --quiet --jobs 2)" ||
+    fail "the local run of the extended sweep did not run exactly the new points"
+[ "$(board "$results")" = "$(board "$local")" ] || fail "the extended sweep's merged leaderboard differs from the local one"
+echo "slurm test: passed (array job $array, a cancelled task retried, an extended sweep; merged leaderboards = local)"

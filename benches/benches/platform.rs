@@ -77,6 +77,7 @@ fn run_all(m: &Manifest, jobs: usize) {
         progress: false,
         shard: None,
         take_over: false,
+        plan: None,
     };
     let report = run_manifest(m, &opts, &AtomicBool::new(false)).unwrap();
     assert_eq!(report.finished, RUNS);

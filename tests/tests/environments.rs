@@ -334,6 +334,7 @@ name = "oc.ddp"
         progress: false,
         shard: None,
         take_over: false,
+        plan: None,
     };
     let report = run_manifest(&m, &opts, &AtomicBool::new(false)).unwrap();
     assert_eq!(report.finished, 1, "{:?}", report.failed);
@@ -393,6 +394,7 @@ fn the_example_obstacles_manifest_runs_and_the_arm_hits_the_block() {
         progress: false,
         shard: None,
         take_over: false,
+        plan: None,
     };
     let report = run_manifest(&m, &opts, &AtomicBool::new(false)).unwrap();
     assert_eq!(report.finished, 2, "{:?}", report.failed);

@@ -105,6 +105,7 @@ fn run_manifest_in_tempdir(manifest: Manifest, may_fail: bool) -> Ran {
         progress: false,
         shard: None,
         take_over: false,
+        plan: None,
     };
     let report = run_manifest(&manifest, &opts, &AtomicBool::new(false)).unwrap();
     if !may_fail {

@@ -200,6 +200,7 @@ fn opts(results: &Path) -> RunOptions {
         progress: false,
         shard: None,
         take_over: false,
+        plan: None,
     }
 }
 
@@ -3123,22 +3124,30 @@ fn slurm_writes_an_array_job_and_a_merge_job_and_retries_only_unfinished_shards(
         format!("--parsable --dependency=afterany:4242 {}", merge.display())
     );
 
-    // Shards 1 and 3 ran; a retry submits task 2 alone, and none while tasks are queued.
-    for i in [1, 3] {
+    // Shards 1 and 3 ran their parts of the plan; a retry submits task 2 alone, and none
+    // while tasks are queued.
+    let plan = results.join("slurm/oclab-small.plan.json");
+    assert!(
+        text.contains(&format!("--plan {}", plan.display())),
+        "{text}"
+    );
+    let run_shard = |i: usize| {
         let (shard, folder) = (format!("{i}/3"), results.join(format!("shard-{i}-of-3")));
-        assert_eq!(
-            cli(&[
-                "run",
-                s(&path),
-                "--shard",
-                &shard,
-                "--results",
-                s(&folder),
-                "-q"
-            ]),
-            0
-        );
-    }
+        let args = [
+            "run",
+            s(&path),
+            "--shard",
+            &shard,
+            "--plan",
+            s(&plan),
+            "--results",
+            s(&folder),
+            "-q",
+        ];
+        assert_eq!(cli(&args), 0);
+    };
+    run_shard(1);
+    run_shard(3);
     let busy = fake_slurm_program(dir.path(), "squeue-busy", "4243_2 RUNNING");
     let retry = ["--retry-failed", "--submit", "--sbatch", s(&sbatch)];
     assert_eq!(with(&[&retry[..], &["--squeue", s(&busy)]].concat()), 2);
@@ -3150,23 +3159,37 @@ fn slurm_writes_an_array_job_and_a_merge_job_and_retries_only_unfinished_shards(
         format!("--parsable --array=2 {}", array.display()),
         "{last:?}"
     );
-    // Everything finished: nothing to submit.
-    let folder = results.join("shard-2-of-3");
-    assert_eq!(
-        cli(&[
-            "run",
-            s(&path),
-            "--shard",
-            "2/3",
-            "--results",
-            s(&folder),
-            "-q"
-        ]),
-        0
-    );
-    assert_eq!(with(&[&retry[..], &["--squeue", s(&idle)]].concat()), 0);
+    // A new submission plans only the runs not finished anywhere: shard 2's two, on two tasks.
+    assert_eq!(with(&["--submit", "--sbatch", s(&sbatch)]), 0);
     let calls = std::fs::read_to_string(dir.path().join("sbatch.calls")).unwrap();
-    assert_eq!(calls.lines().count(), 4, "{calls}");
+    let last: Vec<&str> = calls.lines().skip(4).collect();
+    assert_eq!(
+        last[0],
+        format!("--parsable --array=1,2 {}", array.display()),
+        "{last:?}"
+    );
+    run_shard(1);
+    run_shard(2);
+    // Everything finished: nothing to retry, nothing to submit.
+    assert_eq!(with(&[&retry[..], &["--squeue", s(&idle)]].concat()), 0);
+    assert_eq!(with(&["--submit", "--sbatch", s(&sbatch)]), 0);
+    let calls = std::fs::read_to_string(dir.path().join("sbatch.calls")).unwrap();
+    assert_eq!(calls.lines().count(), 6, "{calls}");
+    // A plan for other shards, or without --shard, is refused before anything runs.
+    let folder = results.join("elsewhere");
+    let bad = [
+        "run",
+        s(&path),
+        "--shard",
+        "1/4",
+        "--plan",
+        s(&plan),
+        "--results",
+        s(&folder),
+        "-q",
+    ];
+    assert_eq!(cli(&bad), 2);
+    assert!(!folder.exists());
     // Bad shard counts are refused.
     let bad = |n: &str| cli(&["slurm", s(&path), "--shards", n, "--results", s(&results)]);
     assert_eq!((bad("0"), bad("7")), (2, 2));

@@ -274,6 +274,7 @@ fn run_round(manifest: &manifest::Manifest, results: &Path) -> Result<Shown, Fai
         progress: false,
         shard: None,
         take_over: false,
+        plan: None,
     };
     run_manifest(manifest, &opts, &AtomicBool::new(false)).map_err(Failure::input)?;
     let spec: &RunSpec = &manifest.runs[0];

@@ -3,7 +3,7 @@
 use crate::{registry, Failure};
 use oclab_core::manifest;
 use oclab_core::runner::{run_manifest, RunOptions};
-use oclab_core::shard::Shard;
+use oclab_core::shard::{Shard, ShardPlan};
 use std::io::IsTerminal;
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -22,6 +22,10 @@ pub struct RunArgs {
     /// list goes to part i mod N + 1), e.g. one task of a scheduler's array job: `--shard 2/8`.
     #[arg(long, value_name = "I/N")]
     shard: Option<Shard>,
+    /// With --shard: run the runs this shard plan gives shard I instead of every N-th run (the
+    /// plan `oclab slurm` writes, balanced by the runs' expected costs).
+    #[arg(long, value_name = "FILE", requires = "shard")]
+    plan: Option<PathBuf>,
     /// Take runs this results folder records as `running` in another process, on any host, as
     /// dead and rerun them: for a folder no other process writes, such as a scheduler task's
     /// shard folder after a cancelled task (`oclab slurm` passes it).
@@ -57,6 +61,10 @@ pub fn run(args: RunArgs) -> Result<(), Failure> {
     let registry = registry();
     let manifest =
         manifest::load_with(&args.manifest, &registry, &args.set).map_err(Failure::input)?;
+    let plan = match &args.plan {
+        Some(path) => Some(Arc::new(ShardPlan::load(path).map_err(Failure::input)?)),
+        None => None,
+    };
     let cancel = Arc::new(AtomicBool::new(false));
     let flag = cancel.clone();
     // First Ctrl-C: stop cleanly, keeping what was logged; second: leave at once.
@@ -78,6 +86,7 @@ pub fn run(args: RunArgs) -> Result<(), Failure> {
         progress: !args.quiet && std::io::stderr().is_terminal(),
         shard: args.shard,
         take_over: args.take_over,
+        plan,
     };
     let report = run_manifest(&manifest, &opts, &cancel).map_err(Failure::input)?;
     if report.stale > 0 {

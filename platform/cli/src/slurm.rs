@@ -2,7 +2,8 @@
 
 use crate::{registry, Failure};
 use oclab_core::manifest;
-use oclab_core::slurm::{shard_progress, SlurmJob};
+use oclab_core::shard::ShardPlan;
+use oclab_core::slurm::{make_plan, shard_progress, SlurmJob};
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
@@ -91,15 +92,25 @@ pub fn slurm(args: SlurmArgs) -> Result<(), Failure> {
         cpus: args.cpus.max(1),
         mem: args.mem.clone(),
     };
-    // With --retry-failed: which array indices to submit again.
-    let mut indices: Option<Vec<usize>> = None;
-    if args.retry_failed {
-        let progress = shard_progress(&manifest, &job).map_err(Failure::input)?;
+    // Which array indices to submit: the shards with runs to do.
+    let (plan, indices): (ShardPlan, Vec<usize>) = if args.retry_failed {
+        let plan = ShardPlan::load(&job.plan_path()).map_err(|e| {
+            Failure::input(format!(
+                "{e}; nothing was submitted from here before (submit without --retry-failed first)"
+            ))
+        })?;
+        if plan.parts.len() != job.shards || plan.experiment != job.experiment {
+            return Err(Failure::input(format!(
+                "{} is a plan of {} shards for `{}`; retry with --shards {}",
+                job.plan_path().display(),
+                plan.parts.len(),
+                plan.experiment,
+                plan.parts.len()
+            )));
+        }
+        let progress = shard_progress(&plan, &job).map_err(Failure::input)?;
         let mut again = Vec::new();
-        for p in &progress {
-            if p.done() {
-                continue;
-            }
+        for p in progress.iter().filter(|p| !p.done()) {
             again.push(p.shard.index);
             let what: Vec<String> = p
                 .unfinished
@@ -124,22 +135,48 @@ pub fn slurm(args: SlurmArgs) -> Result<(), Failure> {
             );
             return Ok(());
         }
-        indices = Some(again);
-    }
+        (plan, again)
+    } else {
+        let (plan, done) = make_plan(&manifest, &job).map_err(Failure::input)?;
+        let todo: usize = plan.parts.iter().map(Vec::len).sum();
+        if todo == 0 {
+            println!(
+                "all {runs} runs finished in {} or its shard folders already: nothing to submit (see `oclab leaderboard {} --results {}`)",
+                job.results.display(),
+                job.experiment,
+                job.results.display()
+            );
+            return Ok(());
+        }
+        std::fs::create_dir_all(job.folder())
+            .and_then(|()| plan.save(&job.plan_path()))
+            .map_err(|e| {
+                Failure::input(format!("cannot write {}: {e}", job.plan_path().display()))
+            })?;
+        let loads = plan.loads();
+        let (lo, hi) = loads.iter().fold((f64::INFINITY, 0.0_f64), |(lo, hi), &l| {
+            (lo.min(l), hi.max(l))
+        });
+        println!(
+            "plan: {todo} run(s) in {} shards{}, expected {lo:.1}–{hi:.1} s of work per shard (from the wall times of finished runs; 1 s per run where none are known) → {}",
+            job.shards,
+            match done {
+                0 => String::new(),
+                n => format!(" ({n} finished before, left out)"),
+            },
+            job.plan_path().display()
+        );
+        let nonempty = planned_shards(&plan);
+        (plan, nonempty)
+    };
+    let planned = planned_shards(&plan);
+    let all = indices.len() == job.shards;
     let (array, merge) = job
-        .write_scripts()
+        .write_scripts(&planned)
         .map_err(|e| Failure::input(format!("cannot write the scripts: {e}")))?;
-    println!(
-        "wrote {} ({} array task(s) of {} runs) and {}",
-        array.display(),
-        job.shards,
-        runs,
-        merge.display()
-    );
-    let array_flag = indices.as_ref().map(|list| {
-        let list: Vec<String> = list.iter().map(usize::to_string).collect();
-        format!("--array={}", list.join(","))
-    });
+    println!("wrote {} and {}", array.display(), merge.display());
+    let list: Vec<String> = indices.iter().map(usize::to_string).collect();
+    let array_flag = (!all).then(|| format!("--array={}", list.join(",")));
     if !args.submit {
         println!(
             "submit them with the same `oclab slurm` and --submit, or by hand:\n  id=$(sbatch --parsable{} {})\n  sbatch --dependency=afterany:$id {}",
@@ -149,7 +186,7 @@ pub fn slurm(args: SlurmArgs) -> Result<(), Failure> {
         );
         return Ok(());
     }
-    if indices.is_some() {
+    if args.retry_failed {
         refuse_if_queued(&args.squeue, &job.job_name())?;
     }
     let mut first = vec!["--parsable".to_string()];
@@ -161,9 +198,10 @@ pub fn slurm(args: SlurmArgs) -> Result<(), Failure> {
         &args.sbatch,
         &["--parsable".into(), after, merge.display().to_string()],
     )?;
-    let tasks = indices.map_or(format!("1-{}", job.shards), |l| {
-        l.iter().map(usize::to_string).collect::<Vec<_>>().join(",")
-    });
+    let tasks = match all {
+        true => format!("1-{}", job.shards),
+        false => list.join(","),
+    };
     println!("submitted array job {array_id} (tasks {tasks} of {}) and merge job {merge_id} (starts when every task has ended)", job.shards);
     println!("  follow:      squeue -j {array_id},{merge_id}");
     println!("  afterwards:  sacct -j {array_id},{merge_id} --format=JobID,JobName,State,Elapsed,ExitCode");
@@ -180,6 +218,13 @@ pub fn slurm(args: SlurmArgs) -> Result<(), Failure> {
         job.retry_command()
     );
     Ok(())
+}
+
+/// The shards (1-based) the plan gives runs.
+fn planned_shards(plan: &ShardPlan) -> Vec<usize> {
+    (1..=plan.parts.len())
+        .filter(|&i| !plan.parts[i - 1].is_empty())
+        .collect()
 }
 
 /// Runs `sbatch ARGS` and returns the job id it printed (`--parsable`: `ID[;CLUSTER]`).

@@ -7,7 +7,7 @@ use crate::data;
 use crate::identity::{run_id, CODE_VERSION};
 use crate::manifest::{Manifest, RunSpec};
 use crate::plugin::Task;
-use crate::shard::Shard;
+use crate::shard::{Shard, ShardPlan};
 use crate::store::{
     host_name, sha256_file, Claim, NewRun, ParamKind, RunStatus, Store, StoreError,
 };
@@ -17,7 +17,7 @@ use rayon::prelude::*;
 use std::panic::{catch_unwind, AssertUnwindSafe};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::Mutex;
+use std::sync::{Arc, Mutex};
 
 /// How to run a manifest.
 #[derive(Clone, Debug)]
@@ -32,6 +32,8 @@ pub struct RunOptions {
     pub progress: bool,
     /// Run only this shard's part of the run list (`oclab run --shard I/N`); `None`: all.
     pub shard: Option<Shard>,
+    /// Run only the runs this plan gives `shard` (`oclab run --plan FILE`); needs `shard`.
+    pub plan: Option<Arc<ShardPlan>>,
     /// Take runs left `running` by any other process, on any host, as dead
     /// ([`Store::take_over_runs`]): for a folder only this process writes.
     pub take_over: bool,
@@ -84,6 +86,9 @@ pub enum RunnerError {
         /// Why.
         reason: String,
     },
+    /// A shard plan that does not fit the run (`oclab run --plan`).
+    #[error("{0}")]
+    Plan(String),
     /// The store could not be opened or written.
     #[error(transparent)]
     Store(#[from] StoreError),
@@ -116,6 +121,22 @@ pub fn run_manifest(
     opts: &RunOptions,
     cancel: &AtomicBool,
 ) -> Result<RunReport, RunnerError> {
+    // A plan that does not fit is refused before the results folder is touched.
+    let planned = match (&opts.plan, opts.shard) {
+        (Some(plan), _) if plan.experiment != manifest.name => {
+            return Err(RunnerError::Plan(format!(
+                "the shard plan was made for experiment `{}`, not `{}`",
+                plan.experiment, manifest.name
+            )))
+        }
+        (Some(plan), Some(shard)) => Some(plan.keys(shard).map_err(RunnerError::Plan)?),
+        (Some(_), None) => {
+            return Err(RunnerError::Plan(
+                "a shard plan needs the shard to run: give --shard I/N".into(),
+            ))
+        }
+        (None, _) => None,
+    };
     let store = open_results(&opts.results)?;
     let mut report = RunReport {
         stale: match opts.take_over {
@@ -145,9 +166,16 @@ pub fn run_manifest(
         &manifest.text,
     )?;
     let mut todo = Vec::new();
-    let mine = |i: &usize| opts.shard.is_none_or(|s| s.selects(*i));
-    for (_, spec) in manifest.runs.iter().enumerate().filter(|(i, _)| mine(i)) {
+    for (i, spec) in manifest.runs.iter().enumerate() {
         let key = spec.key(CODE_VERSION);
+        let mine = match (&planned, opts.shard) {
+            (Some(keys), _) => keys.contains(key.as_str()),
+            (None, Some(shard)) => shard.selects(i),
+            (None, None) => true,
+        };
+        if !mine {
+            continue;
+        }
         let done = store.run_status(&key)? == Some(RunStatus::Finished);
         if done && !opts.force {
             report.skipped += 1;

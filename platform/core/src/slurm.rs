@@ -4,9 +4,9 @@
 
 use crate::identity::CODE_VERSION;
 use crate::manifest::Manifest;
-use crate::shard::Shard;
-use crate::store::{RunStatus, Store, StoreError};
-use std::collections::BTreeMap;
+use crate::shard::{Shard, ShardPlan};
+use crate::store::{RunFilter, RunStatus, Store, StoreError};
+use std::collections::{BTreeMap, HashSet};
 use std::path::{Path, PathBuf};
 
 /// An `oclab slurm` job: what it runs, where, and with which resources. Paths are absolute
@@ -74,6 +74,11 @@ impl SlurmJob {
             .join(format!("{}-merge.sbatch", self.job_name()))
     }
 
+    /// The shard plan the tasks share.
+    pub fn plan_path(&self) -> PathBuf {
+        self.folder().join(format!("{}.plan.json", self.job_name()))
+    }
+
     /// The merged leaderboard the merge job writes.
     pub fn leaderboard_path(&self) -> PathBuf {
         self.folder()
@@ -117,9 +122,9 @@ impl SlurmJob {
         lines.join("\n")
     }
 
-    /// The array job: task I runs shard I/N into [`SlurmJob::shard_folder`]. It takes over the
-    /// runs a cancelled earlier task of its shard left `running` (`--take-over`): one task per
-    /// shard folder runs at a time.
+    /// The array job: task I runs its part of the plan ([`SlurmJob::plan_path`]) into
+    /// [`SlurmJob::shard_folder`]. It takes over the runs a cancelled earlier task of its shard
+    /// left `running` (`--take-over`): one task per shard folder runs at a time.
     pub fn array_script(&self) -> String {
         let name = self.job_name();
         let sets: String = self
@@ -134,7 +139,7 @@ impl SlurmJob {
 # of the manifest into {results}/shard-I-of-{n}; the job {merge} merges them.
 set -euo pipefail
 cd {workdir}
-exec {oclab} run {manifest}{sets} --shard \"$SLURM_ARRAY_TASK_ID/{n}\" \\
+exec {oclab} run {manifest}{sets} --shard \"$SLURM_ARRAY_TASK_ID/{n}\" --plan {plan} \\
     --results {results}/\"shard-$SLURM_ARRAY_TASK_ID-of-{n}\" \\
     --jobs \"${{SLURM_CPUS_PER_TASK:-{cpus}}}\" --take-over --quiet
 ",
@@ -147,18 +152,18 @@ exec {oclab} run {manifest}{sets} --shard \"$SLURM_ARRAY_TASK_ID/{n}\" \\
             workdir = quote(&self.workdir),
             oclab = quote(&self.oclab),
             manifest = quote(&self.manifest),
+            plan = quote(self.plan_path()),
             cpus = self.cpus,
         )
     }
 
     /// The merge job (submitted to start after every array task, however it ended): merges
-    /// the shard folders into the results folder, writes the leaderboard, and fails — naming
-    /// the retry command — when a shard did not finish all its runs.
-    pub fn merge_script(&self) -> String {
+    /// every shard folder that has a store into the results folder, writes the leaderboard,
+    /// and fails — naming the retry command — when a shard of `planned` (those the plan gives
+    /// runs) wrote no store or did not finish all its runs.
+    pub fn merge_script(&self, planned: &[usize]) -> String {
         let name = self.job_name();
-        let shards: Vec<String> = (1..=self.shards)
-            .map(|i| quote(self.shard_folder(i)))
-            .collect();
+        let planned: Vec<String> = planned.iter().map(usize::to_string).collect();
         format!(
             "{header}
 # Written by `oclab slurm` ({version}) for experiment `{experiment}`: merges the shards of
@@ -166,10 +171,20 @@ exec {oclab} run {manifest}{sets} --shard \"$SLURM_ARRAY_TASK_ID/{n}\" \\
 set -uo pipefail
 cd {workdir}
 status=0
-{oclab} merge \\
-    {shards} \\
-    --into {results} || status=$?
-{oclab} leaderboard {experiment_q} --results {results} --out {board} || status=$?
+folders=()
+for i in $(seq 1 {n}); do
+    folder={results}/\"shard-$i-of-{n}\"
+    if [ -e \"$folder/oclab.db\" ]; then
+        folders+=(\"$folder\")
+    elif [[ \" {planned} \" == *\" $i \"* ]]; then
+        echo \"shard $i/{n} wrote no store: its task never ran, or failed before its first run\"
+        status=1
+    fi
+done
+if [ ${{#folders[@]}} -gt 0 ]; then
+    {oclab} merge \"${{folders[@]}}\" --into {results} || status=$?
+    {oclab} leaderboard {experiment_q} --results {results} --out {board} || status=$?
+fi
 if [ \"$status\" != 0 ]; then
     echo \"oclab: some shards did not finish (above); resubmit them with:\" >&2
     echo {retry} >&2
@@ -181,17 +196,19 @@ exit \"$status\"
             experiment = self.experiment,
             experiment_q = quote(&self.experiment),
             array = self.array_path().display(),
+            n = self.shards,
+            planned = planned.join(" "),
             results = quote(&self.results),
             workdir = quote(&self.workdir),
             oclab = quote(&self.oclab),
-            shards = shards.join(" \\\n    "),
             board = quote(self.leaderboard_path()),
             retry = quote(self.retry_command()),
         )
     }
 
-    /// Writes both scripts (and creates the logs folder Slurm writes into); returns their paths.
-    pub fn write_scripts(&self) -> std::io::Result<(PathBuf, PathBuf)> {
+    /// Writes both scripts (and creates the logs folder Slurm writes into); returns their
+    /// paths. `planned`: the shards the plan gives runs.
+    pub fn write_scripts(&self, planned: &[usize]) -> std::io::Result<(PathBuf, PathBuf)> {
         let named = |path: &Path, e: std::io::Error| {
             std::io::Error::new(e.kind(), format!("{}: {e}", path.display()))
         };
@@ -199,7 +216,7 @@ exit \"$status\"
         std::fs::create_dir_all(&logs).map_err(|e| named(&logs, e))?;
         let (array, merge) = (self.array_path(), self.merge_path());
         std::fs::write(&array, self.array_script()).map_err(|e| named(&array, e))?;
-        std::fs::write(&merge, self.merge_script()).map_err(|e| named(&merge, e))?;
+        std::fs::write(&merge, self.merge_script(planned)).map_err(|e| named(&merge, e))?;
         Ok((array, merge))
     }
 }
@@ -215,12 +232,73 @@ fn quote(word: impl AsRef<std::ffi::OsStr>) -> String {
     }
 }
 
-/// How far one shard got: of the runs it owns, how many its folder records finished.
+/// The stores a plan learns from: the results folder's (the merged runs) and the shard folders'.
+fn stores(job: &SlurmJob) -> Result<Vec<Store>, StoreError> {
+    std::iter::once(job.results.join("oclab.db"))
+        .chain((1..=job.shards).map(|i| job.shard_folder(i).join("oclab.db")))
+        .filter(|db| db.exists())
+        .map(|db| Store::open_read_only(&db))
+        .collect()
+}
+
+/// The shard plan of `manifest`'s runs that have not finished in the results folder or a shard
+/// folder yet, balanced by their expected costs ([`expected_seconds`] over the wall times of
+/// the experiment's finished runs there); returns it with the number of runs left out.
+pub fn make_plan(manifest: &Manifest, job: &SlurmJob) -> Result<(ShardPlan, usize), StoreError> {
+    let filter = RunFilter {
+        experiment: Some(manifest.name.clone()),
+        status: Some(RunStatus::Finished),
+        ..RunFilter::default()
+    };
+    let mut finished = HashSet::new();
+    let mut samples = Vec::new();
+    for store in stores(job)? {
+        for run in store.list_runs(&filter)? {
+            if let Some(wall) = run.wall_s {
+                samples.push((run.env.clone(), run.method.clone(), wall));
+            }
+            finished.insert(run.key);
+        }
+    }
+    let runs: Vec<(String, f64)> = manifest
+        .runs
+        .iter()
+        .map(|spec| (spec.key(CODE_VERSION), spec))
+        .filter(|(key, _)| !finished.contains(key))
+        .map(|(key, spec)| {
+            let cost = expected_seconds(&samples, &spec.env.label, &spec.method.label);
+            (key, cost)
+        })
+        .collect();
+    let done = manifest.runs.len() - runs.len();
+    Ok((ShardPlan::balance(&manifest.name, &runs, job.shards), done))
+}
+
+/// The expected wall time of a run of `env` × `method`: the median of the finished runs of
+/// the same pair in `samples` (env, method, seconds); without any, the median of all; with no
+/// sample at all, 1 (every run alike: the plan is round-robin).
+pub fn expected_seconds(samples: &[(String, String, f64)], env: &str, method: &str) -> f64 {
+    let median = |mut v: Vec<f64>| -> Option<f64> {
+        v.sort_by(f64::total_cmp);
+        let n = v.len();
+        (n > 0).then(|| (v[(n - 1) / 2] + v[n / 2]) / 2.0)
+    };
+    let pair = samples
+        .iter()
+        .filter(|(e, m, _)| e == env && m == method)
+        .map(|s| s.2)
+        .collect();
+    median(pair)
+        .or_else(|| median(samples.iter().map(|s| s.2).collect()))
+        .unwrap_or(1.0)
+}
+
+/// How far one shard got: of the runs its plan part holds, how many its folder records finished.
 #[derive(Clone, Debug, PartialEq)]
 pub struct ShardProgress {
     /// The shard.
     pub shard: Shard,
-    /// Runs of the manifest in this shard.
+    /// Runs in this shard's part of the plan.
     pub runs: usize,
     /// Of them, finished in the shard's folder.
     pub finished: usize,
@@ -235,38 +313,31 @@ impl ShardProgress {
     }
 }
 
-/// The progress of every shard of `job`, read from the shard folders' stores (a folder
+/// The progress of every shard of `plan`, read from the shard folders' stores (a folder
 /// without a store has started nothing).
-pub fn shard_progress(
-    manifest: &Manifest,
-    job: &SlurmJob,
-) -> Result<Vec<ShardProgress>, StoreError> {
-    (1..=job.shards)
-        .map(|index| {
+pub fn shard_progress(plan: &ShardPlan, job: &SlurmJob) -> Result<Vec<ShardProgress>, StoreError> {
+    plan.parts
+        .iter()
+        .enumerate()
+        .map(|(i, part)| {
             let shard = Shard {
-                index,
-                count: job.shards,
+                index: i + 1,
+                count: plan.parts.len(),
             };
-            let db = job.shard_folder(index).join("oclab.db");
+            let db = job.shard_folder(shard.index).join("oclab.db");
             let store = match db.exists() {
                 true => Some(Store::open_read_only(&db)?),
                 false => None,
             };
             let mut progress = ShardProgress {
                 shard,
-                runs: 0,
+                runs: part.len(),
                 finished: 0,
                 unfinished: BTreeMap::new(),
             };
-            for (_, spec) in manifest
-                .runs
-                .iter()
-                .enumerate()
-                .filter(|(i, _)| shard.selects(*i))
-            {
-                progress.runs += 1;
+            for run in part {
                 let status = match &store {
-                    Some(s) => s.run_status(&spec.key(CODE_VERSION))?,
+                    Some(s) => s.run_status(&run.key)?,
                     None => None,
                 };
                 match status {
@@ -291,5 +362,24 @@ mod tests {
         assert_eq!(quote(""), "''");
         assert_eq!(quote("pdp.lr=1e-3"), "pdp.lr=1e-3");
         assert_eq!(quote("x0=[1.0, 0.0]"), "'x0=[1.0, 0.0]'");
+    }
+
+    #[test]
+    fn expected_costs_come_from_the_same_pair_then_from_all_runs() {
+        let s = |e: &str, m: &str, w: f64| (e.to_string(), m.to_string(), w);
+        let samples = [
+            s("arm", "pdp", 9.0),
+            s("arm", "pdp", 11.0),
+            s("arm", "pdp", 30.0),
+            s("pendulum", "pdp", 1.0),
+        ];
+        assert_eq!(expected_seconds(&samples, "arm", "pdp"), 11.0);
+        assert_eq!(expected_seconds(&samples, "pendulum", "pdp"), 1.0);
+        assert_eq!(
+            expected_seconds(&samples, "rocket", "pdp"),
+            10.0,
+            "median of all four"
+        );
+        assert_eq!(expected_seconds(&[], "arm", "pdp"), 1.0);
     }
 }

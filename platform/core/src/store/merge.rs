@@ -64,8 +64,8 @@ impl Store {
     /// finished run; a finished run in both is compared (parameters and metric values, not
     /// wall times nor `time/*` metrics) and, if the results differ, reported in
     /// [`MergeReport::conflicts`] and left as this store has it. So merging twice changes
-    /// nothing. An experiment whose manifest text differs between the stores is a conflict
-    /// too: none of its runs are merged. Artifact files are checked against their recorded
+    /// nothing. An experiment recorded from two different manifest files is a conflict too:
+    /// none of its runs are merged (the same file edited between runs is not). Artifact files are checked against their recorded
     /// SHA-256 before they are copied.
     pub fn merge_from(&self, other: &Path) -> Result<MergeReport, StoreError> {
         self.writable("merge another store")?;
@@ -208,39 +208,70 @@ impl Merge<'_> {
         Ok(())
     }
 
-    /// Copies the other store's experiments this one lacks; returns the names whose manifest
-    /// differs here (conflicts: their runs are not merged).
+    /// Copies the other store's experiments, keeping the newer description and manifest text
+    /// of one both have (a manifest edited between runs, a sweep extended); returns the names
+    /// recorded here from another manifest file than there — two manifests of one name, as
+    /// `oclab run` refuses them — whose runs are not merged.
     fn experiments(&mut self) -> Result<Vec<String>, StoreError> {
-        let clashes: Vec<String> = {
+        let pairs: Vec<(String, String, String)> = {
             let mut stmt = self
                 .tx
                 .prepare(
-                    "SELECT o.name FROM other.experiments o JOIN main.experiments m
-                     ON m.name = o.name WHERE m.manifest_text IS NOT o.manifest_text",
+                    "SELECT o.name, m.manifest_path, o.manifest_path FROM other.experiments o
+                     JOIN main.experiments m ON m.name = o.name",
                 )
                 .map_err(self.err())?;
-            let rows = stmt.query_map([], |r| r.get(0)).map_err(self.err())?;
+            let rows = stmt
+                .query_map([], |r| Ok((r.get(0)?, r.get(1)?, r.get(2)?)))
+                .map_err(self.err())?;
             rows.collect::<Result<_, _>>().map_err(self.err())?
         };
+        // As the runner judges it: paths that no longer resolve are not held against a store.
+        let clashes: Vec<String> = pairs
+            .into_iter()
+            .filter(|(_, here, there)| {
+                match (std::fs::canonicalize(here), std::fs::canonicalize(there)) {
+                    (Ok(a), Ok(b)) => a != b,
+                    _ => false,
+                }
+            })
+            .map(|(name, _, _)| name)
+            .collect();
         for name in &clashes {
             self.report.conflicts.push(MergeConflict {
                 experiment: name.clone(),
                 key: String::new(),
                 reason: format!(
-                    "experiment `{name}` was run from a different manifest in {}; none of its runs were merged (merge it into another folder)",
+                    "experiment `{name}` was run from another manifest file in {}; none of its runs were merged (merge it into another folder)",
                     self.from.display()
                 ),
             });
         }
-        self.tx
-            .execute(
+        let mut upsert = self
+            .tx
+            .prepare(
                 "INSERT INTO main.experiments
                      (name, description, manifest_path, manifest_text, created_at, updated_at)
                  SELECT name, description, manifest_path, manifest_text, created_at, updated_at
-                 FROM other.experiments WHERE true ON CONFLICT (name) DO NOTHING",
-                [],
+                 FROM other.experiments WHERE name = ?1
+                 ON CONFLICT (name) DO UPDATE SET
+                     description = excluded.description,
+                     manifest_text = excluded.manifest_text,
+                     updated_at = excluded.updated_at
+                 WHERE excluded.updated_at > main.experiments.updated_at",
             )
             .map_err(self.err())?;
+        let names: Vec<String> = {
+            let mut stmt = self
+                .tx
+                .prepare("SELECT name FROM other.experiments")
+                .map_err(self.err())?;
+            let rows = stmt.query_map([], |r| r.get(0)).map_err(self.err())?;
+            rows.collect::<Result<_, _>>().map_err(self.err())?
+        };
+        for name in names.iter().filter(|n| !clashes.contains(n)) {
+            upsert.execute([name]).map_err(self.err())?;
+        }
         Ok(clashes)
     }
 
@@ -683,12 +714,26 @@ mod tests {
         assert_eq!(into.run_status(KEYS[1]).unwrap(), None);
         assert!(!into_dir.path().join("runs").join(run_id(KEYS[1])).exists());
 
-        let (b_dir, b) = folder("another manifest");
+        // Another manifest file of the same name: a conflict, none of its runs merged.
+        let (b_dir, b) = folder("m");
         run(&b_dir, &b, KEYS[2], RunStatus::Finished, 1.0);
+        let (first, second) = (a_dir.path().join("m.toml"), b_dir.path().join("m.toml"));
+        for (file, store) in [(&first, &into), (&second, &b)] {
+            std::fs::write(file, "name = \"exp\"").unwrap();
+            let path = file.display().to_string();
+            store.upsert_experiment("exp", "", &path, "m").unwrap();
+        }
         let report = into.merge_from(b_dir.path()).unwrap();
         assert_eq!((report.added, report.conflicts.len()), (0, 1), "{report:?}");
         assert!(report.conflicts[0].key.is_empty());
-        assert!(report.conflicts[0].reason.contains("different manifest"));
+        assert!(report.conflicts[0].reason.contains("another manifest file"));
+        // The same file, edited since (a sweep extended): merged, the newer text kept.
+        b.upsert_experiment("exp", "", &first.display().to_string(), "m, extended")
+            .unwrap();
+        let report = into.merge_from(b_dir.path()).unwrap();
+        assert_eq!((report.added, report.conflicts.len()), (1, 0), "{report:?}");
+        let text = into.experiment("exp").unwrap().unwrap().manifest_text;
+        assert_eq!(text, "m, extended");
 
         let itself = into.merge_from(into_dir.path()).unwrap_err();
         assert!(itself.to_string().contains("merged into"), "{itself}");
