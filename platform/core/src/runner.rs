@@ -323,6 +323,24 @@ fn panic_message(p: &Box<dyn std::any::Any + Send>) -> String {
         .unwrap_or_else(|| "unknown panic".into())
 }
 
+/// The task a run's method receives: its environment built, at its parameters, with `data`
+/// (from [`data::generate`]).
+pub fn task(spec: &RunSpec, data: Vec<crate::plugin::Demo>) -> Task {
+    let env = &spec.env;
+    Task {
+        experiment: spec.experiment.clone(),
+        env_label: env.label.clone(),
+        env: env.built.clone(),
+        params: env.param_vector(),
+        learn: env.learn_indices.clone(),
+        x0: env.x0.clone(),
+        horizon: env.horizon,
+        disc: env.discretization(),
+        bounds: env.bounds.clone(),
+        data,
+    }
+}
+
 fn run_body(
     key: &str,
     spec: &RunSpec,
@@ -334,14 +352,12 @@ fn run_body(
     let log = |e: &dyn std::fmt::Display| MethodError::Log(e.to_string());
     let method = &spec.method.method;
     let env = &spec.env;
-    let built = env.built.clone();
-    let info = built.model.info().clone();
-    let params = env.param_vector();
+    let info = env.built.model.info().clone();
     let truth: Vec<(String, f64)> = info
         .params
         .iter()
         .cloned()
-        .zip(params.iter().copied())
+        .zip(env.param_vector())
         .collect();
     store
         .set_params(key, ParamKind::True, &truth)
@@ -371,18 +387,7 @@ fn run_body(
             )
             .map_err(|e| log(&e))?;
     }
-    let task = Task {
-        experiment: spec.experiment.clone(),
-        env_label: env.label.clone(),
-        env: built,
-        params,
-        learn: env.learn_indices.clone(),
-        x0: env.x0.clone(),
-        horizon: env.horizon,
-        disc: env.discretization(),
-        bounds: env.bounds.clone(),
-        data: demos,
-    };
+    let task = task(spec, demos);
     let mut ctx = RunContext::new(
         key,
         store,
