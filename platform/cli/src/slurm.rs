@@ -92,82 +92,13 @@ pub fn slurm(args: SlurmArgs) -> Result<(), Failure> {
         cpus: args.cpus.max(1),
         mem: args.mem.clone(),
     };
-    // Which array indices to submit: the shards with runs to do.
-    let (plan, indices): (ShardPlan, Vec<usize>) = if args.retry_failed {
-        let plan = ShardPlan::load(&job.plan_path()).map_err(|e| {
-            Failure::input(format!(
-                "{e}; nothing was submitted from here before (submit without --retry-failed first)"
-            ))
-        })?;
-        if plan.parts.len() != job.shards || plan.experiment != job.experiment {
-            return Err(Failure::input(format!(
-                "{} is a plan of {} shards for `{}`; retry with --shards {}",
-                job.plan_path().display(),
-                plan.parts.len(),
-                plan.experiment,
-                plan.parts.len()
-            )));
-        }
-        let progress = shard_progress(&plan, &job).map_err(Failure::input)?;
-        let mut again = Vec::new();
-        for p in progress.iter().filter(|p| !p.done()) {
-            again.push(p.shard.index);
-            let what: Vec<String> = p
-                .unfinished
-                .iter()
-                .map(|(status, n)| format!("{n} {}", status.map_or("not started", |s| s.as_str())))
-                .collect();
-            println!(
-                "shard {}: {} of {} runs finished ({})",
-                p.shard,
-                p.finished,
-                p.runs,
-                what.join(", ")
-            );
-        }
-        if again.is_empty() {
-            println!(
-                "every shard finished its runs: nothing to retry (merge them with `{} merge {}/shard-*-of-{} --into {}`)",
-                job.oclab.display(),
-                job.results.display(),
-                job.shards,
-                job.results.display()
-            );
-            return Ok(());
-        }
-        (plan, again)
-    } else {
-        let (plan, done) = make_plan(&manifest, &job).map_err(Failure::input)?;
-        let todo: usize = plan.parts.iter().map(Vec::len).sum();
-        if todo == 0 {
-            println!(
-                "all {runs} runs finished in {} or its shard folders already: nothing to submit (see `oclab leaderboard {} --results {}`)",
-                job.results.display(),
-                job.experiment,
-                job.results.display()
-            );
-            return Ok(());
-        }
-        std::fs::create_dir_all(job.folder())
-            .and_then(|()| plan.save(&job.plan_path()))
-            .map_err(|e| {
-                Failure::input(format!("cannot write {}: {e}", job.plan_path().display()))
-            })?;
-        let loads = plan.loads();
-        let (lo, hi) = loads.iter().fold((f64::INFINITY, 0.0_f64), |(lo, hi), &l| {
-            (lo.min(l), hi.max(l))
-        });
-        println!(
-            "plan: {todo} run(s) in {} shards{}, expected {lo:.1}–{hi:.1} s of work per shard (from the wall times of finished runs; 1 s per run where none are known) → {}",
-            job.shards,
-            match done {
-                0 => String::new(),
-                n => format!(" ({n} finished before, left out)"),
-            },
-            job.plan_path().display()
-        );
-        let nonempty = planned_shards(&plan);
-        (plan, nonempty)
+    // Which array indices to submit: the shards with runs to do (none: nothing to submit).
+    let todo = match args.retry_failed {
+        true => retry_plan(&job)?,
+        false => new_plan(&manifest, &job)?,
+    };
+    let Some((plan, indices)) = todo else {
+        return Ok(());
     };
     let planned = planned_shards(&plan);
     let all = indices.len() == job.shards;
@@ -218,6 +149,91 @@ pub fn slurm(args: SlurmArgs) -> Result<(), Failure> {
         job.retry_command()
     );
     Ok(())
+}
+
+/// The saved plan and the shards of it whose runs did not all finish, each listed with its
+/// unfinished runs; `None` when every shard finished.
+fn retry_plan(job: &SlurmJob) -> Result<Option<(ShardPlan, Vec<usize>)>, Failure> {
+    let plan = ShardPlan::load(&job.plan_path()).map_err(|e| {
+        Failure::input(format!(
+            "{e}; nothing was submitted from here before (submit without --retry-failed first)"
+        ))
+    })?;
+    if plan.parts.len() != job.shards || plan.experiment != job.experiment {
+        return Err(Failure::input(format!(
+            "{} is a plan of {} shards for `{}`; retry with --shards {}",
+            job.plan_path().display(),
+            plan.parts.len(),
+            plan.experiment,
+            plan.parts.len()
+        )));
+    }
+    let progress = shard_progress(&plan, job).map_err(Failure::input)?;
+    let mut again = Vec::new();
+    for p in progress.iter().filter(|p| !p.done()) {
+        again.push(p.shard.index);
+        let what: Vec<String> = p
+            .unfinished
+            .iter()
+            .map(|(status, n)| format!("{n} {}", status.map_or("not started", |s| s.as_str())))
+            .collect();
+        println!(
+            "shard {}: {} of {} runs finished ({})",
+            p.shard,
+            p.finished,
+            p.runs,
+            what.join(", ")
+        );
+    }
+    if again.is_empty() {
+        println!(
+            "every shard finished its runs: nothing to retry (merge them with `{} merge {}/shard-*-of-{} --into {}`)",
+            job.oclab.display(),
+            job.results.display(),
+            job.shards,
+            job.results.display()
+        );
+        return Ok(None);
+    }
+    Ok(Some((plan, again)))
+}
+
+/// A new plan of the runs not finished anywhere yet, saved for the tasks, and its shards with
+/// runs; `None` when every run finished already.
+fn new_plan(
+    manifest: &manifest::Manifest,
+    job: &SlurmJob,
+) -> Result<Option<(ShardPlan, Vec<usize>)>, Failure> {
+    let (plan, done) = make_plan(manifest, job).map_err(Failure::input)?;
+    let todo: usize = plan.parts.iter().map(Vec::len).sum();
+    if todo == 0 {
+        println!(
+            "all {} runs finished in {} or its shard folders already: nothing to submit (see `oclab leaderboard {} --results {}`)",
+                manifest.runs.len(),
+            job.results.display(),
+            job.experiment,
+            job.results.display()
+        );
+        return Ok(None);
+    }
+    std::fs::create_dir_all(job.folder())
+        .and_then(|()| plan.save(&job.plan_path()))
+        .map_err(|e| Failure::input(format!("cannot write {}: {e}", job.plan_path().display())))?;
+    let loads = plan.loads();
+    let (lo, hi) = loads.iter().fold((f64::INFINITY, 0.0_f64), |(lo, hi), &l| {
+        (lo.min(l), hi.max(l))
+    });
+    println!(
+        "plan: {todo} run(s) in {} shards{}, expected {lo:.1}–{hi:.1} s of work per shard (from the wall times of finished runs; 1 s per run where none are known) → {}",
+        job.shards,
+        match done {
+            0 => String::new(),
+            n => format!(" ({n} finished before, left out)"),
+        },
+        job.plan_path().display()
+    );
+    let nonempty = planned_shards(&plan);
+    Ok(Some((plan, nonempty)))
 }
 
 /// The shards (1-based) the plan gives runs.
