@@ -3244,3 +3244,45 @@ fn merged_shards_give_the_leaderboard_of_one_local_run() {
     assert_eq!(merge(&[&nowhere]), 1);
     assert_eq!(board_without_times(&merged), board);
 }
+
+/// A URDF of `n` thin rods in a plane, each 1 m and 1 kg, joints about z.
+fn planar_arm_urdf(n: usize) -> String {
+    let mut text = String::from("<robot name=\"planar\">\n<link name=\"l0\"/>\n");
+    for i in 1..=n {
+        let at = if i == 1 { 0.0 } else { 1.0 };
+        text.push_str(&format!(
+            "<joint name=\"j{i}\" type=\"continuous\"><parent link=\"l{}\"/><child link=\"l{i}\"/>\
+             <origin xyz=\"{at} 0 0\" rpy=\"0 0 0\"/><axis xyz=\"0 0 1\"/></joint>\n\
+             <link name=\"l{i}\"><inertial><origin xyz=\"0.5 0 0\" rpy=\"0 0 0\"/><mass value=\"1\"/>\
+             <inertia ixx=\"0\" ixy=\"0\" ixz=\"0\" iyy=\"0.0833\" iyz=\"0\" izz=\"0.0833\"/></inertial></link>\n",
+            i - 1
+        ));
+    }
+    text.push_str(&format!(
+        "<joint name=\"tool\" type=\"fixed\"><parent link=\"l{n}\"/><child link=\"tip\"/>\
+         <origin xyz=\"1 0 0\" rpy=\"0 0 0\"/></joint>\n<link name=\"tip\"/>\n</robot>\n"
+    ));
+    text
+}
+
+/// Arms of 5 to 10 joints differentiate in 30 dual directions, whose second-order numbers
+/// overflowed a worker thread's default 2 MiB stack: the process aborted (a 5-joint URDF).
+#[test]
+fn a_six_joint_urdf_arm_runs_on_the_runners_threads() {
+    let dir = tempfile::tempdir().unwrap();
+    let urdf = dir.path().join("six.urdf");
+    std::fs::write(&urdf, planar_arm_urdf(6)).unwrap();
+    let text = format!(
+        "name = \"six\"\n[[env]]\nname = \"arm\"\noptions = {{ urdf = \"{}\" }}\nhorizon = 5\n\n[[method]]\nname = \"oc.ddp\"\n",
+        urdf.display()
+    );
+    let path = write_manifest(dir.path(), "six.toml", &text);
+    let results = dir.path().join("results");
+    assert_eq!(
+        cli(&["run", s(&path), "--results", s(&results), "-q", "-j", "1"]),
+        0
+    );
+    let store = Store::open(&results.join("oclab.db")).unwrap();
+    let runs = store.list_runs(&RunFilter::default()).unwrap();
+    assert_eq!(runs[0].status, RunStatus::Finished, "{:?}", runs[0].error);
+}

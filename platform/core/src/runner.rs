@@ -115,6 +115,12 @@ pub fn open_results(results: &Path) -> Result<Store, RunnerError> {
     Ok(Store::open(&results.join("oclab.db"))?)
 }
 
+/// The stack of each worker thread. Second-order duals live on the stack: a URDF arm of 5 to
+/// 10 joints differentiates in 30 directions (`Fixed<30>`, 931 numbers per scalar), whose
+/// rigid-body recursions overflow the 2 MiB a thread gets by default (a 5-joint arm aborted the
+/// process). Only touched pages are ever committed.
+const RUN_STACK_BYTES: usize = 64 << 20;
+
 /// Runs every run of `manifest` that has not finished yet (all of them with `force`).
 pub fn run_manifest(
     manifest: &Manifest,
@@ -194,6 +200,7 @@ pub fn run_manifest(
     ));
     overall.set_prefix(manifest.name.clone());
     let pool = rayon::ThreadPoolBuilder::new()
+        .stack_size(RUN_STACK_BYTES)
         .num_threads(opts.jobs.clamp(1, todo.len().max(1)))
         .build()
         .map_err(|e| RunnerError::Results {
