@@ -43,10 +43,12 @@ enum Command {
     Merge(merge::MergeArgs),
     /// Run a manifest on a Slurm cluster: an array job of N shards and a merge job after it.
     ///
-    /// Writes RESULTS/slurm/oclab-NAME.sbatch (task I: `oclab run FILE --shard I/N` into
+    /// Plans the runs not finished in RESULTS or its shard folders yet, in N parts balanced by
+    /// their expected times (RESULTS/slurm/oclab-NAME.plan.json), and writes
+    /// RESULTS/slurm/oclab-NAME.sbatch (task I: `oclab run FILE --shard I/N --plan PLAN` into
     /// RESULTS/shard-I-of-N) and oclab-NAME-merge.sbatch (`oclab merge` of the shards into
     /// RESULTS, then the leaderboard); --submit submits both, the merge after every task.
-    /// --retry-failed submits again only the shards whose runs did not all finish.
+    /// --retry-failed submits again only the shards of the plan whose runs did not all finish.
     ///
     /// Example: oclab slurm experiments/sweeps/pendulum_random.toml --shards 8 --cpus 4 --time 1:00:00 --submit
     Slurm(slurm::SlurmArgs),
