@@ -79,6 +79,9 @@ impl TrajectoryWriter {
         };
         let options = WriteOptions::new()
             .compression(Some(Compression::Zstd))
+            // Level 1, not zstd's default 3: its smaller tables are what each chunk's compressor
+            // reset clears, and that reset was half the CPU of a short run (callgrind).
+            .compression_level(1)
             // Chunks are small: worker threads would cost more than they save.
             .compression_threads(0)
             // No automatic chunk closing: `write` closes chunks itself so that it can flush
