@@ -68,11 +68,9 @@ impl Store {
         let mut conn = self.conn();
         let tx = conn.transaction_with_behavior(WRITE).map_err(&err)?;
         let existing: Option<(RunStatus, String, i64)> = tx
-            .query_row(
-                "SELECT status, host, pid FROM runs WHERE key = ?1",
-                [&rec.key],
-                |r| Ok((r.get(0)?, r.get(1)?, r.get(2)?)),
-            )
+            .prepare_cached("SELECT status, host, pid FROM runs WHERE key = ?1")
+            .map_err(&err)?
+            .query_row([&rec.key], |r| Ok((r.get(0)?, r.get(1)?, r.get(2)?)))
             .optional()
             .map_err(&err)?;
         match existing {
@@ -98,13 +96,16 @@ impl Store {
             format!("seed {} of run `{}`", rec.seed, rec.key)
         })?;
         let err = self.sql_err("starting the run");
-        tx.execute("DELETE FROM runs WHERE key = ?1", [&rec.key])
+        tx.prepare_cached("DELETE FROM runs WHERE key = ?1")
+            .and_then(|mut s| s.execute([&rec.key]))
             .map_err(&err)?;
-        tx.execute(
+        tx.prepare_cached(
             "INSERT INTO runs (key, experiment, env, method, seed, settings_json, status,
                                started_at, code_version, host, pid)
              VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11)",
-            params![
+        )
+        .and_then(|mut s| {
+            s.execute(params![
                 rec.key,
                 rec.experiment,
                 rec.env,
@@ -116,8 +117,8 @@ impl Store {
                 rec.code_version,
                 rec.host,
                 rec.pid,
-            ],
-        )
+            ])
+        })
         .map_err(|e| {
             if is_foreign_key_violation(&e) {
                 StoreError::UnknownExperiment {
@@ -129,7 +130,8 @@ impl Store {
                 err(e)
             }
         })?;
-        tx.execute("INSERT INTO run_ids (key) VALUES (?1)", [&rec.key])
+        tx.prepare_cached("INSERT INTO run_ids (key) VALUES (?1)")
+            .and_then(|mut s| s.execute([&rec.key]))
             .map_err(&err)?;
         Ok(())
     }
@@ -154,11 +156,11 @@ impl Store {
         }
         let changed = self
             .conn()
-            .execute(
+            .prepare_cached(
                 "UPDATE runs SET status = ?2, error = ?3, ended_at = ?4, wall_s = ?4 - started_at
                  WHERE key = ?1",
-                params![key, status, error, now()],
             )
+            .and_then(|mut s| s.execute(params![key, status, error, now()]))
             .map_err(self.sql_err("finishing the run"))?;
         if changed == 0 {
             return Err(self.unknown_run(key, "end"));
@@ -270,7 +272,9 @@ impl Store {
         let tx = conn.transaction_with_behavior(WRITE).map_err(&err)?;
         {
             let run: i64 = tx
-                .query_row("SELECT id FROM run_ids WHERE key = ?1", [key], |r| r.get(0))
+                .prepare_cached("SELECT id FROM run_ids WHERE key = ?1")
+                .map_err(&err)?
+                .query_row([key], |r| r.get(0))
                 .optional()
                 .map_err(&err)?
                 .ok_or_else(|| self.unknown_run(key, "metrics"))?;
@@ -332,13 +336,13 @@ impl Store {
         let size = self.to_i64(bytes, || format!("size {bytes} of artifact `{rel_path}`"))?;
         let err = self.sql_err("recording an artifact");
         self.conn()
-            .execute(
+            .prepare_cached(
                 "INSERT INTO artifacts (run_key, kind, rel_path, sha256, bytes)
                  VALUES (?1, ?2, ?3, ?4, ?5)
                  ON CONFLICT (run_key, rel_path) DO UPDATE SET
                      kind = excluded.kind, sha256 = excluded.sha256, bytes = excluded.bytes",
-                params![key, kind, rel_path, sha256, size],
             )
+            .and_then(|mut s| s.execute(params![key, kind, rel_path, sha256, size]))
             .map_err(|e| self.fk_or(e, key, "artifacts", &err))?;
         Ok(())
     }
