@@ -209,7 +209,7 @@ fn new_plan(
     if todo == 0 {
         println!(
             "all {} runs finished in {} or its shard folders already: nothing to submit (see `oclab leaderboard {} --results {}`)",
-                manifest.runs.len(),
+            manifest.runs.len(),
             job.results.display(),
             job.experiment,
             job.results.display()

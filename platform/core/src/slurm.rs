@@ -3,6 +3,7 @@
 //! shards' progress, to resubmit the ones that did not finish.
 
 use crate::identity::CODE_VERSION;
+use crate::leaderboard::median;
 use crate::manifest::Manifest;
 use crate::shard::{Shard, ShardPlan};
 use crate::store::{RunFilter, RunStatus, Store, StoreError};
@@ -278,19 +279,13 @@ pub fn make_plan(manifest: &Manifest, job: &SlurmJob) -> Result<(ShardPlan, usiz
 /// the same pair in `samples` (env, method, seconds); without any, the median of all; with no
 /// sample at all, 1 (every run alike: the plan is round-robin).
 pub fn expected_seconds(samples: &[(String, String, f64)], env: &str, method: &str) -> f64 {
-    let median = |mut v: Vec<f64>| -> Option<f64> {
-        v.sort_by(f64::total_cmp);
-        let n = v.len();
-        (n > 0).then(|| (v[(n - 1) / 2] + v[n / 2]) / 2.0)
-    };
-    let pair = samples
+    let pair: Vec<f64> = samples
         .iter()
         .filter(|(e, m, _)| e == env && m == method)
         .map(|s| s.2)
         .collect();
-    median(pair)
-        .or_else(|| median(samples.iter().map(|s| s.2).collect()))
-        .unwrap_or(1.0)
+    let all: Vec<f64> = samples.iter().map(|s| s.2).collect();
+    median(&pair).or_else(|| median(&all)).unwrap_or(1.0)
 }
 
 /// How far one shard got: of the runs its plan part holds, how many its folder records finished.

@@ -452,15 +452,7 @@ pub fn summarize(
     let std = mean
         .filter(|_| n > 1)
         .map(|m| (values.iter().map(|v| (v - m) * (v - m)).sum::<f64>() / (n - 1) as f64).sqrt());
-    let median = {
-        let mut sorted = values.clone();
-        sorted.sort_by(f64::total_cmp);
-        match n {
-            0 => None,
-            _ if n % 2 == 1 => Some(sorted[n / 2]),
-            _ => Some(0.5 * (sorted[n / 2 - 1] + sorted[n / 2])),
-        }
-    };
+    let median = median(&values);
     let better = |a: f64, b: f64| if lower { a < b } else { a > b };
     let mut best: Option<&RunResult> = None;
     let mut worst: Option<f64> = None;
@@ -586,6 +578,18 @@ fn group(entries: Vec<Entry>, by: GroupBy, plan: &Plan) -> Vec<(String, Vec<Entr
         }
     }
     groups
+}
+
+/// The median of `values` (the mean of the middle two for an even count); `None` if empty.
+pub fn median(values: &[f64]) -> Option<f64> {
+    let mut sorted = values.to_vec();
+    sorted.sort_by(f64::total_cmp);
+    let n = sorted.len();
+    match n {
+        0 => None,
+        _ if n % 2 == 1 => Some(sorted[n / 2]),
+        _ => Some(0.5 * (sorted[n / 2 - 1] + sorted[n / 2])),
+    }
 }
 
 #[cfg(test)]

@@ -73,7 +73,7 @@ impl Store {
         // Validates the file (a store, of this schema) without writing to it.
         drop(Store::open_read_only(&source)?);
         let here = self.path.parent().unwrap_or(Path::new(".")).to_path_buf();
-        if same_file(&source, &self.path) {
+        if same_file(&source, &self.path) == Some(true) {
             return Err(StoreError::InvalidArgument {
                 path: source,
                 what: "it is the store being merged into; name another results folder".into(),
@@ -131,11 +131,9 @@ impl Store {
     }
 }
 
-fn same_file(a: &Path, b: &Path) -> bool {
-    match (std::fs::canonicalize(a), std::fs::canonicalize(b)) {
-        (Ok(a), Ok(b)) => a == b,
-        _ => false,
-    }
+/// Whether `a` and `b` name the same file; `None` if either does not resolve.
+fn same_file(a: &Path, b: &Path) -> Option<bool> {
+    Some(std::fs::canonicalize(a).ok()? == std::fs::canonicalize(b).ok()?)
 }
 
 /// One merge in progress, inside its transaction.
@@ -165,6 +163,18 @@ impl Merge<'_> {
         self.store.sql_err("merging another store")
     }
 
+    /// Every row of `sql` (with `params`), mapped by `map`.
+    fn rows<T>(
+        &self,
+        sql: &str,
+        params: impl rusqlite::Params,
+        map: impl FnMut(&rusqlite::Row<'_>) -> rusqlite::Result<T>,
+    ) -> Result<Vec<T>, StoreError> {
+        let mut stmt = self.tx.prepare(sql).map_err(self.err())?;
+        let rows = stmt.query_map(params, map).map_err(self.err())?;
+        rows.collect::<Result<_, _>>().map_err(self.err())
+    }
+
     fn all(&mut self) -> Result<(), StoreError> {
         let refused = self.experiments()?;
         self.tx
@@ -175,23 +185,18 @@ impl Merge<'_> {
             )
             .map_err(self.err())?;
         // One row per run (not per metric): small enough to hold.
-        let runs: Vec<OtherRun> = {
-            let mut stmt = self
-                .tx
-                .prepare("SELECT key, experiment, status, error FROM other.runs ORDER BY key")
-                .map_err(self.err())?;
-            let rows = stmt
-                .query_map([], |r| {
-                    Ok(OtherRun {
-                        key: r.get(0)?,
-                        experiment: r.get(1)?,
-                        status: r.get(2)?,
-                        error: r.get(3)?,
-                    })
+        let runs = self.rows(
+            "SELECT key, experiment, status, error FROM other.runs ORDER BY key",
+            [],
+            |r| {
+                Ok(OtherRun {
+                    key: r.get(0)?,
+                    experiment: r.get(1)?,
+                    status: r.get(2)?,
+                    error: r.get(3)?,
                 })
-                .map_err(self.err())?;
-            rows.collect::<Result<_, _>>().map_err(self.err())?
-        };
+            },
+        )?;
         for run in runs {
             if refused.contains(&run.experiment) {
                 continue;
@@ -213,28 +218,16 @@ impl Merge<'_> {
     /// recorded here from another manifest file than there — two manifests of one name, as
     /// `oclab run` refuses them — whose runs are not merged.
     fn experiments(&mut self) -> Result<Vec<String>, StoreError> {
-        let pairs: Vec<(String, String, String)> = {
-            let mut stmt = self
-                .tx
-                .prepare(
-                    "SELECT o.name, m.manifest_path, o.manifest_path FROM other.experiments o
-                     JOIN main.experiments m ON m.name = o.name",
-                )
-                .map_err(self.err())?;
-            let rows = stmt
-                .query_map([], |r| Ok((r.get(0)?, r.get(1)?, r.get(2)?)))
-                .map_err(self.err())?;
-            rows.collect::<Result<_, _>>().map_err(self.err())?
-        };
+        let pairs: Vec<(String, String, String)> = self.rows(
+            "SELECT o.name, m.manifest_path, o.manifest_path FROM other.experiments o
+             JOIN main.experiments m ON m.name = o.name",
+            [],
+            |r| Ok((r.get(0)?, r.get(1)?, r.get(2)?)),
+        )?;
         // As the runner judges it: paths that no longer resolve are not held against a store.
         let clashes: Vec<String> = pairs
             .into_iter()
-            .filter(|(_, here, there)| {
-                match (std::fs::canonicalize(here), std::fs::canonicalize(there)) {
-                    (Ok(a), Ok(b)) => a != b,
-                    _ => false,
-                }
-            })
+            .filter(|(_, here, there)| same_file(Path::new(here), Path::new(there)) == Some(false))
             .map(|(name, _, _)| name)
             .collect();
         for name in &clashes {
@@ -261,14 +254,8 @@ impl Merge<'_> {
                  WHERE excluded.updated_at > main.experiments.updated_at",
             )
             .map_err(self.err())?;
-        let names: Vec<String> = {
-            let mut stmt = self
-                .tx
-                .prepare("SELECT name FROM other.experiments")
-                .map_err(self.err())?;
-            let rows = stmt.query_map([], |r| r.get(0)).map_err(self.err())?;
-            rows.collect::<Result<_, _>>().map_err(self.err())?
-        };
+        let names: Vec<String> =
+            self.rows("SELECT name FROM other.experiments", [], |r| r.get(0))?;
         for name in names.iter().filter(|n| !clashes.contains(n)) {
             upsert.execute([name]).map_err(self.err())?;
         }
@@ -447,16 +434,13 @@ impl Merge<'_> {
     fn copy_folder(&mut self, key: &str) -> Result<(), String> {
         let rel = PathBuf::from("runs").join(run_id(key));
         let (from, to) = (self.from.join(&rel), self.into.join(&rel));
-        let artifacts: Vec<(String, String)> = {
-            let mut stmt = self
-                .tx
-                .prepare("SELECT rel_path, sha256 FROM other.artifacts WHERE run_key = ?1")
-                .map_err(|e| e.to_string())?;
-            let rows = stmt
-                .query_map([key], |r| Ok((r.get(0)?, r.get(1)?)))
-                .map_err(|e| e.to_string())?;
-            rows.collect::<Result<_, _>>().map_err(|e| e.to_string())?
-        };
+        let artifacts: Vec<(String, String)> = self
+            .rows(
+                "SELECT rel_path, sha256 FROM other.artifacts WHERE run_key = ?1",
+                [key],
+                |r| Ok((r.get(0)?, r.get(1)?)),
+            )
+            .map_err(|e| e.to_string())?;
         for (rel_path, sha) in &artifacts {
             let file = self.from.join(rel_path);
             match sha256_file(&file) {
