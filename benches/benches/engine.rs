@@ -15,7 +15,7 @@ use oclab_oc::{
     optimal_sensitivity, solve, solve_for_sensitivity, DdpOptions, Discretization, Hessian,
     Problem, Sensitivity, Trajectory,
 };
-use oclab_oc::{DynModel, StageExpansion};
+use oclab_oc::{DynModel, ExpansionOrder, StageExpansion};
 use std::hint::black_box;
 
 fn cartpole_problem<'a>(model: &'a CartPole, params: &[f64], q0: f64) -> Problem<'a> {
@@ -206,18 +206,18 @@ fn derivatives(c: &mut Criterion) {
     let xs = vec![DVector::from_column_slice(&x); 30];
     let us = vec![DVector::from_column_slice(&u); 30];
     let mut exp = vec![StageExpansion::zeros(4, 1); 30];
-    group.bench_function("expansion_gauss_newton_x30", |b| {
-        b.iter(|| {
-            model.stage_expansions(&disc, &xs, &us, &p, false, &mut exp);
-            black_box(exp[0].cost)
-        })
-    });
-    group.bench_function("expansion_x30", |b| {
-        b.iter(|| {
-            model.stage_expansions(&disc, &xs, &us, &p, true, &mut exp);
-            black_box(exp[0].cost)
-        })
-    });
+    for (name, order) in [
+        ("expansion_first_order_x30", ExpansionOrder::First),
+        ("expansion_gauss_newton_x30", ExpansionOrder::GaussNewton),
+        ("expansion_x30", ExpansionOrder::Exact),
+    ] {
+        group.bench_function(name, |b| {
+            b.iter(|| {
+                model.stage_expansions(&disc, &xs, &us, &p, order, &mut exp);
+                black_box(exp[0].cost)
+            })
+        });
+    }
     group.finish();
 }
 

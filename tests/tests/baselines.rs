@@ -14,8 +14,8 @@ use oclab_methods::baselines::inverse_kkt::kkt_residual;
 use oclab_methods::baselines::policy_cloning::{pairs, supervised_loss};
 use oclab_methods::baselines::{dmdc, nn_sysid, transitions, Activation, Net};
 use oclab_oc::{
-    costates, solve, DdpOptions, Discretization, DynModel, Fixed, Model, ModelInfo, Problem,
-    Scalar, Stage, Trajectory,
+    costates, solve, DdpOptions, Discretization, DynModel, Model, ModelInfo, Problem, Scalar,
+    Stage, Trajectory,
 };
 use std::sync::Arc;
 
@@ -29,7 +29,6 @@ struct PointMass {
 }
 
 impl Model for PointMass {
-    type Directions = Fixed<3>;
     fn info(&self) -> &ModelInfo {
         &self.info
     }

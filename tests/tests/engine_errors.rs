@@ -2,7 +2,7 @@
 
 use oclab_envs::Pendulum;
 use oclab_oc::{
-    solve, DdpOptions, Discretization, Fixed, Model, ModelInfo, OcError, Problem, Scalar, Stage,
+    solve, DdpOptions, Discretization, Model, ModelInfo, OcError, Problem, Scalar, Stage,
 };
 
 /// A pendulum whose dynamics blow up (division by zero) past |q| > 0.5.
@@ -11,7 +11,6 @@ struct Exploding {
 }
 
 impl Model for Exploding {
-    type Directions = Fixed<3>;
     fn info(&self) -> &ModelInfo {
         &self.info
     }

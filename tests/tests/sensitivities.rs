@@ -44,7 +44,6 @@ impl PhasedPendulum {
 }
 
 impl Model for PhasedPendulum {
-    type Directions = <Pendulum as Model>::Directions;
     fn info(&self) -> &ModelInfo {
         &self.info
     }
@@ -92,7 +91,6 @@ impl WarpedPendulum {
 }
 
 impl Model for WarpedPendulum {
-    type Directions = <Pendulum as Model>::Directions;
     fn info(&self) -> &ModelInfo {
         &self.info
     }

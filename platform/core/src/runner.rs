@@ -115,10 +115,10 @@ pub fn open_results(results: &Path) -> Result<Store, RunnerError> {
     Ok(Store::open(&results.join("oclab.db"))?)
 }
 
-/// The stack of each worker thread. Second-order duals live on the stack: a URDF arm of 5 to
-/// 10 joints differentiates in 30 directions (`Fixed<30>`, 931 numbers per scalar), whose
-/// rigid-body recursions overflow the 2 MiB a thread gets by default (a 5-joint arm aborted the
-/// process). Only touched pages are ever committed.
+/// The stack of each worker thread. Models keep their per-evaluation data on the stack: with
+/// the 30-direction second-order duals the engine once used, the rigid-body recursions of a
+/// URDF arm of 5 to 10 joints overflowed the 2 MiB a thread gets by default (a 5-joint arm
+/// aborted the process). Only touched pages are ever committed.
 const RUN_STACK_BYTES: usize = 64 << 20;
 
 /// Runs every run of `manifest` that has not finished yet (all of them with `force`).

@@ -4,7 +4,7 @@
 
 use crate::aux::{AuxiliarySystem, RiccatiWorkspace};
 use crate::ddp::{self, DdpOptions, Hessian};
-use crate::directions::Fixed;
+use crate::derivs::ExpansionOrder;
 use crate::discretize::Discretization;
 use crate::model::{Model, ModelInfo, Scalar, Stage};
 use crate::problem::Problem;
@@ -57,7 +57,6 @@ pub(crate) struct Pendulum {
 }
 
 impl Model for Pendulum {
-    type Directions = (Fixed<3>, Fixed<4>);
     fn info(&self) -> &ModelInfo {
         &self.info
     }
@@ -106,9 +105,14 @@ fn ddp_backward_pass_and_line_search_allocate_nothing() {
         let mut ws = ddp::Workspace::new(&problem);
         let (x, u, p) = (&traj.x, &traj.u, &problem.params);
         let (expand, ()) = allocations(|| {
-            problem
-                .model
-                .stage_expansions(&problem.disc, x, u, p, true, &mut ws.exp)
+            problem.model.stage_expansions(
+                &problem.disc,
+                x,
+                u,
+                p,
+                ExpansionOrder::Exact,
+                &mut ws.exp,
+            )
         });
         assert!(
             expand <= 1,
@@ -151,7 +155,7 @@ fn bounded_allocations(m: usize) {
     let (x, u, p) = (&traj.x, &traj.u, &problem.params);
     problem
         .model
-        .stage_expansions(&problem.disc, x, u, p, true, &mut ws.exp);
+        .stage_expansions(&problem.disc, x, u, p, ExpansionOrder::Exact, &mut ws.exp);
     let fin = problem.model.final_derivs(x[20].as_slice(), p, &[]);
     for hessian in [Hessian::Exact, Hessian::GaussNewton] {
         let (count, ok) = allocations(|| {

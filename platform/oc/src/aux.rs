@@ -9,7 +9,7 @@
 //! All r parameter columns are carried at once; cost and memory are linear in T.
 
 use crate::ddp::{Solution, Solved};
-use crate::derivs::{FinalDerivs, ParamBlocks, StageDerivs, StageExpansion};
+use crate::derivs::{ExpansionOrder, FinalDerivs, ParamBlocks, StageDerivs, StageExpansion};
 use crate::error::{OcError, OcResult};
 use crate::policy::DynPolicy;
 use crate::problem::{check_len, Problem, Trajectory};
@@ -69,7 +69,7 @@ impl AuxiliarySystem {
         let info = model.info();
         let (xs, us) = (&sol.traj.x[..horizon], &sol.traj.u[..]);
         let mut exp = vec![StageExpansion::zeros(info.n(), info.m()); horizon];
-        model.stage_expansions(&problem.disc, xs, us, p, true, &mut exp);
+        model.stage_expansions(&problem.disc, xs, us, p, ExpansionOrder::Exact, &mut exp);
         Ok(Self::from_expansion(problem, sol, exp, wrt))
     }
 

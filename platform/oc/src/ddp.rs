@@ -1,7 +1,7 @@
 //! Differential dynamic programming (and its Gauss–Newton cousin iLQR) with box-bounded
 //! controls, backtracking line search and adaptive regularization.
 
-use crate::derivs::StageExpansion;
+use crate::derivs::{ExpansionOrder, StageExpansion};
 use crate::error::{OcError, OcResult};
 use crate::pmp::costates_into;
 use crate::problem::{ControlBounds, Problem, Trajectory};
@@ -280,7 +280,7 @@ pub fn solve_observed(
     opts: &DdpOptions,
     observe: &mut dyn FnMut(&Iterate),
 ) -> OcResult<Solution> {
-    Ok(solve_expanded(problem, warm, opts, observe)?.0)
+    Ok(solve_expanded(problem, warm, None, opts, observe)?.0)
 }
 
 /// A [`Solution`] of a problem together with the exact second-order expansion of the stages
@@ -305,11 +305,61 @@ pub fn solve_for_sensitivity<'p>(
     warm: Option<&[DVector<f64>]>,
     opts: &DdpOptions,
 ) -> OcResult<Solved<'p>> {
-    let (solution, mut expansion, exact) = solve_expanded(problem, warm, opts, &mut |_| {})?;
+    sensitivity_ready(
+        problem,
+        solve_expanded(problem, warm, None, opts, &mut |_| {})?,
+    )
+}
+
+/// [`solve_for_sensitivity`] of a problem near one solved before — the next θ of a learning
+/// loop — with that solution's [`Curvature`].
+///
+/// Its cost and dynamics Hessians stand in for the current ones: each iteration expands the
+/// stages to first order only (`n + m` dual passes instead of `(n+m)(n+m+1)/2` hyper-dual
+/// ones) and takes an inexact Newton step, whose error is O(the distance between the two
+/// problems' trajectories), so from a warm start O(Δθ²) away a step or two reach the
+/// tolerance. The residual test uses the exact first-order terms, so the solution meets the
+/// same tolerance as [`solve_for_sensitivity`]'s, and its expansion is made exact at the end.
+/// A stationary point reached so is accepted only if the exact backward pass there finds
+/// every `Q_uu` positive definite (a minimum, not a saddle the borrowed curvature hid), else
+/// the solve fails with [`OcError::NotAMinimum`] — solve again with
+/// [`solve_for_sensitivity`]. After [`NEAR_ITERATIONS`] iterations without convergence, or when
+/// the curvature is of other sizes, the solve goes on as [`solve_for_sensitivity`] does.
+pub fn solve_for_sensitivity_near<'p>(
+    problem: &'p Problem<'p>,
+    warm: Option<&[DVector<f64>]>,
+    near: Curvature,
+    opts: &DdpOptions,
+) -> OcResult<Solved<'p>> {
+    let solved = solve_expanded(problem, warm, Some(near), opts, &mut |_| {})?;
+    sensitivity_ready(problem, solved)
+}
+
+/// Iterations [`solve_for_sensitivity_near`] takes with a nearby solution's curvature before
+/// it expands exactly.
+pub const NEAR_ITERATIONS: usize = 6;
+
+/// The second-order terms (cost and dynamics Hessians) of a solution's expansion, kept to
+/// start the solve of a nearby problem ([`solve_for_sensitivity_near`]).
+pub struct Curvature(Vec<StageExpansion>);
+
+impl Solved<'_> {
+    /// The solution and the curvature of its (exact) expansion.
+    pub fn into_parts(self) -> (Solution, Curvature) {
+        (self.solution, Curvature(self.expansion))
+    }
+}
+
+/// A solve's result with its expansion made exact.
+fn sensitivity_ready<'p>(
+    problem: &'p Problem<'p>,
+    (solution, mut expansion, exact): (Solution, Vec<StageExpansion>, bool),
+) -> OcResult<Solved<'p>> {
     if !exact {
         let traj = &solution.traj;
         let (model, p) = (problem.model, &problem.params);
-        model.stage_expansions(&problem.disc, &traj.x, &traj.u, p, true, &mut expansion);
+        let order = ExpansionOrder::Exact;
+        model.stage_expansions(&problem.disc, &traj.x, &traj.u, p, order, &mut expansion);
     }
     Ok(Solved {
         problem,
@@ -318,11 +368,12 @@ pub fn solve_for_sensitivity<'p>(
     })
 }
 
-/// The solver; also returns the expansion at the solution and whether it includes the
-/// dynamics Hessians.
+/// The solver, its first iterations with the curvature `near` when given; also returns the
+/// expansion at the solution and whether it is exact.
 fn solve_expanded(
     problem: &Problem,
     warm: Option<&[DVector<f64>]>,
+    near: Option<Curvature>,
     opts: &DdpOptions,
     observe: &mut dyn FnMut(&Iterate),
 ) -> OcResult<(Solution, Vec<StageExpansion>, bool)> {
@@ -340,9 +391,28 @@ fn solve_expanded(
     let mut ws = Workspace::new(problem);
     let (model, p, horizon) = (problem.model, &problem.params, problem.horizon);
     let exact_mode = opts.hessian == Hessian::Exact;
-    let mut exact = exact_mode && (warm.is_some() || opts.exact_below >= f64::INFINITY);
+    let fits = |c: &Curvature| {
+        let sizes = |e: &StageExpansion| (e.fx.shape(), e.fu.shape());
+        c.0.len() == ws.exp.len() && c.0.iter().zip(&ws.exp).all(|(a, b)| sizes(a) == sizes(b))
+    };
+    let mut reuse = match near {
+        Some(c) if fits(&c) => {
+            ws.exp = c.0;
+            true
+        }
+        _ => false,
+    };
+    let mut exact = !reuse && exact_mode && (warm.is_some() || opts.exact_below >= f64::INFINITY);
     for iteration in 0..=opts.max_iterations {
-        model.stage_expansions(&problem.disc, &traj.x, &traj.u, p, exact, &mut ws.exp);
+        if reuse && iteration == NEAR_ITERATIONS {
+            (reuse, exact) = (false, exact_mode);
+        }
+        let order = match (reuse, exact) {
+            (true, _) => ExpansionOrder::First,
+            (false, true) => ExpansionOrder::Exact,
+            (false, false) => ExpansionOrder::GaussNewton,
+        };
+        model.stage_expansions(&problem.disc, &traj.x, &traj.u, p, order, &mut ws.exp);
         let fin = model.final_derivs(traj.x[horizon].as_slice(), p, &[]);
         // After a step, the gains that made it stabilize the closed-loop costate recursion.
         let gains = (iteration > 0).then_some(ws.big_k.as_slice());
@@ -361,6 +431,26 @@ fn solve_expanded(
             cost,
             residual,
         });
+        if residual <= opts.tolerance && reuse {
+            // A stationary point reached with another trajectory's curvature may be a saddle
+            // that exact steps would not have stopped at: it stands only if the exact backward
+            // pass finds every Q_uu positive definite there.
+            let order = ExpansionOrder::Exact;
+            model.stage_expansions(&problem.disc, &traj.x, &traj.u, p, order, &mut ws.exp);
+            exact = true;
+            let mu = opts.mu_init;
+            if !backward(
+                problem,
+                &traj,
+                &fin.hx,
+                &fin.hxx,
+                mu,
+                Hessian::Exact,
+                &mut ws,
+            ) {
+                return Err(OcError::NotAMinimum { iteration });
+            }
+        }
         if residual <= opts.tolerance {
             let solution = Solution {
                 traj,
@@ -381,7 +471,7 @@ fn solve_expanded(
         // Raise the regularization until a backward pass and a line search both succeed. Far
         // from the optimum the exact Hamiltonian Hessian can be indefinite; there the
         // Gauss–Newton pass at the same regularization is tried before raising it.
-        let modes: &[Hessian] = if exact {
+        let modes: &[Hessian] = if (exact || reuse) && exact_mode {
             &[Hessian::Exact, Hessian::GaussNewton]
         } else {
             &[Hessian::GaussNewton]
@@ -407,7 +497,7 @@ fn solve_expanded(
             }
             mu = (mu * 10.0).max(1e-8);
         }
-        exact = exact || (exact_mode && residual <= opts.exact_below);
+        exact = exact || (exact_mode && !reuse && residual <= opts.exact_below);
     }
     unreachable!("the loop returns at max_iterations")
 }

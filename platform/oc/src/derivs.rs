@@ -1,29 +1,29 @@
 //! Exact derivatives of a generic [`Model`] through num-dual, behind the object-safe
 //! [`DynModel`] interface that solvers and plugins use.
 //!
-//! * [`StageExpansion`]: one evaluation of the step map and stage cost with second-order dual
-//!   numbers over `z = (x, u)` gives `F, G`, the cost gradient, the cost Hessian and the Hessian
-//!   of every component of `f`. The Hamiltonian Hessian `H_zz = c_zz + Σ λ_i ∂²f_i` is then a
-//!   contraction for any costate — DDP, iLQR and the costates all use one expansion per iterate.
-//! * [`ParamBlocks`]: the θ-blocks `E = ∂f/∂θ`, `H_xθ`, `H_uθ` by num-dual's hyper-dual numbers
-//!   (first direction set z, second θ), so only the mixed block `∂²H/∂z∂θ` is formed, never
-//!   `∂²H/∂θ²`.
+//! * [`StageExpansion`]: `F, G`, the cost gradient, the cost Hessian and the Hessian of every
+//!   component of `f` over `z = (x, u)`. The Hamiltonian Hessian `H_zz = c_zz + Σ λ_i ∂²f_i` is
+//!   then a contraction for any costate — DDP, iLQR and the costates all use one expansion per
+//!   iterate.
+//! * [`ParamBlocks`]: the θ-blocks `E = ∂f/∂θ`, `H_xθ`, `H_uθ`; only the mixed block
+//!   `∂²H/∂z∂θ` is formed, never `∂²H/∂θ²`.
 //!
-//! Dual numbers of static size are `Copy` and allocation-free; their size is the smallest of the
-//! model's declared [`Model::Directions`] that holds `n + m` (unused directions stay zero), and
-//! parameter columns are done in chunks of [`PARAM_CHUNK`].
+//! Every derivative comes from passes of num-dual's *scalar* dual numbers: a [`Dual64`] pass
+//! per direction for first derivatives, a [`HyperDual64`] pass per pair of directions for
+//! second ones (`(n+m)(n+m+1)/2` passes for an expansion). num-dual's vector duals carry all
+//! directions at once but move `(n+m)²` numbers through every operation (a 17-direction
+//! second-order dual is 2.4 kB), which made memory copies half of the quadrotor's expansion;
+//! the scalar passes do the same arithmetic in registers, 3–5× faster from 5 directions up,
+//! and each model is compiled for two dual types instead of one per size.
 
-use crate::directions::{dispatch, Kernel};
 use crate::discretize::{step, step_into, Discretization};
-use crate::model::{Model, ModelInfo, Stage};
+use crate::model::{Model, ModelInfo, Scalar, Stage};
+
 use nalgebra::{
-    Const, DMatrix, DVector, DVectorView, DVectorViewMut, Dim, IsContiguous, Matrix, RawStorage,
+    DMatrix, DVector, DVectorView, DVectorViewMut, Dim, IsContiguous, Matrix, RawStorage,
     RawStorageMut, U1,
 };
-use num_dual::{Derivative, Dual2SVec64, DualSVec64, HyperDualSVec64};
-
-/// Parameter columns per hyper-dual evaluation of the θ-blocks.
-pub const PARAM_CHUNK: usize = 8;
+use num_dual::{Dual64, DualSVec64, HyperDual64};
 
 /// Derivatives of one stage `t` at `(x_t, u_t)` with costate `λ_{t+1}`.
 #[derive(Clone, Debug)]
@@ -147,6 +147,19 @@ impl StageExpansion {
     }
 }
 
+/// How much of a [`StageExpansion`] [`DynModel::stage_expansions`] computes.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ExpansionOrder {
+    /// The values, the step Jacobians and the cost gradient only (`n + m` first-order passes);
+    /// `czz` and `fzz` are left as they were — a solver that keeps the second-order terms of a
+    /// nearby trajectory.
+    First,
+    /// The first-order terms and the cost Hessian `czz` (Gauss–Newton); `fzz` is left as it was.
+    GaussNewton,
+    /// Everything, the dynamics Hessians `fzz` included.
+    Exact,
+}
+
 /// The θ-blocks of one stage for the parameters asked for (θ_w).
 #[derive(Clone, Debug)]
 pub struct ParamBlocks {
@@ -236,18 +249,18 @@ pub trait DynModel: Send + Sync {
         p: &[f64],
         wrt: &[usize],
     ) -> StageJacobian;
-    /// Second-order expansions of stages `t = 0..out.len()` (at [`Discretization::stage`]`(t)`)
-    /// at `(x[t], u[t])`, written into
-    /// `out` (entries made by [`StageExpansion::zeros`]). One pass, no θ directions. With
-    /// `dynamics_hessians = false` (Gauss–Newton) the dynamics are differentiated to first order
-    /// only — much cheaper — and `fzz` is left as it was.
+    /// Expansions of stages `t = 0..out.len()` (at [`Discretization::stage`]`(t)`) at
+    /// `(x[t], u[t])` to the given [`ExpansionOrder`], written into `out` (entries made by
+    /// [`StageExpansion::zeros`]); no θ directions. The lower orders leave the second-order
+    /// fields they do not compute as they were, and cost far less: `n + m` dual passes for
+    /// [`ExpansionOrder::First`] against `(n+m)(n+m+1)/2` hyper-dual ones for [`ExpansionOrder::Exact`].
     fn stage_expansions(
         &self,
         disc: &Discretization,
         x: &[DVector<f64>],
         u: &[DVector<f64>],
         p: &[f64],
-        dynamics_hessians: bool,
+        order: ExpansionOrder,
         out: &mut [StageExpansion],
     ) {
         // Default for hand-written `DynModel`s: from `stage_derivs`, using that the Hamiltonian
@@ -266,10 +279,15 @@ pub trait DynModel: Send + Sync {
             };
             let mut lam = vec![0.0; n];
             let s = disc.stage(t);
+            if order == ExpansionOrder::First {
+                let d = self.stage_jacobian(disc, s, xt, ut, p, &[]);
+                (e.f, e.cost, e.fx, e.fu, e.cx, e.cu) = (d.f, d.cost, d.fx, d.fu, d.cx, d.cu);
+                continue;
+            }
             let d0 = self.stage_derivs(disc, s, xt, ut, p, &lam, &[]);
             let h0 = hessian(&d0);
             e.czz.copy_from_slice(h0.as_slice());
-            if dynamics_hessians {
+            if order == ExpansionOrder::Exact {
                 let len = (n + m) * (n + m);
                 for i in 0..n {
                     lam[i] = 1.0;
@@ -363,10 +381,10 @@ impl<M: Model> DynModel for M {
         let us = [DVector::from_column_slice(u)];
         let lam = [DVector::from_column_slice(lam_next)];
         let mut e = [StageExpansion::zeros(n, m)];
-        expansions(self, disc, s, &xs, &us, p, true, &mut e);
+        expand_stages(self, disc, s, &xs, &us, p, &mut e);
         let [e] = e;
         let mut pb = [ParamBlocks::zeros(n, m, r)];
-        blocks(self, disc, s, &xs, &us, p, &lam, wrt, &mut pb);
+        param_stages(self, disc, s, &xs, &us, p, &lam, wrt, &mut pb);
         let [pb] = pb;
         let mut h = DMatrix::zeros(n + m, n + m);
         e.hamiltonian_hessian_into(Some(&lam[0]), &mut h);
@@ -387,20 +405,36 @@ impl<M: Model> DynModel for M {
     }
     fn final_derivs(&self, x: &[f64], p: &[f64], wrt: &[usize]) -> FinalDerivs {
         let n = x.len();
-        let mut out = dispatch::<M::Directions, _>(n, "n", FinalSecond { model: self, x, p });
-        out.hxp = DMatrix::zeros(n, wrt.len());
-        for (i, cols) in wrt.chunks(PARAM_CHUNK).enumerate() {
-            let hxp = &mut out.hxp;
-            let c0 = i * PARAM_CHUNK;
-            let kernel = FinalMixed {
-                model: self,
-                x,
-                p,
-                cols,
-                c0,
-                hxp,
-            };
-            dispatch::<M::Directions, _>(n, "n", kernel);
+        let mut xd: Vec<HyperDual64> = x.iter().map(|&v| HyperDual64::from_re(v)).collect();
+        let mut pd: Vec<HyperDual64> = p.iter().map(|&v| HyperDual64::from_re(v)).collect();
+        let mut out = FinalDerivs {
+            cost: Model::final_cost(self, x, p),
+            hx: DVector::zeros(n),
+            hxx: DMatrix::zeros(n, n),
+            hxp: DMatrix::zeros(n, wrt.len()),
+        };
+        for a in 0..n {
+            xd[a].eps1 = 1.0;
+            for b in a..n {
+                xd[b].eps2 = 1.0;
+                let h = self.final_cost(&xd, &pd);
+                if b == a {
+                    out.hx[a] = h.eps1;
+                }
+                out.hxx[(a, b)] = h.eps1eps2;
+                out.hxx[(b, a)] = h.eps1eps2;
+                xd[b].eps2 = 0.0;
+            }
+            xd[a].eps1 = 0.0;
+        }
+        for (j, &k) in wrt.iter().enumerate() {
+            pd[k].eps2 = 1.0;
+            for a in 0..n {
+                xd[a].eps1 = 1.0;
+                out.hxp[(a, j)] = self.final_cost(&xd, &pd).eps1eps2;
+                xd[a].eps1 = 0.0;
+            }
+            pd[k].eps2 = 0.0;
         }
         out
     }
@@ -413,19 +447,36 @@ impl<M: Model> DynModel for M {
         p: &[f64],
         wrt: &[usize],
     ) -> StageJacobian {
-        let nm = x.len() + u.len();
-        let kernel = StageFirst {
-            model: self,
-            disc,
-            s,
-            x,
-            u,
-            p,
+        let (n, m) = (x.len(), u.len());
+        let mut w = Pass::<Dual64>::new(n, m, p);
+        w.at(x, u);
+        let mut out = StageJacobian {
+            f: DVector::zeros(n),
+            cost: Model::stage_cost(self, s, x, u, p),
+            cx: DVector::zeros(n),
+            cu: DVector::zeros(m),
+            fx: DMatrix::zeros(n, n),
+            fu: DMatrix::zeros(n, m),
+            fp: DMatrix::zeros(n, wrt.len()),
         };
-        let mut out = dispatch::<M::Directions, _>(nm, "n + m", kernel);
-        out.fp = DMatrix::zeros(x.len(), wrt.len());
-        for (i, cols) in wrt.chunks(PARAM_CHUNK).enumerate() {
-            step_param_jacobian(self, disc, s, x, u, p, cols, i * PARAM_CHUNK, &mut out.fp);
+        for a in 0..n + m {
+            w.z()[a].eps = 1.0;
+            w.step(self, disc, s);
+            let c = w.cost(self, s);
+            for (i, fi) in w.f().iter().enumerate() {
+                set_jacobian(&mut out.fx, &mut out.fu, i, a, fi.eps);
+            }
+            set_gradient(&mut out.cx, &mut out.cu, a, c.eps);
+            w.z()[a].eps = 0.0;
+        }
+        out.f = DVector::from_iterator(n, w.f().iter().map(|fi| fi.re));
+        for (j, &k) in wrt.iter().enumerate() {
+            w.p()[k].eps = 1.0;
+            w.step(self, disc, s);
+            for (i, fi) in w.f().iter().enumerate() {
+                out.fp[(i, j)] = fi.eps;
+            }
+            w.p()[k].eps = 0.0;
         }
         out
     }
@@ -435,10 +486,15 @@ impl<M: Model> DynModel for M {
         x: &[DVector<f64>],
         u: &[DVector<f64>],
         p: &[f64],
-        dynamics_hessians: bool,
+        order: ExpansionOrder,
         out: &mut [StageExpansion],
     ) {
-        expansions(self, disc, disc.stage(0), x, u, p, dynamics_hessians, out)
+        let first = disc.stage(0);
+        match order {
+            ExpansionOrder::First => expand_stages_first(self, disc, first, x, u, p, out),
+            ExpansionOrder::GaussNewton => expand_stages_gn(self, disc, first, x, u, p, out),
+            ExpansionOrder::Exact => expand_stages(self, disc, first, x, u, p, out),
+        }
     }
     fn param_blocks(
         &self,
@@ -450,485 +506,283 @@ impl<M: Model> DynModel for M {
         wrt: &[usize],
         out: &mut [ParamBlocks],
     ) {
-        blocks(self, disc, disc.stage(0), x, u, p, lam_next, wrt, out)
+        param_stages(self, disc, disc.stage(0), x, u, p, lam_next, wrt, out)
     }
 }
 
-/// [`DynModel::stage_expansions`] of the stages from `first` on.
-#[allow(clippy::too_many_arguments)]
-fn expansions<M: Model>(
+/// One evaluation point of a model in dual numbers `D` — `z = (x, u)`, θ, and the buffers of
+/// its step, in one allocation — whose directions the derivative passes seed and clear one at
+/// a time.
+struct Pass<D> {
+    n: usize,
+    /// `n + m`, then `n + m + r`: where `z` and θ end in `buf`.
+    z_end: usize,
+    p_end: usize,
+    /// `[z | θ | x⁺ | the integrator's scratch (4n)]`.
+    buf: Vec<D>,
+}
+
+impl<D: Scalar> Pass<D> {
+    /// A point for `n` states and `m` controls at parameters `p`, nothing seeded.
+    fn new(n: usize, m: usize, p: &[f64]) -> Self {
+        let (z_end, p_end) = (n + m, n + m + p.len());
+        let mut buf = vec![D::from(0.0); p_end + 5 * n];
+        for (b, &v) in buf[z_end..p_end].iter_mut().zip(p) {
+            *b = D::from(v);
+        }
+        Self {
+            n,
+            z_end,
+            p_end,
+            buf,
+        }
+    }
+    /// Moves the point to `(x, u)`, clearing every seed of `z`.
+    fn at(&mut self, x: &[f64], u: &[f64]) {
+        for (zi, &v) in self.z().iter_mut().zip(x.iter().chain(u)) {
+            *zi = D::from(v);
+        }
+    }
+    /// `z = (x, u)`, to seed.
+    fn z(&mut self) -> &mut [D] {
+        &mut self.buf[..self.z_end]
+    }
+    /// θ, to seed.
+    fn p(&mut self) -> &mut [D] {
+        &mut self.buf[self.z_end..self.p_end]
+    }
+    /// The last step's `x⁺`.
+    fn f(&self) -> &[D] {
+        &self.buf[self.p_end..self.p_end + self.n]
+    }
+    /// The step of stage `s` from the point, into [`Pass::f`].
+    fn step<M: Model>(&mut self, model: &M, disc: &Discretization, s: Stage) {
+        let (inputs, outputs) = self.buf.split_at_mut(self.p_end);
+        let (z, p) = inputs.split_at(self.z_end);
+        let (x, u) = z.split_at(self.n);
+        let (f, scratch) = outputs.split_at_mut(self.n);
+        step_into(model, disc, s, x, u, p, f, scratch);
+    }
+    /// The stage cost of stage `s` at the point.
+    fn cost<M: Model>(&self, model: &M, s: Stage) -> D {
+        let (z, p) = self.buf[..self.p_end].split_at(self.z_end);
+        let (x, u) = z.split_at(self.n);
+        model.stage_cost(s, x, u, p)
+    }
+}
+
+/// Writes `∂f_i/∂z_a` into `fx` (a < n) or `fu`.
+fn set_jacobian(fx: &mut DMatrix<f64>, fu: &mut DMatrix<f64>, i: usize, a: usize, v: f64) {
+    let n = fx.ncols();
+    if a < n {
+        fx[(i, a)] = v;
+    } else {
+        fu[(i, a - n)] = v;
+    }
+}
+
+/// Writes `∂c/∂z_a` into `cx` (a < n) or `cu`.
+fn set_gradient(cx: &mut DVector<f64>, cu: &mut DVector<f64>, a: usize, v: f64) {
+    let n = cx.len();
+    if a < n {
+        cx[a] = v;
+    } else {
+        cu[a - n] = v;
+    }
+}
+
+/// The exact expansions of the stages from `first` on: one hyper-dual pass per pair
+/// `a ≤ b` of directions of `z` gives `∂²f_i/∂z_a∂z_b` and `∂²c/∂z_a∂z_b` for every `i`, and
+/// the pass `a = b` the first derivatives along `z_a`.
+fn expand_stages<M: Model>(
     model: &M,
     disc: &Discretization,
     first: Stage,
-    x: &[DVector<f64>],
-    u: &[DVector<f64>],
+    xs: &[DVector<f64>],
+    us: &[DVector<f64>],
     p: &[f64],
-    exact: bool,
     out: &mut [StageExpansion],
 ) {
     let Some(e) = out.first() else { return };
-    let nm = e.fx.nrows() + e.fu.ncols();
-    let kernel = Expand {
-        model,
-        disc,
-        first,
-        x,
-        u,
-        p,
-        exact,
-        out,
-    };
-    dispatch::<M::Directions, _>(nm, "n + m", kernel)
+    let (n, m) = (e.fx.nrows(), e.fu.ncols());
+    let nm = n + m;
+    let mut w = Pass::<HyperDual64>::new(n, m, p);
+    for (t, e) in out.iter_mut().enumerate() {
+        let s = first.after(t, disc.dt);
+        w.at(xs[t].as_slice(), us[t].as_slice());
+        let mut cost = 0.0;
+        for a in 0..nm {
+            w.z()[a].eps1 = 1.0;
+            for b in a..nm {
+                w.z()[b].eps2 = 1.0;
+                w.step(model, disc, s);
+                let c = w.cost(model, s);
+                if b == a {
+                    for (i, fi) in w.f().iter().enumerate() {
+                        set_jacobian(&mut e.fx, &mut e.fu, i, a, fi.eps1);
+                    }
+                    set_gradient(&mut e.cx, &mut e.cu, a, c.eps1);
+                }
+                let (ab, ba) = (a + b * nm, b + a * nm);
+                e.czz[ab] = c.eps1eps2;
+                e.czz[ba] = c.eps1eps2;
+                for (mut fzz_i, fi) in e.fzz.column_iter_mut().zip(w.f()) {
+                    fzz_i[ab] = fi.eps1eps2;
+                    fzz_i[ba] = fi.eps1eps2;
+                }
+                cost = c.re;
+                w.z()[b].eps2 = 0.0;
+            }
+            w.z()[a].eps1 = 0.0;
+        }
+        e.cost = cost;
+        for (fi, wi) in e.f.iter_mut().zip(w.f()) {
+            *fi = wi.re;
+        }
+    }
 }
 
-/// [`DynModel::param_blocks`] of the stages from `first` on.
-#[allow(clippy::too_many_arguments)]
-fn blocks<M: Model>(
+/// The first-order terms of the stages from `first` on: one dual pass per direction of `z`
+/// through the step and the stage cost.
+fn expand_stages_first<M: Model>(
     model: &M,
     disc: &Discretization,
     first: Stage,
-    x: &[DVector<f64>],
-    u: &[DVector<f64>],
+    xs: &[DVector<f64>],
+    us: &[DVector<f64>],
+    p: &[f64],
+    out: &mut [StageExpansion],
+) {
+    let Some(e) = out.first() else { return };
+    let (n, m) = (e.fx.nrows(), e.fu.ncols());
+    let mut w = Pass::<Dual64>::new(n, m, p);
+    for (t, e) in out.iter_mut().enumerate() {
+        let s = first.after(t, disc.dt);
+        w.at(xs[t].as_slice(), us[t].as_slice());
+        for a in 0..n + m {
+            w.z()[a].eps = 1.0;
+            w.step(model, disc, s);
+            let c = w.cost(model, s);
+            for (i, fi) in w.f().iter().enumerate() {
+                set_jacobian(&mut e.fx, &mut e.fu, i, a, fi.eps);
+            }
+            set_gradient(&mut e.cx, &mut e.cu, a, c.eps);
+            e.cost = c.re;
+            w.z()[a].eps = 0.0;
+        }
+        for (fi, wi) in e.f.iter_mut().zip(w.f()) {
+            *fi = wi.re;
+        }
+    }
+}
+
+/// [`expand_stages`] without the dynamics Hessians: a dual pass per direction of `z` through
+/// the step (its Jacobians), hyper-dual passes per pair through the stage cost only.
+fn expand_stages_gn<M: Model>(
+    model: &M,
+    disc: &Discretization,
+    first: Stage,
+    xs: &[DVector<f64>],
+    us: &[DVector<f64>],
+    p: &[f64],
+    out: &mut [StageExpansion],
+) {
+    let Some(e) = out.first() else { return };
+    let (n, m) = (e.fx.nrows(), e.fu.ncols());
+    let nm = n + m;
+    let mut w1 = Pass::<Dual64>::new(n, m, p);
+    let mut w2 = Pass::<HyperDual64>::new(n, m, p);
+    for (t, e) in out.iter_mut().enumerate() {
+        let s = first.after(t, disc.dt);
+        let (x, u) = (xs[t].as_slice(), us[t].as_slice());
+        w1.at(x, u);
+        for a in 0..nm {
+            w1.z()[a].eps = 1.0;
+            w1.step(model, disc, s);
+            for (i, fi) in w1.f().iter().enumerate() {
+                set_jacobian(&mut e.fx, &mut e.fu, i, a, fi.eps);
+            }
+            w1.z()[a].eps = 0.0;
+        }
+        for (fi, wi) in e.f.iter_mut().zip(w1.f()) {
+            *fi = wi.re;
+        }
+        w2.at(x, u);
+        for a in 0..nm {
+            w2.z()[a].eps1 = 1.0;
+            for b in a..nm {
+                w2.z()[b].eps2 = 1.0;
+                let c = w2.cost(model, s);
+                if b == a {
+                    set_gradient(&mut e.cx, &mut e.cu, a, c.eps1);
+                }
+                e.czz[a + b * nm] = c.eps1eps2;
+                e.czz[b + a * nm] = c.eps1eps2;
+                e.cost = c.re;
+                w2.z()[b].eps2 = 0.0;
+            }
+            w2.z()[a].eps1 = 0.0;
+        }
+    }
+}
+
+/// The θ-blocks of the stages from `first` on: one hyper-dual pass per direction `z_a` and
+/// parameter `θ_k` gives `∂²H/∂z_a∂θ_k` (of `H = c + λᵀf`), the passes with `a = 0` also
+/// `∂f/∂θ_k`. A parameter the step does not depend on at all (a cost weight; found by one
+/// pass of num-dual's vector dual, whose derivative is `None` where it is structurally zero)
+/// enters `H` through the cost alone, and its passes evaluate the cost only.
+#[allow(clippy::too_many_arguments)]
+fn param_stages<M: Model>(
+    model: &M,
+    disc: &Discretization,
+    first: Stage,
+    xs: &[DVector<f64>],
+    us: &[DVector<f64>],
     p: &[f64],
     lam: &[DVector<f64>],
     wrt: &[usize],
     out: &mut [ParamBlocks],
 ) {
+    type Probe = DualSVec64<1>;
     let Some(b) = out.first() else { return };
-    let nm = b.fp.nrows() + b.hup.nrows();
-    for (i, cols) in wrt.chunks(PARAM_CHUNK).enumerate() {
-        let (c0, out) = (i * PARAM_CHUNK, &mut *out);
-        let kernel = Params {
-            model,
-            disc,
-            first,
-            x,
-            u,
-            p,
-            lam,
-            cols,
-            c0,
-            out,
-        };
-        dispatch::<M::Directions, _>(nm, "n + m", kernel);
-    }
-}
-
-/// A [`Kernel`] `$name` that calls `$f::<M, K>(model, args…)` with the arguments it holds.
-macro_rules! kernel {
-    ($name:ident => $f:ident -> $out:ty { $($arg:ident: $ty:ty),* $(,)? }) => {
-        struct $name<'a, M> {
-            model: &'a M,
-            $($arg: $ty),*
-        }
-        impl<M: Model> Kernel for $name<'_, M> {
-            type Output = $out;
-            fn run<const K: usize>(self) -> $out {
-                $f::<M, K>(self.model, $(self.$arg),*)
-            }
-        }
-    };
-}
-
-kernel!(Expand => expand -> () {
-    disc: &'a Discretization,
-    first: Stage,
-    x: &'a [DVector<f64>],
-    u: &'a [DVector<f64>],
-    p: &'a [f64],
-    exact: bool,
-    out: &'a mut [StageExpansion],
-});
-kernel!(Params => param_stages -> () {
-    disc: &'a Discretization,
-    first: Stage,
-    x: &'a [DVector<f64>],
-    u: &'a [DVector<f64>],
-    p: &'a [f64],
-    lam: &'a [DVector<f64>],
-    cols: &'a [usize],
-    c0: usize,
-    out: &'a mut [ParamBlocks],
-});
-kernel!(FinalSecond => final_second -> FinalDerivs { x: &'a [f64], p: &'a [f64] });
-kernel!(FinalMixed => final_mixed -> () {
-    x: &'a [f64],
-    p: &'a [f64],
-    cols: &'a [usize],
-    c0: usize,
-    hxp: &'a mut DMatrix<f64>,
-});
-kernel!(StageFirst => stage_first -> StageJacobian {
-    disc: &'a Discretization,
-    s: Stage,
-    x: &'a [f64],
-    u: &'a [f64],
-    p: &'a [f64],
-});
-
-/// Copies the leading `nm`×`nm` block of a K×K dual Hessian (or zeros) into `dst`, column-major.
-fn copy_hessian<const K: usize>(
-    h: &Derivative<f64, Const<K>, Const<K>>,
-    nm: usize,
-    dst: &mut [f64],
-) {
-    match &h.0 {
-        Some(h) => {
-            for b in 0..nm {
-                for a in 0..nm {
-                    dst[a + b * nm] = h[(a, b)];
-                }
-            }
-        }
-        None => dst[..nm * nm].fill(0.0),
-    }
-}
-
-/// [`expand_stages`] (`exact`) or [`expand_stages_gn`].
-#[allow(clippy::too_many_arguments)]
-fn expand<M: Model, const K: usize>(
-    model: &M,
-    disc: &Discretization,
-    first: Stage,
-    xs: &[DVector<f64>],
-    us: &[DVector<f64>],
-    p: &[f64],
-    exact: bool,
-    out: &mut [StageExpansion],
-) {
-    if exact {
-        expand_stages::<M, K>(model, disc, first, xs, us, p, out)
-    } else {
-        expand_stages_gn::<M, K>(model, disc, first, xs, us, p, out)
-    }
-}
-
-fn expand_stages<M: Model, const K: usize>(
-    model: &M,
-    disc: &Discretization,
-    first: Stage,
-    xs: &[DVector<f64>],
-    us: &[DVector<f64>],
-    p: &[f64],
-    out: &mut [StageExpansion],
-) {
-    type D<const K: usize> = Dual2SVec64<K>;
-    let (n, m) = (out[0].fx.nrows(), out[0].fu.ncols());
-    let nm = n + m;
-    let pd: Vec<D<K>> = p.iter().map(|&v| D::<K>::from_re(v)).collect();
-    let zero = D::<K>::from_re(0.0);
-    let mut z = [zero; K];
-    let mut f = [zero; K];
-    let mut scratch = [[zero; K]; 4];
-    for (t, e) in out.iter_mut().enumerate() {
-        let s = first.after(t, disc.dt);
-        for i in 0..n {
-            z[i] = D::<K>::from_re(xs[t][i]).derivative(i);
-        }
-        for j in 0..m {
-            z[n + j] = D::<K>::from_re(us[t][j]).derivative(n + j);
-        }
-        let (x, u) = z[..nm].split_at(n);
-        step_into(
-            model,
-            disc,
-            s,
-            x,
-            u,
-            &pd,
-            &mut f[..n],
-            scratch.as_flattened_mut(),
-        );
-        let c = model.stage_cost(s, x, u, &pd);
-        e.cost = c.re;
-        match &c.v1.0 {
-            Some(g) => {
-                for i in 0..n {
-                    e.cx[i] = g[i];
-                }
-                for j in 0..m {
-                    e.cu[j] = g[n + j];
-                }
-            }
-            None => {
-                e.cx.fill(0.0);
-                e.cu.fill(0.0);
-            }
-        }
-        copy_hessian(&c.v2, nm, e.czz.as_mut_slice());
-        let fzz = e.fzz.as_mut_slice();
-        for (i, fi) in f[..n].iter().enumerate() {
-            e.f[i] = fi.re;
-            match &fi.v1.0 {
-                Some(g) => {
-                    for j in 0..n {
-                        e.fx[(i, j)] = g[j];
-                    }
-                    for j in 0..m {
-                        e.fu[(i, j)] = g[n + j];
-                    }
-                }
-                None => {
-                    e.fx.row_mut(i).fill(0.0);
-                    e.fu.row_mut(i).fill(0.0);
-                }
-            }
-            copy_hessian(&fi.v2, nm, &mut fzz[i * nm * nm..(i + 1) * nm * nm]);
-        }
-    }
-}
-
-/// [`expand_stages`] without the dynamics Hessians: first-order duals through the dynamics,
-/// second-order ones through the stage cost only.
-fn expand_stages_gn<M: Model, const K: usize>(
-    model: &M,
-    disc: &Discretization,
-    first: Stage,
-    xs: &[DVector<f64>],
-    us: &[DVector<f64>],
-    p: &[f64],
-    out: &mut [StageExpansion],
-) {
-    type D1<const K: usize> = DualSVec64<K>;
-    type D2<const K: usize> = Dual2SVec64<K>;
-    let (n, m) = (out[0].fx.nrows(), out[0].fu.ncols());
-    let nm = n + m;
-    let pd1: Vec<D1<K>> = p.iter().map(|&v| D1::<K>::from_re(v)).collect();
-    let pd2: Vec<D2<K>> = p.iter().map(|&v| D2::<K>::from_re(v)).collect();
-    let zero1 = D1::<K>::from_re(0.0);
-    let zero2 = D2::<K>::from_re(0.0);
-    let (mut z1, mut z2) = ([zero1; K], [zero2; K]);
-    let mut f = [zero1; K];
-    let mut scratch = [[zero1; K]; 4];
-    for (t, e) in out.iter_mut().enumerate() {
-        let s = first.after(t, disc.dt);
-        for i in 0..nm {
-            let v = if i < n { xs[t][i] } else { us[t][i - n] };
-            z1[i] = D1::<K>::from_re(v).derivative(i);
-            z2[i] = D2::<K>::from_re(v).derivative(i);
-        }
-        let (x, u) = z1[..nm].split_at(n);
-        step_into(
-            model,
-            disc,
-            s,
-            x,
-            u,
-            &pd1,
-            &mut f[..n],
-            scratch.as_flattened_mut(),
-        );
-        let (x2, u2) = z2[..nm].split_at(n);
-        let c = model.stage_cost(s, x2, u2, &pd2);
-        e.cost = c.re;
-        for i in 0..n {
-            e.cx[i] = c.v1.0.as_ref().map_or(0.0, |g| g[i]);
-        }
-        for j in 0..m {
-            e.cu[j] = c.v1.0.as_ref().map_or(0.0, |g| g[n + j]);
-        }
-        copy_hessian(&c.v2, nm, e.czz.as_mut_slice());
-        for (i, fi) in f[..n].iter().enumerate() {
-            e.f[i] = fi.re;
-            let g = |j: usize| fi.eps.0.as_ref().map_or(0.0, |g| g[j]);
-            for j in 0..n {
-                e.fx[(i, j)] = g(j);
-            }
-            for j in 0..m {
-                e.fu[(i, j)] = g(n + j);
-            }
-        }
-    }
-}
-
-#[allow(clippy::too_many_arguments)]
-fn param_stages<M: Model, const K: usize>(
-    model: &M,
-    disc: &Discretization,
-    first: Stage,
-    xs: &[DVector<f64>],
-    us: &[DVector<f64>],
-    p: &[f64],
-    lam: &[DVector<f64>],
-    cols: &[usize],
-    c0: usize,
-    out: &mut [ParamBlocks],
-) {
-    type D<const K: usize> = HyperDualSVec64<K, PARAM_CHUNK>;
-    let (n, m) = (out[0].fp.nrows(), out[0].hup.nrows());
-    let nm = n + m;
-    let mut pd: Vec<D<K>> = p.iter().map(|&v| D::<K>::from_re(v)).collect();
-    for (j, &i) in cols.iter().enumerate() {
-        pd[i] = pd[i].derivative2(j);
-    }
-    let zero = D::<K>::from_re(0.0);
-    let mut z = [zero; K];
-    let mut f = [zero; K];
-    let mut scratch = [[zero; K]; 4];
+    let (n, m) = (b.fp.nrows(), b.hup.nrows());
+    let mut w = Pass::<HyperDual64>::new(n, m, p);
+    let mut probe = Pass::<Probe>::new(n, m, p);
     for (t, blk) in out.iter_mut().enumerate() {
         let s = first.after(t, disc.dt);
-        for i in 0..n {
-            z[i] = D::<K>::from_re(xs[t][i]).derivative1(i);
-        }
-        for j in 0..m {
-            z[n + j] = D::<K>::from_re(us[t][j]).derivative1(n + j);
-        }
-        let (x, u) = z[..nm].split_at(n);
-        step_into(
-            model,
-            disc,
-            s,
-            x,
-            u,
-            &pd,
-            &mut f[..n],
-            scratch.as_flattened_mut(),
-        );
-        let mut ham = model.stage_cost(s, x, u, &pd);
-        for (fi, &li) in f[..n].iter().zip(lam[t].iter()) {
-            ham += *fi * li;
-        }
-        for (i, fi) in f[..n].iter().enumerate() {
-            for j in 0..cols.len() {
-                blk.fp[(i, c0 + j)] = fi.eps2.0.as_ref().map_or(0.0, |g| g[j]);
+        let (x, u) = (xs[t].as_slice(), us[t].as_slice());
+        w.at(x, u);
+        probe.at(x, u);
+        for (j, &k) in wrt.iter().enumerate() {
+            probe.p()[k] = Probe::from_re(p[k]).derivative(0);
+            probe.step(model, disc, s);
+            let in_step = probe.f().iter().any(|fi| fi.eps.0.is_some());
+            probe.p()[k] = Probe::from_re(p[k]);
+            if !in_step {
+                blk.fp.column_mut(j).fill(0.0);
             }
-        }
-        for j in 0..cols.len() {
-            for a in 0..nm {
-                let v = ham.eps1eps2.0.as_ref().map_or(0.0, |h| h[(a, j)]);
-                if a < n {
-                    blk.hxp[(a, c0 + j)] = v;
-                } else {
-                    blk.hup[(a - n, c0 + j)] = v;
+            w.p()[k].eps2 = 1.0;
+            for a in 0..n + m {
+                w.z()[a].eps1 = 1.0;
+                let mut h_ak = w.cost(model, s).eps1eps2;
+                if in_step {
+                    w.step(model, disc, s);
+                    let ham = w.f().iter().zip(lam[t].iter());
+                    h_ak = ham.fold(h_ak, |h, (fi, li)| h + fi.eps1eps2 * li);
+                    if a == 0 {
+                        for (i, fi) in w.f().iter().enumerate() {
+                            blk.fp[(i, j)] = fi.eps2;
+                        }
+                    }
                 }
+                if a < n {
+                    blk.hxp[(a, j)] = h_ak;
+                } else {
+                    blk.hup[(a - n, j)] = h_ak;
+                }
+                w.z()[a].eps1 = 0.0;
             }
-        }
-    }
-}
-
-fn final_second<M: Model, const K: usize>(model: &M, x: &[f64], p: &[f64]) -> FinalDerivs {
-    type D<const K: usize> = Dual2SVec64<K>;
-    let n = x.len();
-    let zero = D::<K>::from_re(0.0);
-    let mut xd = [zero; K];
-    for i in 0..n {
-        xd[i] = D::<K>::from_re(x[i]).derivative(i);
-    }
-    let pd: Vec<D<K>> = p.iter().map(|&v| D::<K>::from_re(v)).collect();
-    let h = model.final_cost(&xd[..n], &pd);
-    let mut hxx = DMatrix::zeros(n, n);
-    copy_hessian(&h.v2, n, hxx.as_mut_slice());
-    FinalDerivs {
-        cost: h.re,
-        hx: DVector::from_fn(n, |i, _| h.v1.0.as_ref().map_or(0.0, |g| g[i])),
-        hxx,
-        hxp: DMatrix::zeros(n, 0),
-    }
-}
-
-fn final_mixed<M: Model, const K: usize>(
-    model: &M,
-    x: &[f64],
-    p: &[f64],
-    cols: &[usize],
-    c0: usize,
-    hxp: &mut DMatrix<f64>,
-) {
-    type D<const K: usize> = HyperDualSVec64<K, PARAM_CHUNK>;
-    let n = x.len();
-    let zero = D::<K>::from_re(0.0);
-    let mut xd = [zero; K];
-    for i in 0..n {
-        xd[i] = D::<K>::from_re(x[i]).derivative1(i);
-    }
-    let mut pd: Vec<D<K>> = p.iter().map(|&v| D::<K>::from_re(v)).collect();
-    for (j, &i) in cols.iter().enumerate() {
-        pd[i] = pd[i].derivative2(j);
-    }
-    let h = model.final_cost(&xd[..n], &pd);
-    for j in 0..cols.len() {
-        for a in 0..n {
-            hxp[(a, c0 + j)] = h.eps1eps2.0.as_ref().map_or(0.0, |m| m[(a, j)]);
-        }
-    }
-}
-
-/// The step Jacobians and cost gradient of one stage (first-order duals over `z = (x, u)`);
-/// `fp` is left empty.
-fn stage_first<M: Model, const K: usize>(
-    model: &M,
-    disc: &Discretization,
-    s: Stage,
-    x: &[f64],
-    u: &[f64],
-    p: &[f64],
-) -> StageJacobian {
-    type D<const K: usize> = DualSVec64<K>;
-    let (n, m) = (x.len(), u.len());
-    let nm = n + m;
-    let zero = D::<K>::from_re(0.0);
-    let mut z = [zero; K];
-    for i in 0..n {
-        z[i] = D::<K>::from_re(x[i]).derivative(i);
-    }
-    for j in 0..m {
-        z[n + j] = D::<K>::from_re(u[j]).derivative(n + j);
-    }
-    let pd: Vec<D<K>> = p.iter().map(|&v| D::<K>::from_re(v)).collect();
-    let (xd, ud) = z[..nm].split_at(n);
-    let mut f = [zero; K];
-    let mut scratch = [[zero; K]; 4];
-    step_into(
-        model,
-        disc,
-        s,
-        xd,
-        ud,
-        &pd,
-        &mut f[..n],
-        scratch.as_flattened_mut(),
-    );
-    let c = model.stage_cost(s, xd, ud, &pd);
-    let g = |d: &D<K>, j: usize| d.eps.0.as_ref().map_or(0.0, |v| v[j]);
-    StageJacobian {
-        f: DVector::from_fn(n, |i, _| f[i].re),
-        cost: c.re,
-        cx: DVector::from_fn(n, |i, _| g(&c, i)),
-        cu: DVector::from_fn(m, |i, _| g(&c, n + i)),
-        fx: DMatrix::from_fn(n, n, |i, j| g(&f[i], j)),
-        fu: DMatrix::from_fn(n, m, |i, j| g(&f[i], n + j)),
-        fp: DMatrix::zeros(n, 0),
-    }
-}
-
-/// Columns `c0..c0 + cols.len()` of `∂f/∂θ` (θ_cols, at most [`PARAM_CHUNK`] of them) into `fp`:
-/// one step with dual directions in θ only, the same size for every model.
-#[allow(clippy::too_many_arguments)]
-fn step_param_jacobian<M: Model>(
-    model: &M,
-    disc: &Discretization,
-    s: Stage,
-    x: &[f64],
-    u: &[f64],
-    p: &[f64],
-    cols: &[usize],
-    c0: usize,
-    fp: &mut DMatrix<f64>,
-) {
-    type D = DualSVec64<PARAM_CHUNK>;
-    let n = x.len();
-    let xd: Vec<D> = x.iter().map(|&v| D::from_re(v)).collect();
-    let ud: Vec<D> = u.iter().map(|&v| D::from_re(v)).collect();
-    let mut pd: Vec<D> = p.iter().map(|&v| D::from_re(v)).collect();
-    for (j, &i) in cols.iter().enumerate() {
-        pd[i] = pd[i].derivative(j);
-    }
-    let zero = D::from_re(0.0);
-    let (mut f, mut scratch) = (vec![zero; n], vec![zero; 4 * n]);
-    step_into(model, disc, s, &xd, &ud, &pd, &mut f, &mut scratch);
-    for (i, fi) in f.iter().enumerate() {
-        for j in 0..cols.len() {
-            fp[(i, c0 + j)] = fi.eps.0.as_ref().map_or(0.0, |g| g[j]);
+            w.p()[k].eps2 = 0.0;
         }
     }
 }

@@ -3,7 +3,7 @@
 
 use crate::alloc_tests::{model, problem, Pendulum};
 use crate::derivs::{
-    DynModel, FinalDerivs, ParamBlocks, StageDerivs, StageExpansion, StageJacobian,
+    DynModel, ExpansionOrder, FinalDerivs, ParamBlocks, StageDerivs, StageExpansion, StageJacobian,
 };
 use crate::discretize::Discretization;
 use crate::model::{ModelInfo, Stage};
@@ -76,11 +76,15 @@ fn default_batched_methods_agree_with_the_one_pass_versions() {
     };
     let sol = ddp::solve(&pf, None, &DdpOptions::default()).unwrap();
     let (x, u, p) = (&sol.traj.x[..horizon], &sol.traj.u[..], &pf.params);
-    for exact in [true, false] {
+    for order in [
+        ExpansionOrder::Exact,
+        ExpansionOrder::GaussNewton,
+        ExpansionOrder::First,
+    ] {
         let mut a = vec![StageExpansion::zeros(2, 2); horizon];
         let mut b = a.clone();
-        fast.stage_expansions(&pf.disc, x, u, p, exact, &mut a);
-        slow.stage_expansions(&pf.disc, x, u, p, exact, &mut b);
+        fast.stage_expansions(&pf.disc, x, u, p, order, &mut a);
+        slow.stage_expansions(&pf.disc, x, u, p, order, &mut b);
         for (a, b) in a.iter().zip(&b) {
             assert!((&a.f - &b.f).amax() <= 1e-14);
             assert!((&a.fx - &b.fx).amax() <= 1e-14 && (&a.fu - &b.fu).amax() <= 1e-14);

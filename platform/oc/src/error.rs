@@ -70,6 +70,13 @@ pub enum OcError {
         /// The time step.
         step: usize,
     },
+    /// A solve with a nearby solution's curvature reached a stationary point that is not a
+    /// minimum (the exact backward pass there finds a `Q_uu` that is not positive definite).
+    #[error("the stationary point reached at iteration {iteration} is not a minimum: Q_uu is not positive definite there; solve with exact expansions")]
+    NotAMinimum {
+        /// The iteration that reached it.
+        iteration: usize,
+    },
     /// A fixed-end solve ran out of multiplier updates before meeting its terminal constraint.
     #[error("terminal constraint not met after {updates} multiplier updates: ‖x_T − x*‖∞ = {residual:.3e} > tolerance {tolerance:.1e}; the target may be unreachable in T steps (a longer horizon, or check the target)")]
     ConstraintLimit {

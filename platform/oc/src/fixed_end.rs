@@ -12,7 +12,9 @@
 
 use crate::ddp::{solve, DdpOptions, Hessian, Solution};
 use crate::derivs::StageJacobian;
-use crate::derivs::{DynModel, FinalDerivs, ParamBlocks, StageDerivs, StageExpansion};
+use crate::derivs::{
+    DynModel, ExpansionOrder, FinalDerivs, ParamBlocks, StageDerivs, StageExpansion,
+};
 use crate::discretize::Discretization;
 use crate::error::{OcError, OcResult};
 use crate::model::{ModelInfo, Stage};
@@ -251,11 +253,10 @@ impl DynModel for Pinned<'_> {
         x: &[DVector<f64>],
         u: &[DVector<f64>],
         p: &[f64],
-        dynamics_hessians: bool,
+        order: ExpansionOrder,
         out: &mut [StageExpansion],
     ) {
-        self.inner
-            .stage_expansions(disc, x, u, p, dynamics_hessians, out)
+        self.inner.stage_expansions(disc, x, u, p, order, out)
     }
     fn param_blocks(
         &self,

@@ -10,7 +10,6 @@ mod alloc_tests;
 pub mod aux;
 pub mod ddp;
 pub mod derivs;
-pub mod directions;
 pub mod discretize;
 #[cfg(test)]
 mod dyn_model_tests;
@@ -30,11 +29,12 @@ pub use aux::{
     PolicyRollout, RiccatiWorkspace, Sensitivity,
 };
 pub use ddp::{
-    solve, solve_for_sensitivity, solve_observed, BestIterate, DdpOptions, Hessian, Iterate,
-    Solution, Solved,
+    solve, solve_for_sensitivity, solve_for_sensitivity_near, solve_observed, BestIterate,
+    Curvature, DdpOptions, Hessian, Iterate, Solution, Solved, NEAR_ITERATIONS,
 };
-pub use derivs::{DynModel, FinalDerivs, ParamBlocks, StageDerivs, StageExpansion, StageJacobian};
-pub use directions::{Directions, Fixed};
+pub use derivs::{
+    DynModel, ExpansionOrder, FinalDerivs, ParamBlocks, StageDerivs, StageExpansion, StageJacobian,
+};
 pub use discretize::{Discretization, Integrator};
 pub use error::{OcError, OcResult};
 pub use fixed_end::{solve_fixed_end, FixedEndOptions, FixedEndSolution};

@@ -1,7 +1,6 @@
 //! The differentiable system every solver consumes: dynamics and costs written once, generic
 //! over a num-dual scalar.
 
-use crate::directions::Directions;
 use num_dual::DualNum;
 
 /// A number a model can be evaluated with: `f64` for plain evaluation, num-dual's static-size
@@ -100,11 +99,6 @@ impl Stage {
 /// learning method changes θ without rebuilding the model. Use [`crate::DynModel`] (implemented
 /// for every `Model`) where an object-safe interface is needed.
 pub trait Model: Send + Sync {
-    /// The sizes `n + m` the engine differentiates the model with: [`Fixed`](crate::Fixed)`<K>` with
-    /// `K = n + m` for a model of fixed dimensions; a tuple of sizes, smallest first, for one
-    /// whose dimensions are read at run time (e.g. `(Fixed<6>, Fixed<12>)`). The model's
-    /// dual-number code is compiled for these sizes only.
-    type Directions: Directions;
     /// Variable names and dimensions.
     fn info(&self) -> &ModelInfo;
     /// Continuous-time dynamics at stage `s`: writes `ẋ` into `dxdt` (length n).

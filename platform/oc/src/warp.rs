@@ -153,7 +153,6 @@ fn inner_cost<M: Model, D: Scalar>(m: &M, s: Stage, x: &[D], u: &[D], p: &[D]) -
 }
 
 impl<M: Model> Model for Warped<M> {
-    type Directions = M::Directions;
     fn info(&self) -> &ModelInfo {
         &self.info
     }

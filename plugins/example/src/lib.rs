@@ -11,7 +11,7 @@ use oclab_core::{
     BuiltEnv, Environment, Method, MethodError, ParamSpec, Registry, RunContext, SettingSpec,
     SettingValue, Settings, Task,
 };
-use oclab_oc::{Fixed, Model, ModelInfo, Scalar, Stage};
+use oclab_oc::{Model, ModelInfo, Scalar, Stage};
 use std::sync::Arc;
 
 /// Adds this crate's plugins to `registry`; the binary calls it once.
@@ -40,7 +40,6 @@ impl PointMass {
 }
 
 impl Model for PointMass {
-    type Directions = Fixed<3>;
     fn info(&self) -> &ModelInfo {
         &self.info
     }

@@ -163,7 +163,7 @@ impl Method for PdpIoc {
                 let problem =
                     task.problem_over(demo.traj.x[0].as_slice(), &params, demo.traj.horizon())?;
                 let (solved, ms) =
-                    timed(|| forward(&problem, theta, warm[i].as_ref(), cold[i].as_deref(), &opts));
+                    timed(|| forward(&problem, theta, warm[i].as_mut(), cold[i].as_deref(), &opts));
                 forward_ms += ms;
                 let solved = solved.map_err(|e| {
                     MethodError::at(
@@ -182,7 +182,7 @@ impl Method for PdpIoc {
                         AuxiliarySystem::of(&solved, &task.learn).and_then(|aux| aux.solve_dense())
                     }
                 });
-                let sol = solved.solution;
+                let (sol, curvature) = solved.into_parts();
                 let sens = sens.map_err(|e| {
                     MethodError::at(k, format!("auxiliary system of demonstration {i}: {e}"))
                 })?;
@@ -205,6 +205,7 @@ impl Method for PdpIoc {
                     theta: theta.to_vec(),
                     u: sol.traj.u.clone(),
                     sens,
+                    curvature: Some(curvature),
                 });
                 last.push(sol);
             }

@@ -2,16 +2,22 @@
 //! solution moved to first order along the parameter step, and falls back to colder starts.
 
 use nalgebra::DVector;
-use oclab_oc::{solve_for_sensitivity, DdpOptions, OcResult, Problem, Sensitivity, Solved};
+use oclab_oc::{
+    solve_for_sensitivity, solve_for_sensitivity_near, Curvature, DdpOptions, OcResult, Problem,
+    Sensitivity, Solved,
+};
 
 /// Where the next forward solve of one demonstration starts: the last solution's controls
 /// moved to first order along the parameter step ([`Sensitivity::predict_controls`]), so the
-/// solve starts O(Δθ²) from its optimum instead of O(Δθ) and needs one Newton step fewer.
+/// solve starts O(Δθ²) from its optimum instead of O(Δθ) and needs one Newton step fewer; and
+/// the last solution's curvature, so its steps need first derivatives only.
 pub(crate) struct WarmStart {
     /// The learned values the controls solve for.
     pub theta: Vec<f64>,
     pub u: Vec<DVector<f64>>,
     pub sens: Sensitivity,
+    /// Taken by the next solve (a solve that fails leaves the others for the fallbacks).
+    pub curvature: Option<Curvature>,
 }
 
 /// A forward solve and how it got there.
@@ -27,12 +33,13 @@ pub(crate) struct Forward<'p> {
 }
 
 /// The forward solve of one demonstration at learned values `theta`: from the warm start's
-/// prediction, then (should that fail, e.g. after a large parameter step) from its last
-/// controls, then from the environment's cold-start guess. The error is the cold start's.
+/// prediction with its curvature, then (should that fail, e.g. after a large parameter step)
+/// from the prediction and from its last controls with exact expansions, then from the
+/// environment's cold-start guess. The error is the cold start's.
 pub(crate) fn forward<'p>(
     problem: &'p Problem<'p>,
     theta: &[f64],
-    warm: Option<&WarmStart>,
+    warm: Option<&mut WarmStart>,
     cold: Option<&[DVector<f64>]>,
     opts: &DdpOptions,
 ) -> OcResult<Forward<'p>> {
@@ -45,12 +52,18 @@ pub(crate) fn forward<'p>(
     };
     let step = DVector::from_iterator(theta.len(), theta.iter().zip(&w.theta).map(|(a, b)| a - b));
     let predicted = w.sens.predict_controls(&w.u, &step);
-    let solved = [(false, &predicted), (true, &w.u)]
-        .into_iter()
-        .find_map(|(restarted, start)| {
-            solve_for_sensitivity(problem, Some(start), opts)
-                .ok()
-                .map(|s| (s, restarted))
+    let near = w.curvature.take();
+    let solved = near
+        .and_then(|c| solve_for_sensitivity_near(problem, Some(&predicted), c, opts).ok())
+        .map(|s| (s, false))
+        .or_else(|| {
+            [(false, &predicted), (true, &w.u)]
+                .into_iter()
+                .find_map(|(restarted, start)| {
+                    solve_for_sensitivity(problem, Some(start), opts)
+                        .ok()
+                        .map(|s| (s, restarted))
+                })
         });
     let (solved, restarted) = match solved {
         Some(found) => found,

@@ -5,7 +5,7 @@ use oclab_core::BuiltEnv;
 use oclab_core::ParamSpec;
 use oclab_envs::kit::reordered::*;
 use oclab_envs::UrdfArm;
-use oclab_oc::{Discretization, DynModel, StageExpansion};
+use oclab_oc::{Discretization, DynModel, ExpansionOrder, StageExpansion};
 use std::sync::Arc;
 
 /// The permuted one-pass expansions equal the per-stage derivatives of the permuted model
@@ -31,7 +31,7 @@ fn reordered_expansions_match_the_reordered_stage_derivatives() {
     let x = vec![DVector::from_column_slice(&[0.3, -0.2, 1.1, 0.4])];
     let u = vec![DVector::from_column_slice(&[2.0, -1.5])];
     let mut out = vec![StageExpansion::zeros(4, 2)];
-    model.stage_expansions(&disc, &x, &u, &theta, true, &mut out);
+    model.stage_expansions(&disc, &x, &u, &theta, ExpansionOrder::Exact, &mut out);
     let e = &out[0];
     let s = disc.stage(0);
     let hessian = |lam: &[f64]| {

@@ -1,7 +1,7 @@
 //! The two-link arm in the closed form of the thesis's reference code: the oracle the
 //! URDF-driven arm is checked against.
 
-use oclab_oc::{Fixed, Model, ModelInfo, Scalar, Stage};
+use oclab_oc::{Model, ModelInfo, Scalar, Stage};
 use std::f64::consts::FRAC_PI_2;
 
 /// Two uniform rods (centre of mass at half length, inertia `m l²/12`), joint torques.
@@ -43,7 +43,6 @@ pub(crate) fn arm_cost<D: Scalar>(x: &[D], p: &[D]) -> D {
 }
 
 impl Model for ArmClosedForm {
-    type Directions = Fixed<6>;
     fn info(&self) -> &ModelInfo {
         &self.info
     }

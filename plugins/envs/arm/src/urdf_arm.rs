@@ -8,15 +8,19 @@
 //! around it.
 
 use crate::arm_closed_form::ArmClosedForm;
-use oclab_oc::{Fixed, Model, ModelInfo, Scalar, Stage};
+use arrayvec::ArrayVec;
+use oclab_oc::{Model, ModelInfo, Scalar, Stage};
 use std::collections::{HashMap, HashSet};
 use std::f64::consts::FRAC_PI_2;
 use std::path::Path;
 use urdf_rs::{Geometry, Joint, JointType, Link, Pose};
 
-/// Largest number of moving joints: the engine's second-order duals hold `n + m = 3k < 32`
-/// directions.
+/// Largest number of moving joints (per-joint data lives in fixed-capacity stack arrays).
 pub const MAX_JOINTS: usize = 10;
+
+/// One value per joint, on the stack: the dynamics run once per derivative pass, hundreds of
+/// times per stage, and heap allocations were a third of a two-link arm's evaluation.
+type Joints<T> = ArrayVec<T, MAX_JOINTS>;
 
 /// Why a URDF file cannot be turned into a [`UrdfArm`]. Every message names the file and the
 /// URDF element or field at fault.
@@ -340,14 +344,14 @@ impl UrdfArm {
 
     /// Joint-space mass matrix `M(q)`, row-major k×k.
     pub fn mass_matrix<D: Scalar>(&self, q: &[D], p: &[D]) -> Vec<D> {
-        self.mass_matrix_of(&self.bodies(q, p))
+        self.mass_matrix_of(&self.bodies(q, p)).to_vec()
     }
 
     /// Inverse dynamics `τ = M(q)q̈ + C(q, q̇)q̇ + g(q)` (recursive Newton–Euler).
     pub fn inverse_dynamics<D: Scalar>(&self, q: &[D], dq: &[D], ddq: &[D], p: &[D]) -> Vec<D> {
         let body = self.bodies(q, p);
         let gravity = self.gravity_acceleration(p);
-        self.rnea(&body, Some(dq), Some(ddq), gravity)
+        self.rnea(&body, Some(dq), Some(ddq), gravity).to_vec()
     }
 
     /// Total mechanical energy `½ q̇ᵀ M(q) q̇ + V(q)`, with `V = −Σ m_i g·c_i` (c_i: world centre
@@ -394,13 +398,12 @@ impl UrdfArm {
 
     /// Joint transforms and scaled inertial data at `q`, θ.
     fn bodies<D: Scalar>(&self, q: &[D], p: &[D]) -> Bodies<D> {
-        let k = self.dof();
         let mut body = Bodies {
-            rot: Vec::with_capacity(k),
-            pos: Vec::with_capacity(k),
-            mass: Vec::with_capacity(k),
-            com: Vec::with_capacity(k),
-            inertia: Vec::with_capacity(k),
+            rot: Joints::new(),
+            pos: Joints::new(),
+            mass: Joints::new(),
+            com: Joints::new(),
+            inertia: Joints::new(),
             tip: [D::from(0.0); 3],
         };
         let mut parent_scale = D::from(1.0); // the base is not scaled
@@ -424,8 +427,8 @@ impl UrdfArm {
     }
 
     /// World rotation and origin of each link frame.
-    fn world_frames<D: Scalar>(&self, body: &Bodies<D>) -> Vec<([[D; 3]; 3], [D; 3])> {
-        let mut frames: Vec<([[D; 3]; 3], [D; 3])> = Vec::with_capacity(self.dof());
+    fn world_frames<D: Scalar>(&self, body: &Bodies<D>) -> Joints<([[D; 3]; 3], [D; 3])> {
+        let mut frames: Joints<([[D; 3]; 3], [D; 3])> = Joints::new();
         for (rot, pos) in body.rot.iter().zip(&body.pos) {
             let frame = match frames.last() {
                 None => (*rot, *pos),
@@ -447,36 +450,45 @@ impl UrdfArm {
         dq: Option<&[D]>,
         ddq: Option<&[D]>,
         gravity: [D; 3],
-    ) -> Vec<D> {
+    ) -> Joints<D> {
         let k = self.dof();
         let zero = [D::from(0.0); 3];
-        let mut force = Vec::with_capacity(k);
-        let mut moment = Vec::with_capacity(k);
+        let mut force = Joints::new();
+        let mut moment = Joints::new();
         let (mut w, mut dw, mut dv) = (zero, zero, gravity.map(|v| -v));
+        // Without joint velocities every angular velocity is zero: the terms in ω are skipped.
+        let spinning = dq.is_some();
         for (i, link) in self.chain.iter().enumerate() {
-            let axis = link.axis.map(D::from);
+            let axis = &link.axis;
             let (rot, pos) = (&body.rot[i], body.pos[i]);
             // Acceleration of this joint's origin, from the parent's motion, then in this frame.
-            let dv_parent = add(add(dv, cross(dw, pos)), cross(w, cross(w, pos)));
+            let mut dv_parent = add(dv, cross(dw, pos));
+            if spinning {
+                dv_parent = add(dv_parent, cross(w, cross(w, pos)));
+            }
             dv = mat_t_vec(rot, dv_parent);
-            let w_in = mat_t_vec(rot, w);
             dw = mat_t_vec(rot, dw);
-            w = w_in;
             if let Some(dq) = dq {
-                let spin = scale(axis, dq[i]);
+                let w_in = mat_t_vec(rot, w);
+                let spin = scale_const(axis, dq[i]);
                 w = add(w_in, spin);
                 dw = add(dw, cross(w_in, spin));
             }
             if let Some(ddq) = ddq {
-                dw = add(dw, scale(axis, ddq[i]));
+                dw = add(dw, scale_const(axis, ddq[i]));
             }
             let c = body.com[i];
-            let a_com = add(add(dv, cross(dw, c)), cross(w, cross(w, c)));
             let inertia = &body.inertia[i];
+            let mut a_com = add(dv, cross(dw, c));
+            let mut n = mat_vec(inertia, dw);
+            if spinning {
+                a_com = add(a_com, cross(w, cross(w, c)));
+                n = add(n, cross(w, mat_vec(inertia, w)));
+            }
             force.push(scale(a_com, body.mass[i]));
-            moment.push(add(mat_vec(inertia, dw), cross(w, mat_vec(inertia, w))));
+            moment.push(n);
         }
-        let mut tau = vec![D::from(0.0); k];
+        let mut tau: Joints<D> = (0..k).map(|_| D::from(0.0)).collect();
         let (mut f_child, mut n_child) = (zero, zero);
         for i in (0..k).rev() {
             let (f_in, n_in, arm) = if i + 1 < k {
@@ -494,18 +506,22 @@ impl UrdfArm {
                 add(moment[i], n_in),
                 add(cross(body.com[i], force[i]), cross(arm, f_in)),
             );
-            tau[i] = dot(self.chain[i].axis.map(D::from), n);
+            tau[i] = dot_const(&self.chain[i].axis, n);
             (f_child, n_child) = (f, n);
         }
         tau
     }
 
     /// `M(q)` column by column: RNEA with a unit acceleration, no velocity, no gravity.
-    fn mass_matrix_of<D: Scalar>(&self, body: &Bodies<D>) -> Vec<D> {
+    fn mass_matrix_of<D: Scalar>(
+        &self,
+        body: &Bodies<D>,
+    ) -> ArrayVec<D, { MAX_JOINTS * MAX_JOINTS }> {
         let k = self.dof();
         let zero = [D::from(0.0); 3];
-        let mut m = vec![D::from(0.0); k * k];
-        let mut unit = vec![D::from(0.0); k];
+        let mut m: ArrayVec<D, { MAX_JOINTS * MAX_JOINTS }> =
+            (0..k * k).map(|_| D::from(0.0)).collect();
+        let mut unit: Joints<D> = (0..k).map(|_| D::from(0.0)).collect();
         for j in 0..k {
             unit[j] = D::from(1.0);
             let col = self.rnea(body, None, Some(&unit), zero);
@@ -549,21 +565,19 @@ pub struct LinkData {
 /// Per-evaluation kinematic and inertial data of the chain, in scalar `D`.
 struct Bodies<D> {
     /// Rotation parent frame ← link frame.
-    rot: Vec<[[D; 3]; 3]>,
+    rot: Joints<[[D; 3]; 3]>,
     /// Joint origin in the parent frame.
-    pos: Vec<[D; 3]>,
-    mass: Vec<D>,
+    pos: Joints<[D; 3]>,
+    mass: Joints<D>,
     /// Centre of mass in the link frame.
-    com: Vec<[D; 3]>,
+    com: Joints<[D; 3]>,
     /// Inertia about the centre of mass, link-frame axes.
-    inertia: Vec<[[D; 3]; 3]>,
+    inertia: Joints<[[D; 3]; 3]>,
     /// Tip in the last link's frame.
     tip: [D; 3],
 }
 
 impl Model for UrdfArm {
-    /// n + m = 3k: exact for the two-link arm, padded for the others (up to MAX_JOINTS = 10).
-    type Directions = (Fixed<6>, Fixed<12>, Fixed<30>);
     fn info(&self) -> &ModelInfo {
         &self.info
     }
@@ -573,7 +587,7 @@ impl Model for UrdfArm {
         let body = self.bodies(q, p);
         let bias = self.rnea(&body, Some(dq), None, self.gravity_acceleration(p));
         let mut m = self.mass_matrix_of(&body);
-        let mut rhs: Vec<D> = u.iter().zip(&bias).map(|(&t, &b)| t - b).collect();
+        let mut rhs: Joints<D> = u.iter().zip(&bias).map(|(&t, &b)| t - b).collect();
         solve_spd(&mut m, &mut rhs);
         dxdt[..k].copy_from_slice(dq);
         dxdt[k..].copy_from_slice(&rhs);
@@ -631,6 +645,16 @@ fn scale<D: Scalar>(a: [D; 3], s: D) -> [D; 3] {
 
 fn dot<D: Scalar>(a: [D; 3], b: [D; 3]) -> D {
     a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+}
+
+/// A constant vector times a `D` scalar (products with `f64` cost a fraction of dual ones).
+fn scale_const<D: Scalar>(a: &[f64; 3], s: D) -> [D; 3] {
+    [s * a[0], s * a[1], s * a[2]]
+}
+
+/// `a · b` for a constant `a`.
+fn dot_const<D: Scalar>(a: &[f64; 3], b: [D; 3]) -> D {
+    b[0] * a[0] + b[1] * a[1] + b[2] * a[2]
 }
 
 fn cross<D: Scalar>(a: [D; 3], b: [D; 3]) -> [D; 3] {

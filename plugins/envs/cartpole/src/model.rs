@@ -1,6 +1,6 @@
 //! The cart-pole of the thesis's reference code (pole angle 0 hanging down, goal upright).
 
-use oclab_oc::{Fixed, Model, ModelInfo, Scalar, Stage};
+use oclab_oc::{Model, ModelInfo, Scalar, Stage};
 use std::f64::consts::PI;
 
 /// Cart on a rail with a pole on a pivot; force on the cart. Cost
@@ -30,7 +30,6 @@ impl Default for CartPole {
 }
 
 impl Model for CartPole {
-    type Directions = Fixed<5>;
     fn info(&self) -> &ModelInfo {
         &self.info
     }

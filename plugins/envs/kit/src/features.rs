@@ -166,7 +166,6 @@ fn dot<D: Scalar>(w: &[D], phi: &[D]) -> D {
 }
 
 impl<M: Model, F: FeatureSet> Model for FeatureModel<M, F> {
-    type Directions = M::Directions;
     fn info(&self) -> &ModelInfo {
         &self.info
     }

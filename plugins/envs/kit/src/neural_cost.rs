@@ -115,7 +115,6 @@ impl<M: Model> NeuralCostModel<M> {
 }
 
 impl<M: Model> Model for NeuralCostModel<M> {
-    type Directions = M::Directions;
     fn info(&self) -> &ModelInfo {
         &self.info
     }

@@ -85,7 +85,6 @@ impl<M: Model> NeuralDynamicsModel<M> {
 }
 
 impl<M: Model> Model for NeuralDynamicsModel<M> {
-    type Directions = M::Directions;
     fn info(&self) -> &ModelInfo {
         &self.info
     }

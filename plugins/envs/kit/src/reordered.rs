@@ -186,7 +186,7 @@ impl DynModel for Reordered<Arc<dyn DynModel>, ModelInfo> {
         x: &[DVector<f64>],
         u: &[DVector<f64>],
         p: &[f64],
-        dynamics_hessians: bool,
+        depth: oclab_oc::ExpansionOrder,
         out: &mut [StageExpansion],
     ) {
         // The inner model's one-pass expansions at the original-order states, permuted: the
@@ -197,7 +197,7 @@ impl DynModel for Reordered<Arc<dyn DynModel>, ModelInfo> {
             .map(|x| DVector::from_vec(o.original(x.as_slice())))
             .collect();
         self.inner
-            .stage_expansions(disc, &original, u, p, dynamics_hessians, out);
+            .stage_expansions(disc, &original, u, p, depth, out);
         let n = self.info.n();
         let z = n + self.info.m();
         // z index of new coordinate a: the permuted state, controls unchanged.
@@ -208,7 +208,7 @@ impl DynModel for Reordered<Arc<dyn DynModel>, ModelInfo> {
             e.fu = o.rows(&e.fu);
             e.cx = o.vector(&e.cx);
             e.czz = DVector::from_fn(z * z, |k, _| e.czz[zi(k % z) + z * zi(k / z)]);
-            if dynamics_hessians {
+            if depth == oclab_oc::ExpansionOrder::Exact {
                 let fzz = &e.fzz;
                 e.fzz = DMatrix::from_fn(z * z, n, |k, i| fzz[(zi(k % z) + z * zi(k / z), o.0[i])]);
             }

@@ -1,7 +1,7 @@
 //! The two-state linear system of thesis chapter 2's LQR experiments (E1–E4), defined in
 //! discrete time: `x_{k+1} = A x_k + B u_k`, cost `Σ_k x_kᵀQx_k + u_kᵀRu_k`.
 
-use oclab_oc::{Fixed, Model, ModelInfo, Scalar, Stage};
+use oclab_oc::{Model, ModelInfo, Scalar, Stage};
 
 /// `x⁺ = A x + B u` with `A = [[a11, a12], [a21, a22]]`, `B = [b1; b2]`, stage cost
 /// `q1 x1² + q2 x2² + r u²` (plus an optional [`ExtraFeature`]), no final cost. Every entry is
@@ -84,7 +84,6 @@ impl Default for Lqr {
 }
 
 impl Model for Lqr {
-    type Directions = Fixed<3>;
     fn info(&self) -> &ModelInfo {
         &self.info
     }

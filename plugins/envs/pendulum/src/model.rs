@@ -1,6 +1,6 @@
 //! The inverted pendulum of the thesis's reference code: a rod on a pivot, torque input.
 
-use oclab_oc::{Fixed, Model, ModelInfo, Scalar, Stage};
+use oclab_oc::{Model, ModelInfo, Scalar, Stage};
 use std::f64::consts::PI;
 
 /// `q̈ = (u − m g l sin q − d q̇) / (m l² / 3)`, q measured from hanging down; cost
@@ -30,7 +30,6 @@ impl Default for Pendulum {
 }
 
 impl Model for Pendulum {
-    type Directions = Fixed<3>;
     fn info(&self) -> &ModelInfo {
         &self.info
     }

@@ -2,7 +2,7 @@
 //! rigid-body kinematics and conventions of [`oclab_env_kit::rigid_body`].
 
 use oclab_env_kit::rigid_body::{attitude_rates, dcm_body_from_inertial};
-use oclab_oc::{Fixed, Model, ModelInfo, Scalar, Stage};
+use oclab_oc::{Model, ModelInfo, Scalar, Stage};
 
 /// A quadrotor driven by four rotor thrusts `[T1, T2, T3, T4]` (rotors on the body axes +x, −y,
 /// −x, +y at distance `l/2`), state `[r_I, v_I, q_{B/I}, ω_B]` (n = 13).
@@ -52,7 +52,6 @@ impl Default for Quadrotor {
 }
 
 impl Model for Quadrotor {
-    type Directions = Fixed<17>;
     fn info(&self) -> &ModelInfo {
         &self.info
     }

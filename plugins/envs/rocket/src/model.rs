@@ -3,7 +3,7 @@
 //! The rigid-body conventions of [`oclab_env_kit::rigid_body`]; the inertial x axis points up.
 
 use oclab_env_kit::rigid_body::{attitude_rates, dcm_body_from_inertial};
-use oclab_oc::{Fixed, Model, ModelInfo, Scalar, Stage};
+use oclab_oc::{Model, ModelInfo, Scalar, Stage};
 
 /// A rocket with a gimballed engine at its tail, body-frame thrust `T_B = [Tx, Ty, Tz]`, state
 /// `[r_I, v_I, q_{B/I}, ω_B]` (n = 13; the mass is a parameter, constant over the short final
@@ -54,7 +54,6 @@ fn sq<D: Scalar>(v: &[D]) -> D {
 }
 
 impl Model for Rocket {
-    type Directions = Fixed<16>;
     fn info(&self) -> &ModelInfo {
         &self.info
     }

@@ -12,7 +12,7 @@
 //! the problem is written in change.
 
 use oclab_env_arm::UrdfArm;
-use oclab_oc::{Fixed, Model, ModelInfo, Scalar, Stage};
+use oclab_oc::{Model, ModelInfo, Scalar, Stage};
 
 /// Number of joints: ankle, knee, hip.
 const JOINTS: usize = 3;
@@ -200,7 +200,6 @@ impl Squat {
 }
 
 impl Model for Squat {
-    type Directions = Fixed<12>;
     fn info(&self) -> &ModelInfo {
         &self.info
     }

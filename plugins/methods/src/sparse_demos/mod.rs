@@ -180,14 +180,14 @@ impl Method for SparseDemos {
             let params = task.with_learned(theta);
             let problem = task.problem(x0, &params)?;
             let (solved, forward_ms) =
-                timed(|| forward(&problem, theta, warm.as_ref(), cold.as_deref(), &opts));
+                timed(|| forward(&problem, theta, warm.as_mut(), cold.as_deref(), &opts));
             let solved = solved
                 .map_err(|e| MethodError::at(k, format!("forward solve at θ = {theta:?}: {e}")))?;
             let restarted = solved.restarted;
             let solved = solved.solved;
             let (sens, sens_ms) = timed(|| solved.sensitivity(&task.learn));
             let sens = sens.map_err(|e| MethodError::at(k, format!("auxiliary system: {e}")))?;
-            let sol = solved.solution;
+            let (sol, curvature) = solved.into_parts();
             let (fit, fit_ms) = timed(|| {
                 waypoints.fit(
                     observation.as_ref(),
@@ -254,6 +254,7 @@ impl Method for SparseDemos {
                 theta: theta.to_vec(),
                 u: sol.traj.u.clone(),
                 sens,
+                curvature: Some(curvature),
             });
             last = Some(sol);
             Ok(e)
