@@ -79,42 +79,55 @@ fn iterations(c: &mut Criterion) {
             task.learn.len(),
             task.data.len()
         );
-        group.bench_function(format!("{env}/{mode}"), |b| {
-            b.iter_custom(|samples| {
-                let mut total = Duration::ZERO;
-                for _ in 0..samples {
-                    store
-                        .begin_run(&NewRun {
-                            key: key.clone(),
-                            experiment: spec.experiment.clone(),
-                            env: spec.env.label.clone(),
-                            method: spec.method.label.clone(),
-                            seed: spec.seed,
-                            settings_json: String::new(),
-                            code_version: CODE_VERSION.into(),
-                            host: host_name(),
-                            pid: std::process::id(),
-                        })
-                        .unwrap();
-                    let mut ctx = RunContext::new(
-                        &key,
-                        &store,
-                        spec.seed,
-                        dir.path().join("run"),
-                        spec.env.dt,
-                        None,
-                        &cancel,
-                        ProgressBar::hidden(),
-                        spec.iterate_every,
-                    );
-                    let start = Instant::now();
-                    spec.method.method.run(&task, &settings, &mut ctx).unwrap();
-                    total += start.elapsed();
-                    ctx.flush().unwrap();
-                }
-                total
-            })
-        });
+        // Multi-demonstration imitation also with two threads (the demonstrations in parallel).
+        let threads: &[usize] = if mode == "ioc" && task.data.len() > 1 {
+            &[1, 2]
+        } else {
+            &[1]
+        };
+        for &threads in threads {
+            let name = match threads {
+                1 => format!("{env}/{mode}"),
+                t => format!("{env}/{mode}/{t}_threads"),
+            };
+            group.bench_function(name, |b| {
+                b.iter_custom(|samples| {
+                    let mut total = Duration::ZERO;
+                    for _ in 0..samples {
+                        store
+                            .begin_run(&NewRun {
+                                key: key.clone(),
+                                experiment: spec.experiment.clone(),
+                                env: spec.env.label.clone(),
+                                method: spec.method.label.clone(),
+                                seed: spec.seed,
+                                settings_json: String::new(),
+                                code_version: CODE_VERSION.into(),
+                                host: host_name(),
+                                pid: std::process::id(),
+                            })
+                            .unwrap();
+                        let mut ctx = RunContext::new(
+                            &key,
+                            &store,
+                            spec.seed,
+                            dir.path().join("run"),
+                            spec.env.dt,
+                            None,
+                            &cancel,
+                            ProgressBar::hidden(),
+                            spec.iterate_every,
+                        )
+                        .with_threads(threads);
+                        let start = Instant::now();
+                        spec.method.method.run(&task, &settings, &mut ctx).unwrap();
+                        total += start.elapsed();
+                        ctx.flush().unwrap();
+                    }
+                    total
+                })
+            });
+        }
     }
     group.finish();
 }

@@ -84,7 +84,16 @@ pub fn run_with(registry: &Registry, text: &str, may_fail: bool) -> Ran {
         Ok(m) => m,
         Err(e) => panic!("manifest should be valid: {:#?}", e.0),
     };
-    run_manifest_in_tempdir(manifest, may_fail)
+    run_manifest_in_tempdir(manifest, may_fail, 1)
+}
+
+/// [`run_with`] with `--jobs jobs` (a single run gets them all); every run must finish.
+pub fn run_with_jobs(registry: &Registry, text: &str, jobs: usize) -> Ran {
+    let manifest = match manifest::parse(Path::new("/virtual/test.toml"), text, registry) {
+        Ok(m) => m,
+        Err(e) => panic!("manifest should be valid: {:#?}", e.0),
+    };
+    run_manifest_in_tempdir(manifest, false, jobs)
 }
 
 /// Loads and runs the repository's manifest `path` (e.g. `experiments/quickstart.toml`);
@@ -92,15 +101,15 @@ pub fn run_with(registry: &Registry, text: &str, may_fail: bool) -> Ran {
 pub fn run_file(registry: &Registry, path: &str) -> Ran {
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("..").join(path);
     let manifest = manifest::load(&path, registry).unwrap_or_else(|e| panic!("{e}"));
-    run_manifest_in_tempdir(manifest, false)
+    run_manifest_in_tempdir(manifest, false, 1)
 }
 
-fn run_manifest_in_tempdir(manifest: Manifest, may_fail: bool) -> Ran {
+fn run_manifest_in_tempdir(manifest: Manifest, may_fail: bool, jobs: usize) -> Ran {
     let dir = tempfile::tempdir().unwrap();
     let results = dir.path().join("results");
     let opts = RunOptions {
         results: results.clone(),
-        jobs: 1,
+        jobs,
         force: false,
         progress: false,
         shard: None,

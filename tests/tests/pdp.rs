@@ -4,7 +4,7 @@
 //! the DDP optimum, and a forward solve that fails inside learning fails the run at its
 //! iteration with its history kept.
 
-use super::harness::{run_with, Ran};
+use super::harness::{run_with, run_with_jobs, Ran};
 use oclab_core::store::RunStatus;
 use oclab_core::Registry;
 
@@ -78,6 +78,20 @@ fn the_dense_kkt_baseline_takes_pdp_ioc_s_steps() {
         .series("baseline.diff_mpc", "time/backward_ms")
         .iter()
         .all(|r| r.1 > 0.0));
+}
+
+#[test]
+fn demonstrations_solved_in_parallel_leave_the_run_unchanged() {
+    // One run with `--jobs 2` gets both threads, and pdp.ioc solves its two demonstrations
+    // in parallel; they are combined in their order, so every logged value is the same.
+    let text = pendulum_ioc(&[8.0, 1.5, 1.2], 6, 1e-4);
+    let one = run_with_jobs(&registry(), &text, 1);
+    let two = run_with_jobs(&registry(), &text, 2);
+    for name in ["loss", "theta/wq", "theta/wdq", "theta/l", "grad_norm"] {
+        let (a, b) = (one.series("pdp.ioc", name), two.series("pdp.ioc", name));
+        assert_eq!(a.len(), 7, "{name}");
+        assert_eq!(a, b, "{name}");
+    }
 }
 
 #[test]

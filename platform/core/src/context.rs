@@ -72,6 +72,8 @@ pub struct RunContext<'a> {
     iterate_every: usize,
     /// The last `/final` trajectory written under each index (for the physics checks).
     finals: BTreeMap<u64, Trajectory>,
+    /// Threads the run may use for its own parallel work (see [`RunContext::threads`]).
+    threads: usize,
 }
 
 impl<'a> RunContext<'a> {
@@ -102,7 +104,21 @@ impl<'a> RunContext<'a> {
             progress,
             iterate_every: iterate_every.max(1),
             finals: BTreeMap::new(),
+            threads: 1,
         }
+    }
+
+    /// The same context with `threads` threads for the run's own parallel work.
+    pub fn with_threads(mut self, threads: usize) -> Self {
+        self.threads = threads.max(1);
+        self
+    }
+
+    /// Threads the run may use for its own parallel work, e.g. independent demonstrations:
+    /// the cores `--jobs` grants that no other run of the manifest occupies (1 when the runs
+    /// outnumber the jobs; a context made by [`RunContext::new`] has 1).
+    pub fn threads(&self) -> usize {
+        self.threads
     }
 
     /// The run's seed.

@@ -199,9 +199,12 @@ pub fn run_manifest(
         "{prefix:>10} [{bar:30}] {pos}/{len} runs  {elapsed_precise}",
     ));
     overall.set_prefix(manifest.name.clone());
+    let jobs = opts.jobs.clamp(1, todo.len().max(1));
+    // Cores of `--jobs` that no run occupies go to the runs' own parallel work.
+    let threads_per_run = opts.jobs.max(1) / jobs;
     let pool = rayon::ThreadPoolBuilder::new()
         .stack_size(RUN_STACK_BYTES)
-        .num_threads(opts.jobs.clamp(1, todo.len().max(1)))
+        .num_threads(jobs)
         .build()
         .map_err(|e| RunnerError::Results {
             path: opts.results.clone(),
@@ -223,7 +226,16 @@ pub fn run_manifest(
                 spec.method.label,
                 spec.seed
             ));
-            let outcome = execute(key, spec, &store, &opts.results, opts.force, cancel, bar);
+            let outcome = execute(
+                key,
+                spec,
+                &store,
+                &opts.results,
+                opts.force,
+                cancel,
+                bar,
+                threads_per_run,
+            );
             overall.inc(1);
             outcomes.lock().unwrap().push(outcome);
         })
@@ -263,6 +275,8 @@ enum Outcome {
 }
 
 /// Runs one spec to its end and records the outcome; never panics on a method's behalf.
+/// `threads`: see [`RunContext::threads`].
+#[allow(clippy::too_many_arguments)]
 fn execute(
     key: &str,
     spec: &RunSpec,
@@ -271,6 +285,7 @@ fn execute(
     force: bool,
     cancel: &AtomicBool,
     bar: ProgressBar,
+    threads: usize,
 ) -> Outcome {
     let failed = |e: String| {
         Outcome::Failed(
@@ -299,7 +314,7 @@ fn execute(
         Err(e) => return failed(format!("could not record the run: {e}")),
     }
     let result = catch_unwind(AssertUnwindSafe(|| {
-        run_body(key, spec, store, results, cancel, bar)
+        run_body(key, spec, store, results, cancel, bar, threads)
     }));
     let (status, error) = match result {
         Ok(Ok(())) => (RunStatus::Finished, None),
@@ -355,6 +370,7 @@ fn run_body(
     results: &Path,
     cancel: &AtomicBool,
     bar: ProgressBar,
+    threads: usize,
 ) -> Result<(), MethodError> {
     let log = |e: &dyn std::fmt::Display| MethodError::Log(e.to_string());
     let method = &spec.method.method;
@@ -405,7 +421,8 @@ fn run_body(
         cancel,
         bar,
         spec.iterate_every,
-    );
+    )
+    .with_threads(threads);
     // A panic inside the method is a failure of this run; the logs below are kept either way.
     let outcome = catch_unwind(AssertUnwindSafe(|| {
         method.run(&task, &spec.method.settings, &mut ctx)

@@ -17,6 +17,7 @@ use oclab_oc::{
     Problem, Solution,
 };
 use rand_distr::{Distribution, Normal};
+use rayon::prelude::*;
 
 /// Squared distance of two trajectories' states (and controls) and its gradient terms.
 fn tracking(
@@ -44,6 +45,32 @@ fn combine(gradients: Vec<DVector<f64>>, convention: &str) -> Vec<f64> {
         .unwrap_or_else(|| DVector::zeros(0));
     let scale = if convention == "sum" { 1.0 } else { 0.5 / n };
     (sum * scale).iter().copied().collect()
+}
+
+/// One demonstration's part of an imitation iteration.
+struct Demo {
+    sol: Solution,
+    loss: f64,
+    gradient: DVector<f64>,
+    forward_ms: f64,
+    backward_ms: f64,
+    restarted: bool,
+    prediction_error: Option<f64>,
+}
+
+/// A pool of `threads` threads for `demos` independent demonstrations, or `None` when they
+/// run one after the other (one thread, or one demonstration). A pool of its own, not the
+/// runner's: a thread waiting there for a demonstration must not pick up another run.
+fn demo_pool(threads: usize, demos: usize) -> Result<Option<rayon::ThreadPool>, MethodError> {
+    let threads = threads.min(demos);
+    if threads <= 1 {
+        return Ok(None);
+    }
+    let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build();
+    pool.map(Some).map_err(|e| MethodError::Failed {
+        iteration: None,
+        reason: format!("cannot start {threads} threads for the demonstrations: {e}"),
+    })
 }
 
 /// How the imitation loop differentiates each optimal trajectory.
@@ -151,30 +178,25 @@ impl Method for PdpIoc {
         let mut last: Vec<Solution> = Vec::new();
         let plan = Plan::learned(task, iterations);
         let mut optimizer = Optimizer::new(settings, start.len());
+        let pool = demo_pool(ctx.threads(), task.data.len())?;
         let evaluate = |theta: &[f64], it: Iteration, ctx: &mut RunContext| {
             let k = it.index;
             let params = task.with_learned(theta);
-            let (mut forward_ms, mut backward_ms, mut loss) = (0.0, 0.0, 0.0);
-            let mut restarts = 0;
-            let mut prediction_error: Option<f64> = None;
-            let mut grads = Vec::with_capacity(task.data.len());
-            last.clear();
-            for (i, demo) in task.data.iter().enumerate() {
+            // The demonstrations are independent: with spare cores they are solved and
+            // differentiated in parallel, and combined in their order either way.
+            let demo = |i: usize, warm: &mut Option<WarmStart>| -> Result<Demo, MethodError> {
+                let data = &task.data[i];
                 let problem =
-                    task.problem_over(demo.traj.x[0].as_slice(), &params, demo.traj.horizon())?;
-                let (solved, ms) =
-                    timed(|| forward(&problem, theta, warm[i].as_mut(), cold[i].as_deref(), &opts));
-                forward_ms += ms;
+                    task.problem_over(data.traj.x[0].as_slice(), &params, data.traj.horizon())?;
+                let (solved, forward_ms) =
+                    timed(|| forward(&problem, theta, warm.as_mut(), cold[i].as_deref(), &opts));
                 let solved = solved.map_err(|e| {
                     MethodError::at(
                         k,
                         format!("forward solve of demonstration {i} at θ = {theta:?}: {e}"),
                     )
                 })?;
-                restarts += usize::from(solved.restarted);
-                if let Some(e) = solved.prediction_error {
-                    prediction_error = Some(prediction_error.map_or(e, |p: f64| p.max(e)));
-                }
+                let (restarted, prediction_error) = (solved.restarted, solved.prediction_error);
                 let solved = solved.solved;
                 let (sens, ms) = timed(|| match self.backward {
                     Backward::Riccati => solved.sensitivity(&task.learn),
@@ -186,28 +208,56 @@ impl Method for PdpIoc {
                 let sens = sens.map_err(|e| {
                     MethodError::at(k, format!("auxiliary system of demonstration {i}: {e}"))
                 })?;
-                let (l, gx, gu) = tracking(&sol.traj.x, &demo.traj.x, &sol.traj.u, &demo.traj.u);
-                let (g, ms2) = timed(|| sens.chain(&gx, &gu));
-                backward_ms += ms + ms2;
-                loss += l;
-                grads.push(g);
+                let (loss, gx, gu) = tracking(&sol.traj.x, &data.traj.x, &sol.traj.u, &data.traj.u);
+                let (gradient, ms2) = timed(|| sens.chain(&gx, &gu));
+                *warm = Some(WarmStart {
+                    theta: theta.to_vec(),
+                    u: sol.traj.u.clone(),
+                    sens,
+                    curvature: Some(curvature),
+                });
+                Ok(Demo {
+                    sol,
+                    loss,
+                    gradient,
+                    forward_ms,
+                    backward_ms: ms + ms2,
+                    restarted,
+                    prediction_error,
+                })
+            };
+            let each = |(i, w): (usize, &mut Option<WarmStart>)| demo(i, w);
+            let demos: Vec<Result<Demo, MethodError>> = match &pool {
+                Some(pool) => pool.install(|| warm.par_iter_mut().enumerate().map(each).collect()),
+                None => warm.iter_mut().enumerate().map(each).collect(),
+            };
+            let (mut forward_ms, mut backward_ms, mut loss) = (0.0, 0.0, 0.0);
+            let mut restarts = 0;
+            let mut prediction_error: Option<f64> = None;
+            let mut grads = Vec::with_capacity(task.data.len());
+            last.clear();
+            for (i, d) in demos.into_iter().enumerate() {
+                let d = d?;
+                forward_ms += d.forward_ms;
+                backward_ms += d.backward_ms;
+                loss += d.loss;
+                restarts += usize::from(d.restarted);
+                if let Some(e) = d.prediction_error {
+                    prediction_error = Some(prediction_error.map_or(e, |p: f64| p.max(e)));
+                }
+                grads.push(d.gradient);
                 if i == 0 && it.logs_iterate(ctx) {
+                    let sol = &d.sol;
                     ctx.trajectory(
                         Channel::Iterate,
                         it.step(),
                         &sol.traj,
                         Some(&sol.costate),
                         Some(sol.cost),
-                        Some(l),
+                        Some(d.loss),
                     )?;
                 }
-                warm[i] = Some(WarmStart {
-                    theta: theta.to_vec(),
-                    u: sol.traj.u.clone(),
-                    sens,
-                    curvature: Some(curvature),
-                });
-                last.push(sol);
+                last.push(d.sol);
             }
             let n = task.data.len() as f64;
             let e = Evaluation::ranked(loss / n, combine(grads, &convention))
