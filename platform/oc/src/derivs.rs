@@ -10,20 +10,22 @@
 //!
 //! Every derivative comes from passes of num-dual's *scalar* dual numbers: a [`Dual64`] pass
 //! per direction for first derivatives, a [`HyperDual64`] pass per pair of directions for
-//! second ones (`(n+m)(n+m+1)/2` passes for an expansion). num-dual's vector duals carry all
-//! directions at once but move `(n+m)²` numbers through every operation (a 17-direction
-//! second-order dual is 2.4 kB), which made memory copies half of the quadrotor's expansion;
-//! the scalar passes do the same arithmetic in registers, 3–5× faster from 5 directions up,
-//! and each model is compiled for two dual types instead of one per size.
+//! second ones — only the pairs that one evaluation with a [`Pattern`] finds possibly nonzero
+//! at that point (48 of the quadrotor's 153), and through the step only where the step's
+//! pattern has them. num-dual's vector duals carry all directions at once but move `(n+m)²`
+//! numbers through every operation (a 17-direction second-order dual is 2.4 kB): memory copies
+//! were half of the quadrotor's expansion. Each model is compiled for `f64`, `Dual64`,
+//! `HyperDual64` and `Pattern` whatever its size.
 
 use crate::discretize::{step, step_into, Discretization};
 use crate::model::{Model, ModelInfo, Scalar, Stage};
 
+use crate::pattern::{Pattern, MAX_DIRECTIONS};
 use nalgebra::{
     DMatrix, DVector, DVectorView, DVectorViewMut, Dim, IsContiguous, Matrix, RawStorage,
     RawStorageMut, U1,
 };
-use num_dual::{Dual64, DualSVec64, HyperDual64};
+use num_dual::{Dual64, HyperDual64};
 
 /// Derivatives of one stage `t` at `(x_t, u_t)` with costate `λ_{t+1}`.
 #[derive(Clone, Debug)]
@@ -381,7 +383,7 @@ impl<M: Model> DynModel for M {
         let us = [DVector::from_column_slice(u)];
         let lam = [DVector::from_column_slice(lam_next)];
         let mut e = [StageExpansion::zeros(n, m)];
-        expand_stages(self, disc, s, &xs, &us, p, &mut e);
+        expand(self, disc, s, &xs, &us, p, ExpansionOrder::Exact, &mut e);
         let [e] = e;
         let mut pb = [ParamBlocks::zeros(n, m, r)];
         param_stages(self, disc, s, &xs, &us, p, &lam, wrt, &mut pb);
@@ -489,12 +491,7 @@ impl<M: Model> DynModel for M {
         order: ExpansionOrder,
         out: &mut [StageExpansion],
     ) {
-        let first = disc.stage(0);
-        match order {
-            ExpansionOrder::First => expand_stages_first(self, disc, first, x, u, p, out),
-            ExpansionOrder::GaussNewton => expand_stages_gn(self, disc, first, x, u, p, out),
-            ExpansionOrder::Exact => expand_stages(self, disc, first, x, u, p, out),
-        }
+        expand(self, disc, disc.stage(0), x, u, p, order, out)
     }
     fn param_blocks(
         &self,
@@ -591,146 +588,202 @@ fn set_gradient(cx: &mut DVector<f64>, cu: &mut DVector<f64>, a: usize, v: f64) 
     }
 }
 
-/// The exact expansions of the stages from `first` on: one hyper-dual pass per pair
-/// `a ≤ b` of directions of `z` gives `∂²f_i/∂z_a∂z_b` and `∂²c/∂z_a∂z_b` for every `i`, and
-/// the pass `a = b` the first derivatives along `z_a`.
-fn expand_stages<M: Model>(
+/// The pairs of directions whose second derivatives a stage's passes compute: from one
+/// [`Pattern`] evaluation at the stage's point (exact there: it follows the model's branches at
+/// that point), or all pairs when the directions outnumber a pattern's bits.
+struct Pairs {
+    /// Row a: the directions b whose `∂²x⁺/∂a∂b` may be nonzero (`None`: all).
+    step: Option<[u32; MAX_DIRECTIONS]>,
+    /// The same for the stage cost.
+    cost: Option<[u32; MAX_DIRECTIONS]>,
+}
+
+/// Fewest pairs of directions worth a [`Pattern`] pass: below, its cost (a pattern carries a
+/// bit row per direction through every operation) exceeds the passes it saves — measured on
+/// the cart-pole (15 pairs, 7 possible) and the two-link arm's expansion (21, 11), which
+/// took 19 % and 100 % more instructions traced.
+const TRACED_PAIRS: usize = 45;
+
+impl Pairs {
+    /// Every pair.
+    fn all() -> Self {
+        Self {
+            step: None,
+            cost: None,
+        }
+    }
+    /// The pairs of the step and the stage cost at the tracer's current point, over its first
+    /// `directions` directions (z, then any seeded θ).
+    fn traced<M: Model>(
+        model: &M,
+        disc: &Discretization,
+        s: Stage,
+        tracer: &mut Pass<Pattern>,
+        directions: usize,
+    ) -> Self {
+        if directions > MAX_DIRECTIONS {
+            return Self::all();
+        }
+        tracer.step(model, disc, s);
+        let c = tracer.cost(model, s);
+        let mut step = [0; MAX_DIRECTIONS];
+        for fi in tracer.f() {
+            for (row, h) in step.iter_mut().zip(&fi.hess) {
+                *row |= h;
+            }
+        }
+        Self {
+            step: Some(step),
+            cost: Some(c.hess),
+        }
+    }
+    /// Whether the step (`step = true`) or the cost has a possibly nonzero `∂²/∂a∂b`.
+    fn has(&self, step: bool, a: usize, b: usize) -> bool {
+        let rows = if step { &self.step } else { &self.cost };
+        rows.as_ref().is_none_or(|r| r[a] >> b & 1 == 1)
+    }
+}
+
+/// Moves a tracer to `(x, u)`, each direction of `z` its own.
+fn traced_at(tracer: &mut Pass<Pattern>, x: &[f64], u: &[f64]) {
+    for (a, (zi, &v)) in tracer.z().iter_mut().zip(x.iter().chain(u)).enumerate() {
+        *zi = Pattern::direction(v, a);
+    }
+}
+
+/// The values, step Jacobians and cost gradient of one stage: a dual pass per direction of `z`.
+fn first_order<M: Model>(
     model: &M,
     disc: &Discretization,
-    first: Stage,
-    xs: &[DVector<f64>],
-    us: &[DVector<f64>],
-    p: &[f64],
-    out: &mut [StageExpansion],
+    s: Stage,
+    w: &mut Pass<Dual64>,
+    e: &mut StageExpansion,
 ) {
-    let Some(e) = out.first() else { return };
-    let (n, m) = (e.fx.nrows(), e.fu.ncols());
-    let nm = n + m;
-    let mut w = Pass::<HyperDual64>::new(n, m, p);
-    for (t, e) in out.iter_mut().enumerate() {
-        let s = first.after(t, disc.dt);
-        w.at(xs[t].as_slice(), us[t].as_slice());
-        let mut cost = 0.0;
-        for a in 0..nm {
-            w.z()[a].eps1 = 1.0;
-            for b in a..nm {
-                w.z()[b].eps2 = 1.0;
+    for a in 0..e.fx.ncols() + e.fu.ncols() {
+        w.z()[a].eps = 1.0;
+        w.step(model, disc, s);
+        let c = w.cost(model, s);
+        for (i, fi) in w.f().iter().enumerate() {
+            set_jacobian(&mut e.fx, &mut e.fu, i, a, fi.eps);
+        }
+        set_gradient(&mut e.cx, &mut e.cu, a, c.eps);
+        e.cost = c.re;
+        w.z()[a].eps = 0.0;
+    }
+    for (fi, wi) in e.f.iter_mut().zip(w.f()) {
+        *fi = wi.re;
+    }
+}
+
+/// The second derivatives of one stage over the pairs `a ≤ b` of `z` that `pairs` keeps: a
+/// hyper-dual pass per pair, through the step only where its pattern has the pair (the others
+/// stay zero); with `step = false` the cost Hessian only.
+fn second_order<M: Model>(
+    model: &M,
+    disc: &Discretization,
+    s: Stage,
+    w: &mut Pass<HyperDual64>,
+    pairs: &Pairs,
+    step: bool,
+    e: &mut StageExpansion,
+) {
+    let nm = e.fx.ncols() + e.fu.ncols();
+    // Differentiating every pair through step and cost, the passes a = b give the first
+    // derivatives too.
+    let first = step && pairs.step.is_none() && pairs.cost.is_none();
+    e.czz.fill(0.0);
+    if step {
+        e.fzz.fill(0.0);
+    }
+    for a in 0..nm {
+        w.z()[a].eps1 = 1.0;
+        for b in a..nm {
+            let in_step = step && pairs.has(true, a, b);
+            let in_cost = pairs.has(false, a, b);
+            if !in_step && !in_cost {
+                continue;
+            }
+            w.z()[b].eps2 = 1.0;
+            let (ab, ba) = (a + b * nm, b + a * nm);
+            if in_step {
                 w.step(model, disc, s);
-                let c = w.cost(model, s);
-                if b == a {
-                    for (i, fi) in w.f().iter().enumerate() {
-                        set_jacobian(&mut e.fx, &mut e.fu, i, a, fi.eps1);
-                    }
-                    set_gradient(&mut e.cx, &mut e.cu, a, c.eps1);
-                }
-                let (ab, ba) = (a + b * nm, b + a * nm);
-                e.czz[ab] = c.eps1eps2;
-                e.czz[ba] = c.eps1eps2;
                 for (mut fzz_i, fi) in e.fzz.column_iter_mut().zip(w.f()) {
                     fzz_i[ab] = fi.eps1eps2;
                     fzz_i[ba] = fi.eps1eps2;
                 }
-                cost = c.re;
-                w.z()[b].eps2 = 0.0;
             }
-            w.z()[a].eps1 = 0.0;
+            if in_cost {
+                let c = w.cost(model, s);
+                e.czz[ab] = c.eps1eps2;
+                e.czz[ba] = c.eps1eps2;
+                if first && a == b {
+                    for (i, fi) in w.f().iter().enumerate() {
+                        set_jacobian(&mut e.fx, &mut e.fu, i, a, fi.eps1);
+                    }
+                    set_gradient(&mut e.cx, &mut e.cu, a, c.eps1);
+                    e.cost = c.re;
+                }
+            }
+            w.z()[b].eps2 = 0.0;
         }
-        e.cost = cost;
+        w.z()[a].eps1 = 0.0;
+    }
+    if first {
         for (fi, wi) in e.f.iter_mut().zip(w.f()) {
             *fi = wi.re;
         }
     }
 }
 
-/// The first-order terms of the stages from `first` on: one dual pass per direction of `z`
-/// through the step and the stage cost.
-fn expand_stages_first<M: Model>(
+/// The expansions of the stages from `first` on to `order`: first derivatives by
+/// [`first_order`], second ones by [`second_order`] over the pairs a [`Pattern`] pass finds
+/// (the quadrotor's step and cost have 48 of 153).
+#[allow(clippy::too_many_arguments)]
+fn expand<M: Model>(
     model: &M,
     disc: &Discretization,
     first: Stage,
     xs: &[DVector<f64>],
     us: &[DVector<f64>],
     p: &[f64],
+    order: ExpansionOrder,
     out: &mut [StageExpansion],
 ) {
     let Some(e) = out.first() else { return };
     let (n, m) = (e.fx.nrows(), e.fu.ncols());
-    let mut w = Pass::<Dual64>::new(n, m, p);
-    for (t, e) in out.iter_mut().enumerate() {
-        let s = first.after(t, disc.dt);
-        w.at(xs[t].as_slice(), us[t].as_slice());
-        for a in 0..n + m {
-            w.z()[a].eps = 1.0;
-            w.step(model, disc, s);
-            let c = w.cost(model, s);
-            for (i, fi) in w.f().iter().enumerate() {
-                set_jacobian(&mut e.fx, &mut e.fu, i, a, fi.eps);
-            }
-            set_gradient(&mut e.cx, &mut e.cu, a, c.eps);
-            e.cost = c.re;
-            w.z()[a].eps = 0.0;
-        }
-        for (fi, wi) in e.f.iter_mut().zip(w.f()) {
-            *fi = wi.re;
-        }
-    }
-}
-
-/// [`expand_stages`] without the dynamics Hessians: a dual pass per direction of `z` through
-/// the step (its Jacobians), hyper-dual passes per pair through the stage cost only.
-fn expand_stages_gn<M: Model>(
-    model: &M,
-    disc: &Discretization,
-    first: Stage,
-    xs: &[DVector<f64>],
-    us: &[DVector<f64>],
-    p: &[f64],
-    out: &mut [StageExpansion],
-) {
-    let Some(e) = out.first() else { return };
-    let (n, m) = (e.fx.nrows(), e.fu.ncols());
-    let nm = n + m;
-    let mut w1 = Pass::<Dual64>::new(n, m, p);
-    let mut w2 = Pass::<HyperDual64>::new(n, m, p);
+    let traced = (n + m) * (n + m + 1) / 2 >= TRACED_PAIRS;
+    let exact = order == ExpansionOrder::Exact;
+    // The passes this order needs (each one allocation, made once per call).
+    let second = order != ExpansionOrder::First;
+    let mut tracer = (second && traced).then(|| Pass::<Pattern>::new(n, m, p));
+    let mut w2 = second.then(|| Pass::<HyperDual64>::new(n, m, p));
+    // An exact expansion over every pair has the first derivatives from its passes.
+    let mut w1 = (!exact || traced).then(|| Pass::<Dual64>::new(n, m, p));
     for (t, e) in out.iter_mut().enumerate() {
         let s = first.after(t, disc.dt);
         let (x, u) = (xs[t].as_slice(), us[t].as_slice());
-        w1.at(x, u);
-        for a in 0..nm {
-            w1.z()[a].eps = 1.0;
-            w1.step(model, disc, s);
-            for (i, fi) in w1.f().iter().enumerate() {
-                set_jacobian(&mut e.fx, &mut e.fu, i, a, fi.eps);
-            }
-            w1.z()[a].eps = 0.0;
+        if let Some(w1) = &mut w1 {
+            w1.at(x, u);
+            first_order(model, disc, s, w1, e);
         }
-        for (fi, wi) in e.f.iter_mut().zip(w1.f()) {
-            *fi = wi.re;
-        }
-        w2.at(x, u);
-        for a in 0..nm {
-            w2.z()[a].eps1 = 1.0;
-            for b in a..nm {
-                w2.z()[b].eps2 = 1.0;
-                let c = w2.cost(model, s);
-                if b == a {
-                    set_gradient(&mut e.cx, &mut e.cu, a, c.eps1);
+        if let Some(w2) = &mut w2 {
+            let pairs = match &mut tracer {
+                Some(tracer) => {
+                    traced_at(tracer, x, u);
+                    Pairs::traced(model, disc, s, tracer, n + m)
                 }
-                e.czz[a + b * nm] = c.eps1eps2;
-                e.czz[b + a * nm] = c.eps1eps2;
-                e.cost = c.re;
-                w2.z()[b].eps2 = 0.0;
-            }
-            w2.z()[a].eps1 = 0.0;
+                None => Pairs::all(),
+            };
+            w2.at(x, u);
+            second_order(model, disc, s, w2, &pairs, exact, e);
         }
     }
 }
 
-/// The θ-blocks of the stages from `first` on: one hyper-dual pass per direction `z_a` and
-/// parameter `θ_k` gives `∂²H/∂z_a∂θ_k` (of `H = c + λᵀf`), the passes with `a = 0` also
-/// `∂f/∂θ_k`. A parameter the step does not depend on at all (a cost weight; found by one
-/// pass of num-dual's vector dual, whose derivative is `None` where it is structurally zero)
-/// enters `H` through the cost alone, and its passes evaluate the cost only.
+/// The θ-blocks of the stages from `first` on: a dual pass per parameter `θ_k` the step
+/// depends on gives `∂f/∂θ_k`, and a hyper-dual pass per pair `(z_a, θ_k)` a [`Pattern`] pass
+/// keeps gives `∂²H/∂z_a∂θ_k` (of `H = c + λᵀf`), through the step only where its pattern has
+/// the pair.
 #[allow(clippy::too_many_arguments)]
 fn param_stages<M: Model>(
     model: &M,
@@ -743,46 +796,75 @@ fn param_stages<M: Model>(
     wrt: &[usize],
     out: &mut [ParamBlocks],
 ) {
-    type Probe = DualSVec64<1>;
     let Some(b) = out.first() else { return };
     let (n, m) = (b.fp.nrows(), b.hup.nrows());
-    let mut w = Pass::<HyperDual64>::new(n, m, p);
-    let mut probe = Pass::<Probe>::new(n, m, p);
+    let nm = n + m;
+    let mut w1 = Pass::<Dual64>::new(n, m, p);
+    let mut w2 = Pass::<HyperDual64>::new(n, m, p);
+    let mut tracer = Pass::<Pattern>::new(n, m, p);
+    // Tracing pays here even for few pairs: it finds the parameters the step does not
+    // depend on (cost weights), whose passes skip the step.
+    let traced = nm + wrt.len() <= MAX_DIRECTIONS;
     for (t, blk) in out.iter_mut().enumerate() {
         let s = first.after(t, disc.dt);
         let (x, u) = (xs[t].as_slice(), us[t].as_slice());
-        w.at(x, u);
-        probe.at(x, u);
-        for (j, &k) in wrt.iter().enumerate() {
-            probe.p()[k] = Probe::from_re(p[k]).derivative(0);
-            probe.step(model, disc, s);
-            let in_step = probe.f().iter().any(|fi| fi.eps.0.is_some());
-            probe.p()[k] = Probe::from_re(p[k]);
-            if !in_step {
-                blk.fp.column_mut(j).fill(0.0);
+        let pairs = if traced {
+            traced_at(&mut tracer, x, u);
+            for (j, &k) in wrt.iter().enumerate() {
+                tracer.p()[k] = Pattern::direction(p[k], nm + j);
             }
-            w.p()[k].eps2 = 1.0;
-            for a in 0..n + m {
-                w.z()[a].eps1 = 1.0;
-                let mut h_ak = w.cost(model, s).eps1eps2;
-                if in_step {
-                    w.step(model, disc, s);
-                    let ham = w.f().iter().zip(lam[t].iter());
-                    h_ak = ham.fold(h_ak, |h, (fi, li)| h + fi.eps1eps2 * li);
-                    if a == 0 {
-                        for (i, fi) in w.f().iter().enumerate() {
-                            blk.fp[(i, j)] = fi.eps2;
-                        }
+            let pairs = Pairs::traced(model, disc, s, &mut tracer, nm + wrt.len());
+            for &k in wrt {
+                tracer.p()[k] = Pattern::constant(p[k]);
+            }
+            pairs
+        } else {
+            Pairs::all()
+        };
+        // The parameters the step depends on at all (a cost weight it does not).
+        let step_deps = if traced {
+            tracer.f().iter().fold(0, |d, fi| d | fi.dep)
+        } else {
+            u32::MAX
+        };
+        w1.at(x, u);
+        w2.at(x, u);
+        for (j, &k) in wrt.iter().enumerate() {
+            let col = nm + j;
+            let in_step = !traced || step_deps >> col & 1 == 1;
+            blk.fp.column_mut(j).fill(0.0);
+            if in_step {
+                w1.p()[k].eps = 1.0;
+                w1.step(model, disc, s);
+                for (i, fi) in w1.f().iter().enumerate() {
+                    blk.fp[(i, j)] = fi.eps;
+                }
+                w1.p()[k].eps = 0.0;
+            }
+            w2.p()[k].eps2 = 1.0;
+            for a in 0..nm {
+                let through_step = in_step && pairs.has(true, a, col);
+                let through_cost = pairs.has(false, a, col);
+                let mut h_ak = 0.0;
+                if through_step || through_cost {
+                    w2.z()[a].eps1 = 1.0;
+                    if through_cost {
+                        h_ak = w2.cost(model, s).eps1eps2;
                     }
+                    if through_step {
+                        w2.step(model, disc, s);
+                        let ham = w2.f().iter().zip(lam[t].iter());
+                        h_ak = ham.fold(h_ak, |h, (fi, li)| h + fi.eps1eps2 * li);
+                    }
+                    w2.z()[a].eps1 = 0.0;
                 }
                 if a < n {
                     blk.hxp[(a, j)] = h_ak;
                 } else {
                     blk.hup[(a - n, j)] = h_ak;
                 }
-                w.z()[a].eps1 = 0.0;
             }
-            w.p()[k].eps2 = 0.0;
+            w2.p()[k].eps2 = 0.0;
         }
     }
 }

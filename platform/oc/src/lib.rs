@@ -19,6 +19,7 @@ pub mod fixed_end;
 pub mod kkt;
 pub mod model;
 pub mod observation;
+pub mod pattern;
 pub mod pmp;
 pub mod policy;
 pub mod problem;
