@@ -20,7 +20,7 @@
 use crate::discretize::{step, step_into, Discretization};
 use crate::model::{Model, ModelInfo, Scalar, Stage};
 
-use crate::pattern::{Pattern, MAX_DIRECTIONS};
+use crate::pattern::{Dependence, Pattern, MAX_DIRECTIONS};
 use nalgebra::{
     DMatrix, DVector, DVectorView, DVectorViewMut, Dim, IsContiguous, Matrix, RawStorage,
     RawStorageMut, U1,
@@ -781,9 +781,10 @@ fn expand<M: Model>(
 }
 
 /// The θ-blocks of the stages from `first` on: a dual pass per parameter `θ_k` the step
-/// depends on gives `∂f/∂θ_k`, and a hyper-dual pass per pair `(z_a, θ_k)` a [`Pattern`] pass
-/// keeps gives `∂²H/∂z_a∂θ_k` (of `H = c + λᵀf`), through the step only where its pattern has
-/// the pair.
+/// depends on gives `∂f/∂θ_k`, and a hyper-dual pass per pair `(z_a, θ_k)` gives
+/// `∂²H/∂z_a∂θ_k` (of `H = c + λᵀf`), through the step only where it may depend on the pair.
+/// With enough pairs a [`Pattern`] pass finds which; with few, a [`Dependence`] pass finds the
+/// parameters the step does not depend on at all (cost weights), whose pairs skip the step.
 #[allow(clippy::too_many_arguments)]
 fn param_stages<M: Model>(
     model: &M,
@@ -798,40 +799,45 @@ fn param_stages<M: Model>(
 ) {
     let Some(b) = out.first() else { return };
     let (n, m) = (b.fp.nrows(), b.hup.nrows());
-    let nm = n + m;
+    let (nm, r) = (n + m, wrt.len());
     let mut w1 = Pass::<Dual64>::new(n, m, p);
     let mut w2 = Pass::<HyperDual64>::new(n, m, p);
-    let mut tracer = Pass::<Pattern>::new(n, m, p);
-    // Tracing pays here even for few pairs: it finds the parameters the step does not
-    // depend on (cost weights), whose passes skip the step.
-    let traced = nm + wrt.len() <= MAX_DIRECTIONS;
+    let paired = nm + r <= MAX_DIRECTIONS && nm * r >= TRACED_PAIRS;
+    let mut tracer = paired.then(|| Pass::<Pattern>::new(n, m, p));
+    let mut deps = (!paired && r <= MAX_DIRECTIONS).then(|| {
+        let mut d = Pass::<Dependence>::new(n, m, p);
+        for (j, &k) in wrt.iter().enumerate() {
+            d.p()[k] = Dependence::direction(p[k], j);
+        }
+        d
+    });
     for (t, blk) in out.iter_mut().enumerate() {
         let s = first.after(t, disc.dt);
         let (x, u) = (xs[t].as_slice(), us[t].as_slice());
-        let pairs = if traced {
-            traced_at(&mut tracer, x, u);
+        // Pairs, and bit j: the step depends on θ_wrt[j].
+        let (pairs, step_deps) = if let Some(tracer) = &mut tracer {
+            traced_at(tracer, x, u);
             for (j, &k) in wrt.iter().enumerate() {
                 tracer.p()[k] = Pattern::direction(p[k], nm + j);
             }
-            let pairs = Pairs::traced(model, disc, s, &mut tracer, nm + wrt.len());
+            let pairs = Pairs::traced(model, disc, s, tracer, nm + r);
             for &k in wrt {
                 tracer.p()[k] = Pattern::constant(p[k]);
             }
-            pairs
+            let deps = tracer.f().iter().fold(0, |d, fi| d | fi.dep) >> nm;
+            (pairs, deps)
+        } else if let Some(d) = &mut deps {
+            d.at(x, u);
+            d.step(model, disc, s);
+            (Pairs::all(), d.f().iter().fold(0, |d, fi| d | fi.dep))
         } else {
-            Pairs::all()
-        };
-        // The parameters the step depends on at all (a cost weight it does not).
-        let step_deps = if traced {
-            tracer.f().iter().fold(0, |d, fi| d | fi.dep)
-        } else {
-            u32::MAX
+            (Pairs::all(), u32::MAX)
         };
         w1.at(x, u);
         w2.at(x, u);
         for (j, &k) in wrt.iter().enumerate() {
             let col = nm + j;
-            let in_step = !traced || step_deps >> col & 1 == 1;
+            let in_step = j >= MAX_DIRECTIONS || step_deps >> j & 1 == 1;
             blk.fp.column_mut(j).fill(0.0);
             if in_step {
                 w1.p()[k].eps = 1.0;

@@ -21,24 +21,29 @@ use std::ops::{
 /// Most directions a [`Pattern`] tracks (one bit each).
 pub const MAX_DIRECTIONS: usize = 32;
 
-/// A value with the directions it depends on and its Hessian's possible nonzeros.
+/// A value with the directions it depends on and its Hessian's possible nonzeros in its first
+/// `ROWS` rows (none for a [`Dependence`]).
 #[derive(Clone, Copy, Debug)]
-pub struct Pattern {
+pub struct Pattern<const ROWS: usize = MAX_DIRECTIONS> {
     /// The value.
     pub re: f64,
     /// Bit i: the value depends on direction i.
     pub dep: u32,
     /// Bit j of row i: `∂²/∂i∂j` may be nonzero (symmetric).
-    pub hess: [u32; MAX_DIRECTIONS],
+    pub hess: [u32; ROWS],
 }
 
-impl Pattern {
+/// A [`Pattern`] of first-order dependence only: what a value depends on at all, as cheap to
+/// carry as a dual number.
+pub type Dependence = Pattern<0>;
+
+impl<const ROWS: usize> Pattern<ROWS> {
     /// A constant.
     pub fn constant(re: f64) -> Self {
         Self {
             re,
             dep: 0,
-            hess: [0; MAX_DIRECTIONS],
+            hess: [0; ROWS],
         }
     }
     /// Direction `i` itself, at value `re`.
@@ -50,7 +55,7 @@ impl Pattern {
     }
     /// Whether `∂²/∂i∂j` may be nonzero.
     pub fn pair(&self, i: usize, j: usize) -> bool {
-        self.hess[i] >> j & 1 == 1
+        self.hess.get(i).is_some_and(|row| row >> j & 1 == 1)
     }
     /// A linear combination of `self` and `other` with value `re`.
     fn linear(&self, other: &Self, re: f64) -> Self {
@@ -70,7 +75,9 @@ impl Pattern {
             let mut bits = sets;
             while bits != 0 {
                 let i = bits.trailing_zeros() as usize;
-                self.hess[i] |= other;
+                if let Some(row) = self.hess.get_mut(i) {
+                    *row |= other;
+                }
                 bits &= bits - 1;
             }
         }
@@ -90,27 +97,27 @@ impl Pattern {
     }
 }
 
-impl PartialEq for Pattern {
+impl<const R: usize> PartialEq for Pattern<R> {
     fn eq(&self, other: &Self) -> bool {
         self.re == other.re
     }
 }
-impl PartialOrd for Pattern {
+impl<const R: usize> PartialOrd for Pattern<R> {
     fn partial_cmp(&self, other: &Self) -> Option<std::cmp::Ordering> {
         self.re.partial_cmp(&other.re)
     }
 }
-impl PartialEq<f64> for Pattern {
+impl<const R: usize> PartialEq<f64> for Pattern<R> {
     fn eq(&self, other: &f64) -> bool {
         self.re == *other
     }
 }
-impl PartialOrd<f64> for Pattern {
+impl<const R: usize> PartialOrd<f64> for Pattern<R> {
     fn partial_cmp(&self, other: &f64) -> Option<std::cmp::Ordering> {
         self.re.partial_cmp(other)
     }
 }
-impl fmt::Display for Pattern {
+impl<const R: usize> fmt::Display for Pattern<R> {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         write!(f, "{}", self.re)
     }
@@ -120,47 +127,47 @@ impl fmt::Display for Pattern {
 /// reference, their assigning forms, and the same with `f64`.
 macro_rules! binary {
     ($($Op:ident $op:ident $OpAssign:ident $op_assign:ident $combine:ident),*) => {$(
-        impl $Op for Pattern {
-            type Output = Pattern;
-            fn $op(self, rhs: Pattern) -> Pattern {
+        impl<const R: usize> $Op for Pattern<R> {
+            type Output = Pattern<R>;
+            fn $op(self, rhs: Pattern<R>) -> Pattern<R> {
                 self.$combine(&rhs, self.re.$op(rhs.re))
             }
         }
-        impl<'a> $Op<&'a Pattern> for Pattern {
-            type Output = Pattern;
-            fn $op(self, rhs: &'a Pattern) -> Pattern {
+        impl<'a, const R: usize> $Op<&'a Pattern<R>> for Pattern<R> {
+            type Output = Pattern<R>;
+            fn $op(self, rhs: &'a Pattern<R>) -> Pattern<R> {
                 self.$combine(rhs, self.re.$op(rhs.re))
             }
         }
-        impl<'a> $Op<&'a Pattern> for &Pattern {
-            type Output = Pattern;
-            fn $op(self, rhs: &'a Pattern) -> Pattern {
+        impl<'a, const R: usize> $Op<&'a Pattern<R>> for &Pattern<R> {
+            type Output = Pattern<R>;
+            fn $op(self, rhs: &'a Pattern<R>) -> Pattern<R> {
                 self.$combine(rhs, self.re.$op(rhs.re))
             }
         }
-        impl $Op<f64> for Pattern {
-            type Output = Pattern;
-            fn $op(self, rhs: f64) -> Pattern {
+        impl<const R: usize> $Op<f64> for Pattern<R> {
+            type Output = Pattern<R>;
+            fn $op(self, rhs: f64) -> Pattern<R> {
                 self.$combine(&Pattern::constant(rhs), self.re.$op(rhs))
             }
         }
-        impl $Op<Pattern> for f64 {
-            type Output = Pattern;
-            fn $op(self, rhs: Pattern) -> Pattern {
+        impl<const R: usize> $Op<Pattern<R>> for f64 {
+            type Output = Pattern<R>;
+            fn $op(self, rhs: Pattern<R>) -> Pattern<R> {
                 Pattern::constant(self).$combine(&rhs, self.$op(rhs.re))
             }
         }
-        impl $OpAssign for Pattern {
-            fn $op_assign(&mut self, rhs: Pattern) {
+        impl<const R: usize> $OpAssign for Pattern<R> {
+            fn $op_assign(&mut self, rhs: Pattern<R>) {
                 *self = (*self).$op(rhs);
             }
         }
-        impl<'a> $OpAssign<&'a Pattern> for Pattern {
-            fn $op_assign(&mut self, rhs: &'a Pattern) {
+        impl<'a, const R: usize> $OpAssign<&'a Pattern<R>> for Pattern<R> {
+            fn $op_assign(&mut self, rhs: &'a Pattern<R>) {
                 *self = (*self).$op(*rhs);
             }
         }
-        impl $OpAssign<f64> for Pattern {
+        impl<const R: usize> $OpAssign<f64> for Pattern<R> {
             fn $op_assign(&mut self, rhs: f64) {
                 *self = (*self).$op(rhs);
             }
@@ -175,20 +182,20 @@ binary!(
     Rem rem RemAssign rem_assign product
 );
 
-impl Pattern {
+impl<const R: usize> Pattern<R> {
     /// `a / b`: products with `1/b`, nonlinear in `b`.
     fn quotient(&self, other: &Self, re: f64) -> Self {
         self.product(other, re).with_pairs(other.dep, other.dep)
     }
 }
 
-impl Neg for Pattern {
-    type Output = Pattern;
-    fn neg(self) -> Pattern {
+impl<const R: usize> Neg for Pattern<R> {
+    type Output = Pattern<R>;
+    fn neg(self) -> Pattern<R> {
         self.affine(-self.re)
     }
 }
-impl Zero for Pattern {
+impl<const R: usize> Zero for Pattern<R> {
     fn zero() -> Self {
         Self::constant(0.0)
     }
@@ -196,18 +203,18 @@ impl Zero for Pattern {
         self.re == 0.0
     }
 }
-impl One for Pattern {
+impl<const R: usize> One for Pattern<R> {
     fn one() -> Self {
         Self::constant(1.0)
     }
 }
-impl Num for Pattern {
+impl<const R: usize> Num for Pattern<R> {
     type FromStrRadixErr = <f64 as Num>::FromStrRadixErr;
     fn from_str_radix(s: &str, radix: u32) -> Result<Self, Self::FromStrRadixErr> {
         f64::from_str_radix(s, radix).map(Self::constant)
     }
 }
-impl Signed for Pattern {
+impl<const R: usize> Signed for Pattern<R> {
     fn abs(&self) -> Self {
         self.affine(self.re.abs())
     }
@@ -228,33 +235,33 @@ impl Signed for Pattern {
         self.re.is_sign_negative()
     }
 }
-impl Inv for Pattern {
-    type Output = Pattern;
-    fn inv(self) -> Pattern {
+impl<const R: usize> Inv for Pattern<R> {
+    type Output = Pattern<R>;
+    fn inv(self) -> Pattern<R> {
         self.recip()
     }
 }
-impl Sum for Pattern {
-    fn sum<I: Iterator<Item = Pattern>>(iter: I) -> Self {
+impl<const R: usize> Sum for Pattern<R> {
+    fn sum<I: Iterator<Item = Pattern<R>>>(iter: I) -> Self {
         iter.fold(Self::zero(), |a, b| a + b)
     }
 }
-impl<'a> Sum<&'a Pattern> for Pattern {
-    fn sum<I: Iterator<Item = &'a Pattern>>(iter: I) -> Self {
+impl<'a, const R: usize> Sum<&'a Pattern<R>> for Pattern<R> {
+    fn sum<I: Iterator<Item = &'a Pattern<R>>>(iter: I) -> Self {
         iter.fold(Self::zero(), |a, b| a + *b)
     }
 }
-impl Product for Pattern {
-    fn product<I: Iterator<Item = Pattern>>(iter: I) -> Self {
+impl<const R: usize> Product for Pattern<R> {
+    fn product<I: Iterator<Item = Pattern<R>>>(iter: I) -> Self {
         iter.fold(Self::one(), |a, b| a * b)
     }
 }
-impl<'a> Product<&'a Pattern> for Pattern {
-    fn product<I: Iterator<Item = &'a Pattern>>(iter: I) -> Self {
+impl<'a, const R: usize> Product<&'a Pattern<R>> for Pattern<R> {
+    fn product<I: Iterator<Item = &'a Pattern<R>>>(iter: I) -> Self {
         iter.fold(Self::one(), |a, b| a * *b)
     }
 }
-impl FromPrimitive for Pattern {
+impl<const R: usize> FromPrimitive for Pattern<R> {
     fn from_i64(n: i64) -> Option<Self> {
         Some(Self::constant(n as f64))
     }
@@ -265,12 +272,12 @@ impl FromPrimitive for Pattern {
         Some(Self::constant(n))
     }
 }
-impl From<f64> for Pattern {
+impl<const R: usize> From<f64> for Pattern<R> {
     fn from(re: f64) -> Self {
         Self::constant(re)
     }
 }
-impl DualStruct for Pattern {
+impl<const R: usize> DualStruct for Pattern<R> {
     type Real = f64;
     type Inner = f64;
     fn re(&self) -> f64 {
@@ -280,9 +287,9 @@ impl DualStruct for Pattern {
         Self::constant(*inner)
     }
 }
-impl Mappable<Pattern> for Pattern {
+impl<const R: usize> Mappable<Pattern<R>> for Pattern<R> {
     type Output<O> = O;
-    fn map_dual<M: Fn(Pattern) -> O, O>(self, f: M) -> O {
+    fn map_dual<M: Fn(Pattern<R>) -> O, O>(self, f: M) -> O {
         f(self)
     }
 }
@@ -296,7 +303,7 @@ macro_rules! nonlinear {
     )*};
 }
 
-impl DualNum for Pattern {
+impl<const R: usize> DualNum for Pattern<R> {
     type Primitive = f64;
     const NDERIV: usize = 2;
     type InnerDual = f64;
@@ -367,7 +374,7 @@ mod tests {
 
     #[test]
     fn products_and_functions_mark_their_pairs() {
-        let (x, y, z) = (
+        let (x, y, z): (Pattern, Pattern, Pattern) = (
             Pattern::direction(0.5, 0),
             Pattern::direction(2.0, 1),
             Pattern::direction(-1.0, 2),
@@ -388,5 +395,10 @@ mod tests {
         let a = (x + 1.0).abs() * 2.0;
         assert_eq!(a.dep, 0b1);
         assert!(!a.pair(0, 0));
+        // A Dependence keeps the dependencies and no pairs.
+        let (u, v) = (Dependence::direction(1.0, 0), Dependence::direction(2.0, 3));
+        let w = (u * v).tanh() + 4.0;
+        assert_eq!((w.dep, w.hess.len()), (0b1001, 0));
+        assert!(!w.pair(0, 3));
     }
 }
