@@ -14,8 +14,10 @@
 //! at that point (48 of the quadrotor's 153), and through the step only where the step's
 //! pattern has them. num-dual's vector duals carry all directions at once but move `(n+m)²`
 //! numbers through every operation (a 17-direction second-order dual is 2.4 kB): memory copies
-//! were half of the quadrotor's expansion. Each model is compiled for `f64`, `Dual64`,
-//! `HyperDual64` and `Pattern` whatever its size.
+//! were half of the quadrotor's expansion. The smallest models (`n + m ≤ 6`: pendulum,
+//! cart-pole, two-link arm) keep one vector-dual pass of 6 directions, cheaper there than
+//! their passes. Each model is compiled for `f64`, `Dual64`, `HyperDual64`, the two pattern
+//! types and the 6-direction vector duals, whatever its size.
 
 use crate::discretize::{step, step_into, Discretization};
 use crate::model::{Model, ModelInfo, Scalar, Stage};
@@ -751,6 +753,17 @@ fn expand<M: Model>(
 ) {
     let Some(e) = out.first() else { return };
     let (n, m) = (e.fx.nrows(), e.fu.ncols());
+    if n + m <= SMALL {
+        match order {
+            ExpansionOrder::Exact => {
+                return small::expand_stages::<M, SMALL>(model, disc, first, xs, us, p, out)
+            }
+            ExpansionOrder::GaussNewton => {
+                return small::expand_stages_gn::<M, SMALL>(model, disc, first, xs, us, p, out)
+            }
+            ExpansionOrder::First => {}
+        }
+    }
     let traced = (n + m) * (n + m + 1) / 2 >= TRACED_PAIRS;
     let exact = order == ExpansionOrder::Exact;
     // The passes this order needs (each one allocation, made once per call).
@@ -800,6 +813,13 @@ fn param_stages<M: Model>(
     let Some(b) = out.first() else { return };
     let (n, m) = (b.fp.nrows(), b.hup.nrows());
     let (nm, r) = (n + m, wrt.len());
+    if nm <= SMALL {
+        for (i, cols) in wrt.chunks(small::PARAM_CHUNK).enumerate() {
+            let c0 = i * small::PARAM_CHUNK;
+            small::param_stages::<M, SMALL>(model, disc, first, xs, us, p, lam, cols, c0, out);
+        }
+        return;
+    }
     let mut w1 = Pass::<Dual64>::new(n, m, p);
     let mut w2 = Pass::<HyperDual64>::new(n, m, p);
     let paired = nm + r <= MAX_DIRECTIONS && nm * r >= TRACED_PAIRS;
@@ -871,6 +891,244 @@ fn param_stages<M: Model>(
                 }
             }
             w2.p()[k].eps2 = 0.0;
+        }
+    }
+}
+
+/// Directions of the vector duals the smallest models are differentiated with: at `n + m ≤ 6`
+/// one evaluation carrying every direction (a 6-direction second-order dual is 43 numbers)
+/// costs less than the `(n+m)(n+m+1)/2` scalar passes and their per-pass overhead — the
+/// cart-pole's exact expansion 1.6×, its Gauss–Newton one 2× (criterion). Smaller models run
+/// padded with zero directions.
+const SMALL: usize = 6;
+
+/// Vector-dual kernels for models of at most [`SMALL`] directions.
+mod small {
+    use super::*;
+    use nalgebra::Const;
+    use num_dual::{Derivative, Dual2SVec64, DualSVec64, HyperDualSVec64};
+
+    /// Parameter columns per hyper-dual evaluation of the θ-blocks.
+    pub(super) const PARAM_CHUNK: usize = 8;
+
+    /// Copies the leading `nm`×`nm` block of a K×K dual Hessian (or zeros) into `dst`, column-major.
+    pub(super) fn copy_hessian<const K: usize>(
+        h: &Derivative<f64, Const<K>, Const<K>>,
+        nm: usize,
+        dst: &mut [f64],
+    ) {
+        match &h.0 {
+            Some(h) => {
+                for b in 0..nm {
+                    for a in 0..nm {
+                        dst[a + b * nm] = h[(a, b)];
+                    }
+                }
+            }
+            None => dst[..nm * nm].fill(0.0),
+        }
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    pub(super) fn expand_stages<M: Model, const K: usize>(
+        model: &M,
+        disc: &Discretization,
+        first: Stage,
+        xs: &[DVector<f64>],
+        us: &[DVector<f64>],
+        p: &[f64],
+        out: &mut [StageExpansion],
+    ) {
+        type D<const K: usize> = Dual2SVec64<K>;
+        let (n, m) = (out[0].fx.nrows(), out[0].fu.ncols());
+        let nm = n + m;
+        let pd: Vec<D<K>> = p.iter().map(|&v| D::<K>::from_re(v)).collect();
+        let zero = D::<K>::from_re(0.0);
+        let mut z = [zero; K];
+        let mut f = [zero; K];
+        let mut scratch = [[zero; K]; 4];
+        for (t, e) in out.iter_mut().enumerate() {
+            let s = first.after(t, disc.dt);
+            for i in 0..n {
+                z[i] = D::<K>::from_re(xs[t][i]).derivative(i);
+            }
+            for j in 0..m {
+                z[n + j] = D::<K>::from_re(us[t][j]).derivative(n + j);
+            }
+            let (x, u) = z[..nm].split_at(n);
+            step_into(
+                model,
+                disc,
+                s,
+                x,
+                u,
+                &pd,
+                &mut f[..n],
+                scratch.as_flattened_mut(),
+            );
+            let c = model.stage_cost(s, x, u, &pd);
+            e.cost = c.re;
+            match &c.v1.0 {
+                Some(g) => {
+                    for i in 0..n {
+                        e.cx[i] = g[i];
+                    }
+                    for j in 0..m {
+                        e.cu[j] = g[n + j];
+                    }
+                }
+                None => {
+                    e.cx.fill(0.0);
+                    e.cu.fill(0.0);
+                }
+            }
+            copy_hessian(&c.v2, nm, e.czz.as_mut_slice());
+            let fzz = e.fzz.as_mut_slice();
+            for (i, fi) in f[..n].iter().enumerate() {
+                e.f[i] = fi.re;
+                match &fi.v1.0 {
+                    Some(g) => {
+                        for j in 0..n {
+                            e.fx[(i, j)] = g[j];
+                        }
+                        for j in 0..m {
+                            e.fu[(i, j)] = g[n + j];
+                        }
+                    }
+                    None => {
+                        e.fx.row_mut(i).fill(0.0);
+                        e.fu.row_mut(i).fill(0.0);
+                    }
+                }
+                copy_hessian(&fi.v2, nm, &mut fzz[i * nm * nm..(i + 1) * nm * nm]);
+            }
+        }
+    }
+
+    /// [`expand_stages`] without the dynamics Hessians.
+    pub(super) fn expand_stages_gn<M: Model, const K: usize>(
+        model: &M,
+        disc: &Discretization,
+        first: Stage,
+        xs: &[DVector<f64>],
+        us: &[DVector<f64>],
+        p: &[f64],
+        out: &mut [StageExpansion],
+    ) {
+        type D1<const K: usize> = DualSVec64<K>;
+        type D2<const K: usize> = Dual2SVec64<K>;
+        let (n, m) = (out[0].fx.nrows(), out[0].fu.ncols());
+        let nm = n + m;
+        let pd1: Vec<D1<K>> = p.iter().map(|&v| D1::<K>::from_re(v)).collect();
+        let pd2: Vec<D2<K>> = p.iter().map(|&v| D2::<K>::from_re(v)).collect();
+        let zero1 = D1::<K>::from_re(0.0);
+        let zero2 = D2::<K>::from_re(0.0);
+        let (mut z1, mut z2) = ([zero1; K], [zero2; K]);
+        let mut f = [zero1; K];
+        let mut scratch = [[zero1; K]; 4];
+        for (t, e) in out.iter_mut().enumerate() {
+            let s = first.after(t, disc.dt);
+            for i in 0..nm {
+                let v = if i < n { xs[t][i] } else { us[t][i - n] };
+                z1[i] = D1::<K>::from_re(v).derivative(i);
+                z2[i] = D2::<K>::from_re(v).derivative(i);
+            }
+            let (x, u) = z1[..nm].split_at(n);
+            step_into(
+                model,
+                disc,
+                s,
+                x,
+                u,
+                &pd1,
+                &mut f[..n],
+                scratch.as_flattened_mut(),
+            );
+            let (x2, u2) = z2[..nm].split_at(n);
+            let c = model.stage_cost(s, x2, u2, &pd2);
+            e.cost = c.re;
+            for i in 0..n {
+                e.cx[i] = c.v1.0.as_ref().map_or(0.0, |g| g[i]);
+            }
+            for j in 0..m {
+                e.cu[j] = c.v1.0.as_ref().map_or(0.0, |g| g[n + j]);
+            }
+            copy_hessian(&c.v2, nm, e.czz.as_mut_slice());
+            for (i, fi) in f[..n].iter().enumerate() {
+                e.f[i] = fi.re;
+                let g = |j: usize| fi.eps.0.as_ref().map_or(0.0, |g| g[j]);
+                for j in 0..n {
+                    e.fx[(i, j)] = g(j);
+                }
+                for j in 0..m {
+                    e.fu[(i, j)] = g(n + j);
+                }
+            }
+        }
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    pub(super) fn param_stages<M: Model, const K: usize>(
+        model: &M,
+        disc: &Discretization,
+        first: Stage,
+        xs: &[DVector<f64>],
+        us: &[DVector<f64>],
+        p: &[f64],
+        lam: &[DVector<f64>],
+        cols: &[usize],
+        c0: usize,
+        out: &mut [ParamBlocks],
+    ) {
+        type D<const K: usize> = HyperDualSVec64<K, PARAM_CHUNK>;
+        let (n, m) = (out[0].fp.nrows(), out[0].hup.nrows());
+        let nm = n + m;
+        let mut pd: Vec<D<K>> = p.iter().map(|&v| D::<K>::from_re(v)).collect();
+        for (j, &i) in cols.iter().enumerate() {
+            pd[i] = pd[i].derivative2(j);
+        }
+        let zero = D::<K>::from_re(0.0);
+        let mut z = [zero; K];
+        let mut f = [zero; K];
+        let mut scratch = [[zero; K]; 4];
+        for (t, blk) in out.iter_mut().enumerate() {
+            let s = first.after(t, disc.dt);
+            for i in 0..n {
+                z[i] = D::<K>::from_re(xs[t][i]).derivative1(i);
+            }
+            for j in 0..m {
+                z[n + j] = D::<K>::from_re(us[t][j]).derivative1(n + j);
+            }
+            let (x, u) = z[..nm].split_at(n);
+            step_into(
+                model,
+                disc,
+                s,
+                x,
+                u,
+                &pd,
+                &mut f[..n],
+                scratch.as_flattened_mut(),
+            );
+            let mut ham = model.stage_cost(s, x, u, &pd);
+            for (fi, &li) in f[..n].iter().zip(lam[t].iter()) {
+                ham += *fi * li;
+            }
+            for (i, fi) in f[..n].iter().enumerate() {
+                for j in 0..cols.len() {
+                    blk.fp[(i, c0 + j)] = fi.eps2.0.as_ref().map_or(0.0, |g| g[j]);
+                }
+            }
+            for j in 0..cols.len() {
+                for a in 0..nm {
+                    let v = ham.eps1eps2.0.as_ref().map_or(0.0, |h| h[(a, j)]);
+                    if a < n {
+                        blk.hxp[(a, c0 + j)] = v;
+                    } else {
+                        blk.hup[(a - n, c0 + j)] = v;
+                    }
+                }
+            }
         }
     }
 }
