@@ -753,16 +753,13 @@ fn expand<M: Model>(
 ) {
     let Some(e) = out.first() else { return };
     let (n, m) = (e.fx.nrows(), e.fu.ncols());
-    if n + m <= SMALL {
-        match order {
-            ExpansionOrder::Exact => {
-                return small::expand_stages::<M, SMALL>(model, disc, first, xs, us, p, out)
-            }
-            ExpansionOrder::GaussNewton => {
-                return small::expand_stages_gn::<M, SMALL>(model, disc, first, xs, us, p, out)
-            }
-            ExpansionOrder::First => {}
-        }
+    if n + m <= SMALL && order != ExpansionOrder::First {
+        let exact = order == ExpansionOrder::Exact;
+        return if n + m <= TINY {
+            small::expand::<M, TINY>(model, disc, first, xs, us, p, exact, out)
+        } else {
+            small::expand::<M, SMALL>(model, disc, first, xs, us, p, exact, out)
+        };
     }
     let traced = (n + m) * (n + m + 1) / 2 >= TRACED_PAIRS;
     let exact = order == ExpansionOrder::Exact;
@@ -816,7 +813,11 @@ fn param_stages<M: Model>(
     if nm <= SMALL {
         for (i, cols) in wrt.chunks(small::PARAM_CHUNK).enumerate() {
             let c0 = i * small::PARAM_CHUNK;
-            small::param_stages::<M, SMALL>(model, disc, first, xs, us, p, lam, cols, c0, out);
+            if nm <= TINY {
+                small::param_stages::<M, TINY>(model, disc, first, xs, us, p, lam, cols, c0, out);
+            } else {
+                small::param_stages::<M, SMALL>(model, disc, first, xs, us, p, lam, cols, c0, out);
+            }
         }
         return;
     }
@@ -898,9 +899,12 @@ fn param_stages<M: Model>(
 /// Directions of the vector duals the smallest models are differentiated with: at `n + m ≤ 6`
 /// one evaluation carrying every direction (a 6-direction second-order dual is 43 numbers)
 /// costs less than the `(n+m)(n+m+1)/2` scalar passes and their per-pass overhead — the
-/// cart-pole's exact expansion 1.6×, its Gauss–Newton one 2× (criterion). Smaller models run
-/// padded with zero directions.
+/// cart-pole's exact expansion 1.6×, its Gauss–Newton one 2× (criterion). Models of at most
+/// [`TINY`] directions get their own size: padded to 6, the time-warped pendulum of Table 4.1
+/// took 1.4× the instructions of its scalar passes.
 const SMALL: usize = 6;
+/// The vector-dual size of the pendulum-sized models.
+const TINY: usize = 3;
 
 /// Vector-dual kernels for models of at most [`SMALL`] directions.
 mod small {
@@ -910,6 +914,25 @@ mod small {
 
     /// Parameter columns per hyper-dual evaluation of the θ-blocks.
     pub(super) const PARAM_CHUNK: usize = 8;
+
+    /// [`expand_stages`] (`exact`) or [`expand_stages_gn`] with `K` directions.
+    #[allow(clippy::too_many_arguments)]
+    pub(super) fn expand<M: Model, const K: usize>(
+        model: &M,
+        disc: &Discretization,
+        first: Stage,
+        xs: &[DVector<f64>],
+        us: &[DVector<f64>],
+        p: &[f64],
+        exact: bool,
+        out: &mut [StageExpansion],
+    ) {
+        if exact {
+            expand_stages::<M, K>(model, disc, first, xs, us, p, out)
+        } else {
+            expand_stages_gn::<M, K>(model, disc, first, xs, us, p, out)
+        }
+    }
 
     /// Copies the leading `nm`×`nm` block of a K×K dual Hessian (or zeros) into `dst`, column-major.
     pub(super) fn copy_hessian<const K: usize>(
