@@ -70,7 +70,22 @@ impl Store {
     /// and a 5 s busy timeout. Files that are not oclab stores, or whose schema
     /// is newer than [`SCHEMA_VERSION`], are refused without being modified.
     pub fn open(path: &Path) -> Result<Store, StoreError> {
-        Self::open_with(path, schema::MIGRATIONS)
+        // SQLite answers "database is locked" at once, without waiting in its busy handler,
+        // where waiting could deadlock, e.g. several processes switching a fresh file to WAL
+        // together (seen in the concurrency test). Every step of an open may be repeated, so
+        // the whole open is, until the busy timeout.
+        let deadline = std::time::Instant::now() + BUSY_TIMEOUT;
+        loop {
+            match Self::open_with(path, schema::MIGRATIONS) {
+                Err(StoreError::CannotOpen { source, .. })
+                    if source.sqlite_error_code() == Some(rusqlite::ErrorCode::DatabaseBusy)
+                        && std::time::Instant::now() < deadline =>
+                {
+                    std::thread::sleep(Duration::from_millis(10));
+                }
+                opened => return opened,
+            }
+        }
     }
 
     /// [`Store::open`] with an explicit migration list, so tests can exercise multi-step upgrades.
