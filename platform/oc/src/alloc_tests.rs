@@ -102,7 +102,7 @@ fn ddp_backward_pass_and_line_search_allocate_nothing() {
         let problem = problem(&model, horizon);
         let traj = problem.rollout(&problem.zero_controls()).unwrap();
         let cost = problem.cost(&traj);
-        let mut ws = ddp::Workspace::new(&problem);
+        let mut ws = ddp::Workspace::new(&problem, None);
         let (x, u, p) = (&traj.x, &traj.u, &problem.params);
         let (expand, ()) = allocations(|| {
             problem.model.stage_expansions(
@@ -151,7 +151,7 @@ fn bounded_allocations(m: usize) {
         .with_bounds(vec![-0.5; m], vec![0.5; m])
         .unwrap();
     let traj = problem.rollout(&problem.zero_controls()).unwrap();
-    let mut ws = ddp::Workspace::new(&problem);
+    let mut ws = ddp::Workspace::new(&problem, None);
     let (x, u, p) = (&traj.x, &traj.u, &problem.params);
     problem
         .model

@@ -70,19 +70,14 @@ impl AuxiliarySystem {
         let (xs, us) = (&sol.traj.x[..horizon], &sol.traj.u[..]);
         let mut exp = vec![StageExpansion::zeros(info.n(), info.m()); horizon];
         model.stage_expansions(&problem.disc, xs, us, p, ExpansionOrder::Exact, &mut exp);
-        Ok(Self::from_expansion(problem, sol, exp, wrt))
+        Ok(Self::from_expansion(problem, sol, &exp, wrt))
     }
 
     /// [`AuxiliarySystem::along`] for a solution whose exact expansion is at hand.
     pub fn of(solved: &Solved, wrt: &[usize]) -> OcResult<Self> {
         let (problem, sol) = (solved.problem, &solved.solution);
         Self::check(problem, sol)?;
-        Ok(Self::from_expansion(
-            problem,
-            sol,
-            solved.expansion.clone(),
-            wrt,
-        ))
+        Ok(Self::from_expansion(problem, sol, &solved.expansion, wrt))
     }
 
     /// Errors when `sol` does not fit `problem` or touches a control bound (where the
@@ -105,7 +100,7 @@ impl AuxiliarySystem {
     fn from_expansion(
         problem: &Problem,
         sol: &Solution,
-        exp: Vec<StageExpansion>,
+        exp: &[StageExpansion],
         wrt: &[usize],
     ) -> Self {
         let (model, p, horizon) = (problem.model, &problem.params, problem.horizon);
@@ -117,20 +112,22 @@ impl AuxiliarySystem {
             model.param_blocks(&problem.disc, xs, us, p, &sol.costate, wrt, &mut blocks);
         }
         let mut h = DMatrix::zeros(n + m, n + m);
+        // Borrowed: the expansions' dynamics Hessians (n(n+m)² numbers a stage) stay where
+        // they are; copying them was a tenth of a rocket's learning iteration.
         let stages = exp
-            .into_iter()
+            .iter()
             .zip(blocks)
             .zip(&sol.costate)
             .map(|((e, b), lam)| {
                 e.hamiltonian_hessian_into(Some(lam), &mut h);
                 StageDerivs {
-                    f: e.f,
+                    f: e.f.clone(),
                     cost: e.cost,
-                    fx: e.fx,
-                    fu: e.fu,
+                    fx: e.fx.clone(),
+                    fu: e.fu.clone(),
                     fp: b.fp,
-                    cx: e.cx,
-                    cu: e.cu,
+                    cx: e.cx.clone(),
+                    cu: e.cu.clone(),
                     hxx: h.view((0, 0), (n, n)).into_owned(),
                     hxu: h.view((0, n), (n, m)).into_owned(),
                     huu: h.view((n, n), (m, m)).into_owned(),

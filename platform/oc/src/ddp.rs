@@ -190,11 +190,13 @@ where
 }
 
 impl Workspace {
-    pub(crate) fn new(problem: &Problem) -> Self {
+    /// A workspace whose expansions are `exp` when given (a nearby solution's, of the right
+    /// sizes), else zeros: a rocket's are 1 MB, not worth allocating to overwrite.
+    pub(crate) fn new(problem: &Problem, exp: Option<Vec<StageExpansion>>) -> Self {
         let info = problem.model.info();
         let (n, m, horizon) = (info.n(), info.m(), problem.horizon);
         Self {
-            exp: vec![StageExpansion::zeros(n, m); horizon],
+            exp: exp.unwrap_or_else(|| vec![StageExpansion::zeros(n, m); horizon]),
             lambda: vec![DVector::zeros(n); horizon],
             hu: vec![DVector::zeros(m); horizon],
             k: vec![DVector::zeros(m); horizon],
@@ -388,20 +390,16 @@ fn solve_expanded(
     let mut traj = problem.rollout(&u0)?;
     let mut cost = finite_cost(problem, &traj)?;
     let mut mu = opts.mu_init;
-    let mut ws = Workspace::new(problem);
     let (model, p, horizon) = (problem.model, &problem.params, problem.horizon);
+    let (n, m) = (model.info().n(), model.info().m());
     let exact_mode = opts.hessian == Hessian::Exact;
     let fits = |c: &Curvature| {
-        let sizes = |e: &StageExpansion| (e.fx.shape(), e.fu.shape());
-        c.0.len() == ws.exp.len() && c.0.iter().zip(&ws.exp).all(|(a, b)| sizes(a) == sizes(b))
+        let sizes = |e: &StageExpansion| e.fx.shape() == (n, n) && e.fu.shape() == (n, m);
+        c.0.len() == horizon && c.0.iter().all(sizes)
     };
-    let mut reuse = match near {
-        Some(c) if fits(&c) => {
-            ws.exp = c.0;
-            true
-        }
-        _ => false,
-    };
+    let near = near.filter(fits).map(|c| c.0);
+    let mut reuse = near.is_some();
+    let mut ws = Workspace::new(problem, near);
     let mut exact = !reuse && exact_mode && (warm.is_some() || opts.exact_below >= f64::INFINITY);
     for iteration in 0..=opts.max_iterations {
         if reuse && iteration == NEAR_ITERATIONS {
