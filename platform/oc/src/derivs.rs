@@ -14,10 +14,11 @@
 //! at that point (48 of the quadrotor's 153), and through the step only where the step's
 //! pattern has them. num-dual's vector duals carry all directions at once but move `(n+m)²`
 //! numbers through every operation (a 17-direction second-order dual is 2.4 kB): memory copies
-//! were half of the quadrotor's expansion. The smallest models (`n + m ≤ 6`: pendulum,
-//! cart-pole, two-link arm) keep one vector-dual pass of 6 directions, cheaper there than
-//! their passes. Each model is compiled for `f64`, `Dual64`, `HyperDual64`, the two pattern
-//! types and the 6-direction vector duals, whatever its size.
+//! were half of the quadrotor's expansion. The smallest models (`n + m ≤ 6` known at compile
+//! time, [`Model::DIRECTIONS`]: pendulum, cart-pole) have their second derivatives from one
+//! pass of vector duals of exactly their size, cheaper there than the scalar passes. Each model
+//! is compiled for `f64`, `Dual64` and either its vector duals or `HyperDual64` and the two
+//! pattern types, never both.
 
 use crate::discretize::{step, step_into, Discretization};
 use crate::model::{Model, ModelInfo, Scalar, Stage};
@@ -417,9 +418,28 @@ impl<M: Model> DynModel for M {
             hxx: DMatrix::zeros(n, n),
             hxp: DMatrix::zeros(n, wrt.len()),
         };
+        // Which pairs (and gradients) may be nonzero: one pattern evaluation, when the pairs
+        // are many: a final cost on a few of the states has few.
+        let pattern =
+            (n * (n + 1) / 2 >= TRACED_PAIRS && n + wrt.len() <= MAX_DIRECTIONS).then(|| {
+                let xs: Vec<Pattern> = (0..n).map(|a| Pattern::direction(x[a], a)).collect();
+                let mut ps: Vec<Pattern> = p.iter().map(|&v| Pattern::constant(v)).collect();
+                for (j, &k) in wrt.iter().enumerate() {
+                    ps[k] = Pattern::direction(p[k], n + j);
+                }
+                Model::final_cost(self, &xs, &ps)
+            });
+        let has = |a: usize, b: usize| {
+            pattern
+                .as_ref()
+                .is_none_or(|h| h.pair(a, b) || a == b && h.dep >> a & 1 == 1)
+        };
         for a in 0..n {
             xd[a].eps1 = 1.0;
             for b in a..n {
+                if !has(a, b) {
+                    continue;
+                }
                 xd[b].eps2 = 1.0;
                 let h = self.final_cost(&xd, &pd);
                 if b == a {
@@ -433,7 +453,7 @@ impl<M: Model> DynModel for M {
         }
         for (j, &k) in wrt.iter().enumerate() {
             pd[k].eps2 = 1.0;
-            for a in 0..n {
+            for a in (0..n).filter(|&a| has(a, n + j)) {
                 xd[a].eps1 = 1.0;
                 out.hxp[(a, j)] = self.final_cost(&xd, &pd).eps1eps2;
                 xd[a].eps1 = 0.0;
@@ -753,20 +773,26 @@ fn expand<M: Model>(
 ) {
     let Some(e) = out.first() else { return };
     let (n, m) = (e.fx.nrows(), e.fu.ncols());
-    if n + m <= SMALL && order != ExpansionOrder::First {
+    if const { vector_size(M::DIRECTIONS) > 0 } {
+        assert_directions::<M>(n + m);
+        if order == ExpansionOrder::First {
+            return first_orders(model, disc, first, xs, us, p, out);
+        }
         let exact = order == ExpansionOrder::Exact;
-        return if n + m <= TINY {
-            small::expand::<M, TINY>(model, disc, first, xs, us, p, exact, out)
-        } else {
-            small::expand::<M, SMALL>(model, disc, first, xs, us, p, exact, out)
-        };
+        return sized!(
+            small::expand,
+            M,
+            (model, disc, first, xs, us, p, exact, out)
+        );
+    }
+    if order == ExpansionOrder::First {
+        return first_orders(model, disc, first, xs, us, p, out);
     }
     let traced = (n + m) * (n + m + 1) / 2 >= TRACED_PAIRS;
     let exact = order == ExpansionOrder::Exact;
     // The passes this order needs (each one allocation, made once per call).
-    let second = order != ExpansionOrder::First;
-    let mut tracer = (second && traced).then(|| Pass::<Pattern>::new(n, m, p));
-    let mut w2 = second.then(|| Pass::<HyperDual64>::new(n, m, p));
+    let mut tracer = traced.then(|| Pass::<Pattern>::new(n, m, p));
+    let mut w2 = Pass::<HyperDual64>::new(n, m, p);
     // An exact expansion over every pair has the first derivatives from its passes.
     let mut w1 = (!exact || traced).then(|| Pass::<Dual64>::new(n, m, p));
     for (t, e) in out.iter_mut().enumerate() {
@@ -776,17 +802,33 @@ fn expand<M: Model>(
             w1.at(x, u);
             first_order(model, disc, s, w1, e);
         }
-        if let Some(w2) = &mut w2 {
-            let pairs = match &mut tracer {
-                Some(tracer) => {
-                    traced_at(tracer, x, u);
-                    Pairs::traced(model, disc, s, tracer, n + m)
-                }
-                None => Pairs::all(),
-            };
-            w2.at(x, u);
-            second_order(model, disc, s, w2, &pairs, exact, e);
-        }
+        let pairs = match &mut tracer {
+            Some(tracer) => {
+                traced_at(tracer, x, u);
+                Pairs::traced(model, disc, s, tracer, n + m)
+            }
+            None => Pairs::all(),
+        };
+        w2.at(x, u);
+        second_order(model, disc, s, &mut w2, &pairs, exact, e);
+    }
+}
+
+/// The values and first derivatives of the stages from `first` on, by [`first_order`].
+fn first_orders<M: Model>(
+    model: &M,
+    disc: &Discretization,
+    first: Stage,
+    xs: &[DVector<f64>],
+    us: &[DVector<f64>],
+    p: &[f64],
+    out: &mut [StageExpansion],
+) {
+    let Some(e) = out.first() else { return };
+    let mut w = Pass::<Dual64>::new(e.fx.nrows(), e.fu.ncols(), p);
+    for (t, e) in out.iter_mut().enumerate() {
+        w.at(xs[t].as_slice(), us[t].as_slice());
+        first_order(model, disc, first.after(t, disc.dt), &mut w, e);
     }
 }
 
@@ -810,14 +852,15 @@ fn param_stages<M: Model>(
     let Some(b) = out.first() else { return };
     let (n, m) = (b.fp.nrows(), b.hup.nrows());
     let (nm, r) = (n + m, wrt.len());
-    if nm <= SMALL {
+    if const { vector_size(M::DIRECTIONS) > 0 } {
+        assert_directions::<M>(nm);
         for (i, cols) in wrt.chunks(small::PARAM_CHUNK).enumerate() {
             let c0 = i * small::PARAM_CHUNK;
-            if nm <= TINY {
-                small::param_stages::<M, TINY>(model, disc, first, xs, us, p, lam, cols, c0, out);
-            } else {
-                small::param_stages::<M, SMALL>(model, disc, first, xs, us, p, lam, cols, c0, out);
-            }
+            sized!(
+                small::param_stages,
+                M,
+                (model, disc, first, xs, us, p, lam, cols, c0, out)
+            );
         }
         return;
     }
@@ -896,17 +939,56 @@ fn param_stages<M: Model>(
     }
 }
 
-/// Directions of the vector duals the smallest models are differentiated with: at `n + m ≤ 6`
-/// one evaluation carrying every direction (a 6-direction second-order dual is 43 numbers)
-/// costs less than the `(n+m)(n+m+1)/2` scalar passes and their per-pass overhead — the
-/// cart-pole's exact expansion 1.6×, its Gauss–Newton one 2× (criterion). Models of at most
-/// [`TINY`] directions get their own size: padded to 6, the time-warped pendulum of Table 4.1
-/// took 1.4× the instructions of its scalar passes.
-const SMALL: usize = 6;
-/// The vector-dual size of the pendulum-sized models.
-const TINY: usize = 3;
+/// The most directions ([`Model::DIRECTIONS`]) a model is differentiated with vector duals
+/// for: up to 6, one evaluation carrying every direction (a 6-direction second-order dual is 43
+/// numbers) costs less than the `(n+m)(n+m+1)/2` scalar passes and their per-pass overhead —
+/// the cart-pole's exact expansion 1.6×, its Gauss–Newton one 2× (criterion).
+const MAX_VECTOR: usize = 6;
 
-/// Vector-dual kernels for models of at most [`SMALL`] directions.
+/// The vector-dual size of a model of `directions` ([`Model::DIRECTIONS`]): exactly its
+/// `n + m` up to [`MAX_VECTOR`], else 0 (scalar passes, also for sizes known only at run time).
+const fn vector_size(directions: Option<usize>) -> usize {
+    match directions {
+        Some(k) if k <= MAX_VECTOR => k,
+        _ => 0,
+    }
+}
+
+/// A model's [`Model::DIRECTIONS`] is its `n + m`: the vector-dual kernels index by it.
+fn assert_directions<M: Model>(nm: usize) {
+    assert_eq!(
+        M::DIRECTIONS,
+        Some(nm),
+        "`Model::DIRECTIONS` of `{}` is not its n + m",
+        std::any::type_name::<M>()
+    );
+}
+
+/// `$kernel::<M, K>($args)` with `K` the vector size of `M` (1 to [`MAX_VECTOR`]). Each branch
+/// is an `if const`, so only the model's own size is compiled for it.
+macro_rules! sized {
+    ($($kernel:ident)::+, $M:ty, ($($arg:expr),*)) => {{
+        const fn is<M: Model>(k: usize) -> bool {
+            vector_size(M::DIRECTIONS) == k
+        }
+        if const { is::<$M>(1) } {
+            $($kernel)::+::<$M, 1>($($arg),*)
+        } else if const { is::<$M>(2) } {
+            $($kernel)::+::<$M, 2>($($arg),*)
+        } else if const { is::<$M>(3) } {
+            $($kernel)::+::<$M, 3>($($arg),*)
+        } else if const { is::<$M>(4) } {
+            $($kernel)::+::<$M, 4>($($arg),*)
+        } else if const { is::<$M>(5) } {
+            $($kernel)::+::<$M, 5>($($arg),*)
+        } else {
+            $($kernel)::+::<$M, MAX_VECTOR>($($arg),*)
+        }
+    }};
+}
+use sized;
+
+/// Vector-dual kernels for models of at most [`MAX_VECTOR`] directions.
 mod small {
     use super::*;
     use nalgebra::Const;

@@ -99,6 +99,12 @@ impl Stage {
 /// learning method changes θ without rebuilding the model. Use [`crate::DynModel`] (implemented
 /// for every `Model`) where an object-safe interface is needed.
 pub trait Model: Send + Sync {
+    /// `n + m` when every instance of the model has the same state and control sizes (the
+    /// pendulum's 3), `None` when they are known only at run time (a URDF robot, a network).
+    /// The engine differentiates a model of at most 6 such directions with num-dual's vector
+    /// duals, sized at compile time, and every other with scalar passes; only the code of the
+    /// chosen way is compiled for the model. A wrapper that keeps `x` and `u` forwards it.
+    const DIRECTIONS: Option<usize> = None;
     /// Variable names and dimensions.
     fn info(&self) -> &ModelInfo;
     /// Continuous-time dynamics at stage `s`: writes `ẋ` into `dxdt` (length n).

@@ -153,6 +153,7 @@ fn inner_cost<M: Model, D: Scalar>(m: &M, s: Stage, x: &[D], u: &[D], p: &[D]) -
 }
 
 impl<M: Model> Model for Warped<M> {
+    const DIRECTIONS: Option<usize> = M::DIRECTIONS;
     fn info(&self) -> &ModelInfo {
         &self.info
     }

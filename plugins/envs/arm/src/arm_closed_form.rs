@@ -43,6 +43,7 @@ pub(crate) fn arm_cost<D: Scalar>(x: &[D], p: &[D]) -> D {
 }
 
 impl Model for ArmClosedForm {
+    const DIRECTIONS: Option<usize> = Some(6);
     fn info(&self) -> &ModelInfo {
         &self.info
     }

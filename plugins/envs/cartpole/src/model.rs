@@ -30,6 +30,7 @@ impl Default for CartPole {
 }
 
 impl Model for CartPole {
+    const DIRECTIONS: Option<usize> = Some(5);
     fn info(&self) -> &ModelInfo {
         &self.info
     }

@@ -166,6 +166,7 @@ fn dot<D: Scalar>(w: &[D], phi: &[D]) -> D {
 }
 
 impl<M: Model, F: FeatureSet> Model for FeatureModel<M, F> {
+    const DIRECTIONS: Option<usize> = M::DIRECTIONS;
     fn info(&self) -> &ModelInfo {
         &self.info
     }

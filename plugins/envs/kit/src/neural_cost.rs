@@ -115,6 +115,7 @@ impl<M: Model> NeuralCostModel<M> {
 }
 
 impl<M: Model> Model for NeuralCostModel<M> {
+    const DIRECTIONS: Option<usize> = M::DIRECTIONS;
     fn info(&self) -> &ModelInfo {
         &self.info
     }

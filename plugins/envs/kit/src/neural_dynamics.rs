@@ -85,6 +85,7 @@ impl<M: Model> NeuralDynamicsModel<M> {
 }
 
 impl<M: Model> Model for NeuralDynamicsModel<M> {
+    const DIRECTIONS: Option<usize> = M::DIRECTIONS;
     fn info(&self) -> &ModelInfo {
         &self.info
     }

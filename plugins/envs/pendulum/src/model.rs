@@ -30,6 +30,7 @@ impl Default for Pendulum {
 }
 
 impl Model for Pendulum {
+    const DIRECTIONS: Option<usize> = Some(3);
     fn info(&self) -> &ModelInfo {
         &self.info
     }

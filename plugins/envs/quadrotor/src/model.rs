@@ -52,6 +52,7 @@ impl Default for Quadrotor {
 }
 
 impl Model for Quadrotor {
+    const DIRECTIONS: Option<usize> = Some(17);
     fn info(&self) -> &ModelInfo {
         &self.info
     }

@@ -54,6 +54,7 @@ fn sq<D: Scalar>(v: &[D]) -> D {
 }
 
 impl Model for Rocket {
+    const DIRECTIONS: Option<usize> = Some(16);
     fn info(&self) -> &ModelInfo {
         &self.info
     }
