@@ -773,23 +773,19 @@ fn expand<M: Model>(
 ) {
     let Some(e) = out.first() else { return };
     let (n, m) = (e.fx.nrows(), e.fu.ncols());
+    if order == ExpansionOrder::First {
+        return first_orders(model, disc, first, xs, us, p, out);
+    }
+    let exact = order == ExpansionOrder::Exact;
     if const { vector_size(M::DIRECTIONS) > 0 } {
         assert_directions::<M>(n + m);
-        if order == ExpansionOrder::First {
-            return first_orders(model, disc, first, xs, us, p, out);
-        }
-        let exact = order == ExpansionOrder::Exact;
         return sized!(
             small::expand,
             M,
             (model, disc, first, xs, us, p, exact, out)
         );
     }
-    if order == ExpansionOrder::First {
-        return first_orders(model, disc, first, xs, us, p, out);
-    }
     let traced = (n + m) * (n + m + 1) / 2 >= TRACED_PAIRS;
-    let exact = order == ExpansionOrder::Exact;
     // The passes this order needs (each one allocation, made once per call).
     let mut tracer = traced.then(|| Pass::<Pattern>::new(n, m, p));
     let mut w2 = Pass::<HyperDual64>::new(n, m, p);

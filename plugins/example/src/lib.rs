@@ -40,6 +40,8 @@ impl PointMass {
 }
 
 impl Model for PointMass {
+    // n + m = 2 + 1 for every point mass: differentiated with 3-direction vector duals.
+    const DIRECTIONS: Option<usize> = Some(3);
     fn info(&self) -> &ModelInfo {
         &self.info
     }
