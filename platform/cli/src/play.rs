@@ -1,5 +1,6 @@
 //! `oclab play`: the human–robot games of thesis §5.6. The robot plans; its motion is sketched
-//! in the terminal; the player answers with key strokes (`left@11`); the robot learns from them
+//! in the terminal and played step by step; the player presses keys while it plays ([`live`];
+//! typed strokes such as `left@11` when input is piped); the robot learns from them
 //! by `corrections` and plans again — until the rapier check finds the plan clear of every
 //! obstacle and through every gate, or the round limit. Each round is one run of the game's
 //! manifest (`experiments/corrections/game_<name>.toml`) whose `script` setting holds the rounds
@@ -16,6 +17,8 @@ use oclab_methods::corrections::{parse_script, script_rounds, KeyMap};
 use std::io::{BufRead, Write};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::AtomicBool;
+
+mod live;
 
 /// A game of thesis §5.6.
 #[derive(Clone, Copy, Debug, clap::ValueEnum)]
@@ -71,10 +74,15 @@ pub struct PlayArgs {
 /// The key maps, for `oclab play --help`.
 pub fn keys_help() -> String {
     let mut out = String::from(
-        "Each round, type the corrections of the motion shown: KEY@STEP (e.g. left@11: the key \
-         pressed when the robot was at control step 11), several separated by spaces, keys \
-         pressed together joined by + (up+left@10); `none` to let the robot try again unchanged, \
-         `done` to accept the motion, `quit` to stop.\n",
+        "Each round the robot's motion plays in the terminal, one control step at a time: press \
+         the keys below while it plays to correct it at the step shown (keys pressed at one step \
+         act together); then Enter sends the corrections (with none, Enter accepts the motion), \
+         Space plays the motion again, Backspace clears, Esc quits.\n\n\
+         With input piped (not a terminal), type each round's corrections as a line instead: \
+         KEY@STEP (e.g. left@11: the key pressed when the robot was at control step 11), several \
+         separated by spaces, keys pressed together joined by + (up+left@10); `none` to let the \
+         robot try again unchanged, `done` to accept the motion, `quit` to stop. A --script file \
+         holds such lines, one per round.\n",
     );
     for (game, keys, table) in [
         ("arm", KeyMap::Arm, "Table 5.1"),
@@ -116,7 +124,15 @@ pub fn play(args: PlayArgs) -> Result<(), Failure> {
         Some(file) => Some(read_script(file, keys, m, horizon)?.into_iter()),
         None => None,
     };
-    println!("{}", keys_line(keys));
+    // In a terminal the motion plays and the player presses keys; piped input is read as lines.
+    let keyboard = match scripted.is_some() {
+        true => None,
+        false => live::Keyboard::open(),
+    };
+    if keyboard.is_none() {
+        println!("{}", keys_line(keys));
+    }
+    let state_names = &spec.env.built.model.info().states;
     let mut played: Vec<String> = Vec::new();
     for round in 1..=args.rounds + 1 {
         let script = played
@@ -177,9 +193,18 @@ pub fn play(args: PlayArgs) -> Result<(), Failure> {
                     return Ok(());
                 }
             },
-            None => match ask(keys, m, horizon)? {
-                Some(line) => line,
-                None => return Ok(()),
+            None => match &keyboard {
+                Some(keyboard) => {
+                    let frame = live::frame_time(horizon);
+                    match live::watch(keyboard, keys, m, &shown.states, state_names, frame)? {
+                        live::Answer::Line(line) => line,
+                        live::Answer::Quit => return Ok(()),
+                    }
+                }
+                None => match ask(keys, m, horizon)? {
+                    Some(line) => line,
+                    None => return Ok(()),
+                },
             },
         };
         match line.as_str() {
