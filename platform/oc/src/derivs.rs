@@ -626,6 +626,12 @@ struct Pairs {
 /// took 19 % and 100 % more instructions traced.
 const TRACED_PAIRS: usize = 45;
 
+/// The same for the θ-blocks' pairs `(z_a, θ_k)`, whose pattern pass carries `n + m + r`
+/// directions: the URDF arm's 48 pairs traced took 9 % more instructions per learning iteration
+/// than untraced (219.6 M against 201.9 M, callgrind); the quadrotor's 153 and the rocket's
+/// 160 stay traced.
+const TRACED_PARAM_PAIRS: usize = 90;
+
 impl Pairs {
     /// Every pair.
     fn all() -> Self {
@@ -862,7 +868,7 @@ fn param_stages<M: Model>(
     }
     let mut w1 = Pass::<Dual64>::new(n, m, p);
     let mut w2 = Pass::<HyperDual64>::new(n, m, p);
-    let paired = nm + r <= MAX_DIRECTIONS && nm * r >= TRACED_PAIRS;
+    let paired = nm + r <= MAX_DIRECTIONS && nm * r >= TRACED_PARAM_PAIRS;
     let mut tracer = paired.then(|| Pass::<Pattern>::new(n, m, p));
     let mut deps = (!paired && r <= MAX_DIRECTIONS).then(|| {
         let mut d = Pass::<Dependence>::new(n, m, p);
