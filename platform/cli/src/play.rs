@@ -48,6 +48,12 @@ impl Game {
             Game::Quadrotor => KeyMap::Quadrotor,
         }
     }
+    fn name(self) -> &'static str {
+        match self {
+            Game::Arm => "arm",
+            Game::Quadrotor => "quadrotor",
+        }
+    }
 }
 
 /// Arguments of `oclab play`.
@@ -133,93 +139,143 @@ pub fn play(args: PlayArgs) -> Result<(), Failure> {
         println!("{}", keys_line(keys));
     }
     let state_names = &spec.env.built.model.info().states;
+    let replayed = scripted.is_some();
     let mut played: Vec<String> = Vec::new();
-    for round in 1..=args.rounds + 1 {
-        let script = played
-            .iter()
-            .map(String::as_str)
-            .chain(["done"])
-            .collect::<Vec<_>>();
-        let manifest = build(&script.join("\n"))?;
-        let shown = run_round(&manifest, &args.results)?;
-        #[cfg(feature = "rerun")]
-        if args.rerun && crate::replay::after_run(&manifest, &registry, &args.results) > 0 {
-            println!(
-                "rerun: {}/runs/{}/run.rrd",
-                args.results.display(),
-                shown.id
-            );
-        }
-        let verdict = verdict(&spec, &shown.states, &shown.params)?;
-        println!(
-            "\nround {round}: θ = [{}], cost {:.3}, {}",
-            shown
-                .theta
+    let mut accepted = false;
+    let mut rounds = || -> Result<(), Failure> {
+        for round in 1..=args.rounds + 1 {
+            let script = played
                 .iter()
-                .map(|v| format!("{v:.2}"))
-                .collect::<Vec<_>>()
-                .join(", "),
-            shown.cost,
-            verdict.describe()
-        );
-        if let Some(geometry) = &spec.env.built.geometry {
-            println!(
-                "{}",
-                sketch(
-                    geometry.as_ref(),
-                    &spec.env.scene,
-                    &shown.states,
-                    &shown.params
-                )
-            );
-        }
-        println!("(run {} in {})", shown.id, args.results.display());
-        if verdict.accomplished() {
-            println!("mission accomplished after {} round(s) of corrections: θ = the learned weights of run {}", round - 1, shown.id);
-            return Ok(());
-        }
-        if round > args.rounds {
-            println!("round limit ({}) reached", args.rounds);
-            return Ok(());
-        }
-        let line = match scripted.as_mut() {
-            Some(lines) => match lines.next() {
-                Some(line) => {
-                    println!("correction> {line}");
-                    line
-                }
-                None => {
-                    println!("the script has no more rounds");
-                    return Ok(());
-                }
-            },
-            None => match &keyboard {
-                Some(keyboard) => {
-                    let frame = live::frame_time(horizon);
-                    match live::watch(keyboard, keys, m, &shown.states, state_names, frame)? {
-                        live::Answer::Line(line) => line,
-                        live::Answer::Quit => return Ok(()),
-                    }
-                }
-                None => match ask(keys, m, horizon)? {
-                    Some(line) => line,
-                    None => return Ok(()),
-                },
-            },
-        };
-        match line.as_str() {
-            "done" => {
+                .map(String::as_str)
+                .chain(["done"])
+                .collect::<Vec<_>>();
+            let manifest = build(&script.join("\n"))?;
+            let shown = run_round(&manifest, &args.results)?;
+            #[cfg(feature = "rerun")]
+            if args.rerun && crate::replay::after_run(&manifest, &registry, &args.results) > 0 {
                 println!(
-                    "accepted by the player: θ = the learned weights of run {}",
+                    "rerun: {}/runs/{}/run.rrd",
+                    args.results.display(),
                     shown.id
                 );
+            }
+            let verdict = verdict(&spec, &shown.states, &shown.params)?;
+            println!(
+                "\nround {round}: θ = [{}], cost {:.3}, {}",
+                shown
+                    .theta
+                    .iter()
+                    .map(|v| format!("{v:.2}"))
+                    .collect::<Vec<_>>()
+                    .join(", "),
+                shown.cost,
+                verdict.describe()
+            );
+            if let Some(geometry) = &spec.env.built.geometry {
+                println!(
+                    "{}",
+                    sketch(
+                        geometry.as_ref(),
+                        &spec.env.scene,
+                        &shown.states,
+                        &shown.params
+                    )
+                );
+            }
+            println!("(run {} in {})", shown.id, args.results.display());
+            if verdict.accomplished() {
+                println!("mission accomplished after {} round(s) of corrections: θ = the learned weights of run {}", round - 1, shown.id);
                 return Ok(());
             }
-            "quit" => return Ok(()),
-            _ => played.push(line),
+            if round > args.rounds {
+                println!("round limit ({}) reached", args.rounds);
+                return Ok(());
+            }
+            let line = match scripted.as_mut() {
+                Some(lines) => match lines.next() {
+                    Some(line) => {
+                        println!("correction> {line}");
+                        line
+                    }
+                    None => {
+                        println!("the script has no more rounds");
+                        return Ok(());
+                    }
+                },
+                None => match &keyboard {
+                    Some(keyboard) => {
+                        let frame = live::frame_time(horizon);
+                        match live::watch(keyboard, keys, m, &shown.states, state_names, frame)? {
+                            live::Answer::Line(line) => line,
+                            live::Answer::Quit => return Ok(()),
+                        }
+                    }
+                    None => match ask(keys, m, horizon)? {
+                        Some(line) => line,
+                        None => return Ok(()),
+                    },
+                },
+            };
+            match line.as_str() {
+                "done" => {
+                    println!(
+                        "accepted by the player: θ = the learned weights of run {}",
+                        shown.id
+                    );
+                    accepted = true;
+                    return Ok(());
+                }
+                "quit" => return Ok(()),
+                _ => played.push(line),
+            }
         }
+        Ok(())
+    };
+    let outcome = rounds();
+    // A game played by hand is kept as a script, so that it can be replayed and studied.
+    if !replayed && !played.is_empty() {
+        let file = save_game(&args.results, args.game, &played, accepted)?;
+        println!(
+            "your strokes: {} (play them again: oclab play {} --script {})",
+            file.display(),
+            args.game.name(),
+            file.display()
+        );
     }
-    Ok(())
+    outcome
+}
+
+/// Writes the rounds of a game played by hand to `<results>/games/<game>-<time>.keys`, as
+/// `--script` reads them (`done` last when the player accepted the motion).
+fn save_game(
+    results: &Path,
+    game: Game,
+    played: &[String],
+    accepted: bool,
+) -> Result<PathBuf, Failure> {
+    let dir = results.join("games");
+    let io = |e: std::io::Error| {
+        Failure::input(format!("{}: cannot write the game: {e}", dir.display()))
+    };
+    std::fs::create_dir_all(&dir).map_err(io)?;
+    let time = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_secs());
+    let file = dir.join(format!("{}-{time}.keys", game.name()));
+    let mut text = format!(
+        "# oclab play {}: the strokes of a game played by hand, one round a line\n",
+        game.name()
+    );
+    for line in played
+        .iter()
+        .map(String::as_str)
+        .chain(accepted.then_some("done"))
+    {
+        text.push_str(line);
+        text.push('\n');
+    }
+    std::fs::write(&file, text).map_err(io)?;
+    Ok(file)
 }
 
 /// The rounds of a script file as typed, each checked (the error names the file and line).
@@ -542,4 +598,19 @@ pub fn sketch(
             .join(", ")
     ));
     out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_game_played_by_hand_is_saved_as_the_script_that_replays_it() {
+        let dir = tempfile::tempdir().unwrap();
+        let played = ["left@11 up@20".to_string(), "none".to_string()];
+        let file = save_game(dir.path(), Game::Arm, &played, true).unwrap();
+        assert!(file.starts_with(dir.path().join("games")));
+        let rounds = read_script(&file, KeyMap::Arm, 2, 50).unwrap();
+        assert_eq!(rounds, ["left@11 up@20", "none", "done"]);
+    }
 }
