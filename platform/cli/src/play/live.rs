@@ -17,7 +17,13 @@ const FRAMES: (Duration, Duration) = (Duration::from_millis(60), Duration::from_
 
 /// The terminal's keys, read on a thread of their own so that a motion can play while the
 /// player presses them.
-pub struct Keyboard(Receiver<Key>);
+pub struct Keyboard {
+    keys: Receiver<Key>,
+    /// The terminal's settings before the game: the reader thread keeps the terminal raw
+    /// while it waits for a key, so they are put back when the game ends.
+    #[cfg(unix)]
+    saved: Option<libc::termios>,
+}
 
 impl Keyboard {
     /// The keyboard when the game runs in a terminal; `None` when input or output is piped
@@ -27,21 +33,53 @@ impl Keyboard {
         if !term.is_term() || !std::io::stdin().is_terminal() {
             return None;
         }
+        #[cfg(unix)]
+        let saved = {
+            let mut t = std::mem::MaybeUninit::<libc::termios>::uninit();
+            // SAFETY: tcgetattr writes a termios into `t` when it returns 0.
+            (unsafe { libc::tcgetattr(libc::STDIN_FILENO, t.as_mut_ptr()) } == 0)
+                .then(|| unsafe { t.assume_init() })
+        };
         let (send, keys) = mpsc::channel();
         std::thread::spawn(move || {
             while let Ok(key) = term.read_key() {
+                // Ctrl-C reaches a raw terminal as a key, not as the signal. console has put
+                // the terminal back after the read: interrupt the game as Ctrl-C would.
+                #[cfg(unix)]
+                if quits(&key) && key != Key::Escape {
+                    // SAFETY: raising a signal in this process.
+                    unsafe { libc::raise(libc::SIGINT) };
+                }
                 if send.send(key).is_err() {
                     break;
                 }
             }
         });
-        Some(Self(keys))
+        Some(Self {
+            keys,
+            #[cfg(unix)]
+            saved,
+        })
     }
 
     /// Keys from `keys` instead of a terminal (tests).
     #[cfg(test)]
     fn from(keys: Receiver<Key>) -> Self {
-        Self(keys)
+        Self {
+            keys,
+            #[cfg(unix)]
+            saved: None,
+        }
+    }
+}
+
+impl Drop for Keyboard {
+    fn drop(&mut self) {
+        #[cfg(unix)]
+        if let Some(t) = &self.saved {
+            // SAFETY: `t` is the terminal's own earlier settings.
+            unsafe { libc::tcsetattr(libc::STDIN_FILENO, libc::TCSADRAIN, t) };
+        }
     }
 }
 
@@ -137,10 +175,13 @@ pub fn watch(
             let until = Instant::now() + frame;
             loop {
                 match keyboard
-                    .0
+                    .keys
                     .recv_timeout(until.saturating_duration_since(Instant::now()))
                 {
-                    Ok(key) if quits(&key) => return Ok(Answer::Quit),
+                    Ok(key) if quits(&key) => {
+                        println!();
+                        return Ok(Answer::Quit);
+                    }
                     Ok(Key::Enter) => {
                         sent = true;
                         break 'play;
@@ -184,7 +225,7 @@ pub fn watch(
                 );
             }
             prompt = true;
-            match keyboard.0.recv() {
+            match keyboard.keys.recv() {
                 Ok(key) if quits(&key) => return Ok(Answer::Quit),
                 Ok(Key::Enter) => sent = true,
                 Ok(Key::Char(' ')) => break,
