@@ -204,6 +204,7 @@ pub fn play(args: PlayArgs) -> Result<(), Failure> {
                 },
                 None => match &keyboard {
                     Some(keyboard) => {
+                        keyboard.forget_pending();
                         let frame = live::frame_time(horizon);
                         match live::watch(keyboard, keys, m, &shown.states, state_names, frame)? {
                             live::Answer::Line(line) => line,

@@ -62,6 +62,12 @@ impl Keyboard {
         })
     }
 
+    /// Drops the keys pressed before now (while a round was being computed): a correction
+    /// belongs to the motion it was pressed during.
+    pub fn forget_pending(&self) {
+        while self.keys.try_recv().is_ok() {}
+    }
+
     /// Keys from `keys` instead of a terminal (tests).
     #[cfg(test)]
     fn from(keys: Receiver<Key>) -> Self {
