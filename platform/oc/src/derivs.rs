@@ -1036,6 +1036,50 @@ mod small {
         }
     }
 
+    /// One evaluation point in vector duals `D` of `K` directions, on the stack: `z = (x, u)`,
+    /// the step's `x⁺` and the integrator's scratch (the vector-dual [`Pass`]).
+    struct VecPass<D, const K: usize> {
+        n: usize,
+        nm: usize,
+        z: [D; K],
+        f: [D; K],
+        scratch: [[D; K]; 4],
+    }
+
+    impl<D: Scalar, const K: usize> VecPass<D, K> {
+        fn new(n: usize, m: usize) -> Self {
+            let zero = D::from(0.0);
+            Self {
+                n,
+                nm: n + m,
+                z: [zero; K],
+                f: [zero; K],
+                scratch: [[zero; K]; 4],
+            }
+        }
+        /// Moves to `(x, u)`, direction `a` of `z` being `seed(z_a, a)`.
+        fn at(&mut self, x: &DVector<f64>, u: &DVector<f64>, seed: impl Fn(f64, usize) -> D) {
+            for (a, (zi, &v)) in self.z.iter_mut().zip(x.iter().chain(u.iter())).enumerate() {
+                *zi = seed(v, a);
+            }
+        }
+        /// The step of stage `s` from the point, into [`VecPass::f`].
+        fn step<M: Model>(&mut self, model: &M, disc: &Discretization, s: Stage, p: &[D]) {
+            let (x, u) = self.z[..self.nm].split_at(self.n);
+            let (f, scratch) = (&mut self.f[..self.n], self.scratch.as_flattened_mut());
+            step_into(model, disc, s, x, u, p, f, scratch);
+        }
+        /// The last step's `x⁺`.
+        fn f(&self) -> &[D] {
+            &self.f[..self.n]
+        }
+        /// The stage cost of stage `s` at the point.
+        fn cost<M: Model>(&self, model: &M, s: Stage, p: &[D]) -> D {
+            let (x, u) = self.z[..self.nm].split_at(self.n);
+            model.stage_cost(s, x, u, p)
+        }
+    }
+
     #[allow(clippy::too_many_arguments)]
     pub(super) fn expand_stages<M: Model, const K: usize>(
         model: &M,
@@ -1050,30 +1094,12 @@ mod small {
         let (n, m) = (out[0].fx.nrows(), out[0].fu.ncols());
         let nm = n + m;
         let pd: Vec<D<K>> = p.iter().map(|&v| D::<K>::from_re(v)).collect();
-        let zero = D::<K>::from_re(0.0);
-        let mut z = [zero; K];
-        let mut f = [zero; K];
-        let mut scratch = [[zero; K]; 4];
+        let mut w = VecPass::<D<K>, K>::new(n, m);
         for (t, e) in out.iter_mut().enumerate() {
             let s = first.after(t, disc.dt);
-            for i in 0..n {
-                z[i] = D::<K>::from_re(xs[t][i]).derivative(i);
-            }
-            for j in 0..m {
-                z[n + j] = D::<K>::from_re(us[t][j]).derivative(n + j);
-            }
-            let (x, u) = z[..nm].split_at(n);
-            step_into(
-                model,
-                disc,
-                s,
-                x,
-                u,
-                &pd,
-                &mut f[..n],
-                scratch.as_flattened_mut(),
-            );
-            let c = model.stage_cost(s, x, u, &pd);
+            w.at(&xs[t], &us[t], |v, a| D::<K>::from_re(v).derivative(a));
+            w.step(model, disc, s, &pd);
+            let c = w.cost(model, s, &pd);
             e.cost = c.re;
             match &c.v1.0 {
                 Some(g) => {
@@ -1091,7 +1117,7 @@ mod small {
             }
             copy_hessian(&c.v2, nm, e.czz.as_mut_slice());
             let fzz = e.fzz.as_mut_slice();
-            for (i, fi) in f[..n].iter().enumerate() {
+            for (i, fi) in w.f().iter().enumerate() {
                 e.f[i] = fi.re;
                 match &fi.v1.0 {
                     Some(g) => {
@@ -1128,31 +1154,15 @@ mod small {
         let nm = n + m;
         let pd1: Vec<D1<K>> = p.iter().map(|&v| D1::<K>::from_re(v)).collect();
         let pd2: Vec<D2<K>> = p.iter().map(|&v| D2::<K>::from_re(v)).collect();
-        let zero1 = D1::<K>::from_re(0.0);
-        let zero2 = D2::<K>::from_re(0.0);
-        let (mut z1, mut z2) = ([zero1; K], [zero2; K]);
-        let mut f = [zero1; K];
-        let mut scratch = [[zero1; K]; 4];
+        // First order through the step, second through the cost.
+        let mut w1 = VecPass::<D1<K>, K>::new(n, m);
+        let mut w2 = VecPass::<D2<K>, K>::new(n, m);
         for (t, e) in out.iter_mut().enumerate() {
             let s = first.after(t, disc.dt);
-            for i in 0..nm {
-                let v = if i < n { xs[t][i] } else { us[t][i - n] };
-                z1[i] = D1::<K>::from_re(v).derivative(i);
-                z2[i] = D2::<K>::from_re(v).derivative(i);
-            }
-            let (x, u) = z1[..nm].split_at(n);
-            step_into(
-                model,
-                disc,
-                s,
-                x,
-                u,
-                &pd1,
-                &mut f[..n],
-                scratch.as_flattened_mut(),
-            );
-            let (x2, u2) = z2[..nm].split_at(n);
-            let c = model.stage_cost(s, x2, u2, &pd2);
+            w1.at(&xs[t], &us[t], |v, a| D1::<K>::from_re(v).derivative(a));
+            w1.step(model, disc, s, &pd1);
+            w2.at(&xs[t], &us[t], |v, a| D2::<K>::from_re(v).derivative(a));
+            let c = w2.cost(model, s, &pd2);
             e.cost = c.re;
             for i in 0..n {
                 e.cx[i] = c.v1.0.as_ref().map_or(0.0, |g| g[i]);
@@ -1161,7 +1171,7 @@ mod small {
                 e.cu[j] = c.v1.0.as_ref().map_or(0.0, |g| g[n + j]);
             }
             copy_hessian(&c.v2, nm, e.czz.as_mut_slice());
-            for (i, fi) in f[..n].iter().enumerate() {
+            for (i, fi) in w1.f().iter().enumerate() {
                 e.f[i] = fi.re;
                 let g = |j: usize| fi.eps.0.as_ref().map_or(0.0, |g| g[j]);
                 for j in 0..n {
@@ -1194,34 +1204,16 @@ mod small {
         for (j, &i) in cols.iter().enumerate() {
             pd[i] = pd[i].derivative2(j);
         }
-        let zero = D::<K>::from_re(0.0);
-        let mut z = [zero; K];
-        let mut f = [zero; K];
-        let mut scratch = [[zero; K]; 4];
+        let mut w = VecPass::<D<K>, K>::new(n, m);
         for (t, blk) in out.iter_mut().enumerate() {
             let s = first.after(t, disc.dt);
-            for i in 0..n {
-                z[i] = D::<K>::from_re(xs[t][i]).derivative1(i);
-            }
-            for j in 0..m {
-                z[n + j] = D::<K>::from_re(us[t][j]).derivative1(n + j);
-            }
-            let (x, u) = z[..nm].split_at(n);
-            step_into(
-                model,
-                disc,
-                s,
-                x,
-                u,
-                &pd,
-                &mut f[..n],
-                scratch.as_flattened_mut(),
-            );
-            let mut ham = model.stage_cost(s, x, u, &pd);
-            for (fi, &li) in f[..n].iter().zip(lam[t].iter()) {
+            w.at(&xs[t], &us[t], |v, a| D::<K>::from_re(v).derivative1(a));
+            w.step(model, disc, s, &pd);
+            let mut ham = w.cost(model, s, &pd);
+            for (fi, &li) in w.f().iter().zip(lam[t].iter()) {
                 ham += *fi * li;
             }
-            for (i, fi) in f[..n].iter().enumerate() {
+            for (i, fi) in w.f().iter().enumerate() {
                 for j in 0..cols.len() {
                     blk.fp[(i, c0 + j)] = fi.eps2.0.as_ref().map_or(0.0, |g| g[j]);
                 }
