@@ -3,7 +3,7 @@
 
 Usage: check_rrd.py FILE [--expect /world,/run,...] [--expect-children /world/final/0=2]
                          [--expect-rows "/states/final/0/q[Scalars:scalars]=21,..."]
-                         [--app oclab-pendulum] [--blueprint-only]
+                         [--app oclab-pendulum] [--blueprint-only] [--expect-recordings N]
 
 Runs `rerun rrd verify FILE` (the file loads in this rerun version) and `rerun rrd print FILE`,
 collects the entity paths of its chunks and the store kinds and application ids of its stores,
@@ -13,7 +13,9 @@ and checks that:
   * every --expect-rows PATH[COLUMN]=N has exactly N rows in the chunks of PATH that carry
     COLUMN (e.g. a state over the `step` time line: T + 1 rows);
   * there is a recording store (unless --blueprint-only) and a blueprint store, both with the
-    application id --app when given.
+    application id --app when given;
+  * with --expect-recordings N, the file holds exactly N recordings (distinct recording ids:
+    e.g. the rounds of a game streamed to one viewer).
 Prints one line and exits 0, or prints what is wrong and exits 1. Needs
 `pip install rerun-sdk==0.36.3` (run as `python3 -m rerun`).
 """
@@ -43,6 +45,7 @@ def main():
     ap.add_argument("--expect-rows", default="")
     ap.add_argument("--app", default=None)
     ap.add_argument("--blueprint-only", action="store_true")
+    ap.add_argument("--expect-recordings", type=int, default=None)
     args = ap.parse_args()
     path = args.file
 
@@ -54,15 +57,18 @@ def main():
         fail(path, f"`rerun rrd print` failed:\n{printed.stderr}")
     text = printed.stdout + printed.stderr
 
-    stores = re.findall(r"StoreId\(\s*(Recording|Blueprint),\s*\"([^\"]*)\"", text)
-    kinds = {k for k, _ in stores}
-    apps = {a for _, a in stores}
+    stores = re.findall(r"StoreId\(\s*(Recording|Blueprint),\s*\"([^\"]*)\",\s*\"([^\"]*)\"", text)
+    kinds = {k for k, _, _ in stores}
+    apps = {a for _, a, _ in stores}
+    recordings = {r for k, _, r in stores if k == "Recording"}
     if "Blueprint" not in kinds:
         fail(path, "no blueprint store (the viewer layout is missing)")
     if not args.blueprint_only and "Recording" not in kinds:
         fail(path, "no recording store")
     if args.app and apps != {args.app}:
         fail(path, f"application ids {sorted(apps)}, expected only {args.app}")
+    if args.expect_recordings is not None and len(recordings) != args.expect_recordings:
+        fail(path, f"{len(recordings)} recordings ({sorted(recordings)}), expected {args.expect_recordings}")
 
     chunks = re.findall(r"^Chunk\([^)]*\) with (\d+) rows \([^)]*\) - (\S+) - data columns: \[(.*)\]", text, re.M)
     entities = {e for _, e, _ in chunks}
@@ -85,7 +91,7 @@ def main():
         rows = sum(int(r) for r, e, cols in chunks if e == entity and column in cols.split(" "))
         if rows != n:
             fail(path, f"{entity} has {rows} rows of {column}, expected {n}")
-    print(f"ok: {path}: {len(entities)} entities, stores {sorted(kinds)}, application {sorted(apps)}")
+    print(f"ok: {path}: {len(recordings)} recording(s), {len(entities)} entities, stores {sorted(kinds)}, application {sorted(apps)}")
 
 
 if __name__ == "__main__":

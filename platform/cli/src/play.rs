@@ -71,10 +71,16 @@ pub struct PlayArgs {
     /// Most rounds of corrections.
     #[arg(long, default_value_t = 10)]
     rounds: usize,
-    /// Also write each round's rerun recording, results/runs/<run-id>/run.rrd (open it with
-    /// `rerun FILE`; needs a binary built with `--features rerun`).
+    /// Also show each round live in the rerun viewer, and write its recording,
+    /// results/runs/<run-id>/run.rrd. The viewer (`rerun` on PATH:
+    /// `pip install rerun-sdk==0.36.3`) is started unless one already listens on rerun's port
+    /// 9876 or --viewer names one. Needs a binary built with `--features rerun`.
     #[arg(long)]
     rerun: bool,
+    /// With --rerun: stream the rounds to the rerun viewer (or `rerun --serve-grpc`) at this
+    /// gRPC URL instead of starting one, e.g. rerun+http://127.0.0.1:9876/proxy.
+    #[arg(long, value_name = "URL", requires = "rerun")]
+    viewer: Option<String>,
 }
 
 /// The key maps, for `oclab play --help`.
@@ -138,6 +144,11 @@ pub fn play(args: PlayArgs) -> Result<(), Failure> {
     if keyboard.is_none() {
         println!("{}", keys_line(keys));
     }
+    #[cfg(feature = "rerun")]
+    let mut viewer = match args.rerun {
+        true => Some(crate::replay::Viewer::open(args.viewer.as_deref())?),
+        false => None,
+    };
     let state_names = &spec.env.built.model.info().states;
     let replayed = scripted.is_some();
     let mut played: Vec<String> = Vec::new();
@@ -158,6 +169,10 @@ pub fn play(args: PlayArgs) -> Result<(), Failure> {
                     args.results.display(),
                     shown.id
                 );
+            }
+            #[cfg(feature = "rerun")]
+            if let Some(viewer) = viewer.as_mut() {
+                viewer.show(&registry, &args.results, &shown.id);
             }
             let verdict = verdict(&spec, &shown.states, &shown.params)?;
             println!(

@@ -12,7 +12,7 @@ use crate::Failure;
 use std::path::PathBuf;
 
 #[cfg(feature = "rerun")]
-pub use record::{after_run, replay};
+pub use record::{after_run, replay, Viewer};
 
 /// Arguments of `oclab replay`.
 #[derive(clap::Args)]

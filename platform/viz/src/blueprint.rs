@@ -69,7 +69,7 @@ pub fn blueprint(_env: &str) -> Blueprint {
 /// recording (`rerun run.rrd pendulum.rbl`) to get the layout back after changing it.
 pub fn write_blueprint(env: &str, path: &Path) -> Result<(), VizError> {
     let err = |e: &dyn std::fmt::Display| VizError::Rerun {
-        path: path.to_path_buf(),
+        target: path.display().to_string(),
         reason: e.to_string(),
     };
     let app = rerun::ApplicationId::try_new(application_id(env)).map_err(|e| err(&e))?;

@@ -1,12 +1,14 @@
 //! oclab's rerun recordings: the 3-D scene, trajectories, iterates and metrics of a run as a
 //! `.rrd` file, built from the run's MCAP log (and the store's metrics when there is a store).
 //!
-//! [`write_recording`] is the one entry point, used by `oclab replay` and `oclab run --rerun`.
+//! [`write_recording`] is the one entry point, used by `oclab replay`, `oclab run --rerun` and
+//! `oclab play --rerun`; it writes an `.rrd` file or streams to a running viewer ([`Sink`]).
 //! Entity paths and time lines are listed in `platform/viz/README.md` (and in [`paths`]).
 //! [`blueprint()`] is the viewer layout of an environment; [`write_blueprint`] saves it as an
 //! `.rbl` file (the `dashboards/rerun/` files).
 //!
-//! rerun is built with its `sdk` feature only: a file sink, no viewer, no server.
+//! rerun is built with its SDK only: a file sink and a gRPC client (to a viewer started with
+//! [`start_viewer`] or by hand), no viewer and no server of its own.
 mod blueprint;
 mod context;
 mod draw;
@@ -34,11 +36,17 @@ pub enum VizError {
     #[error(transparent)]
     TrajLog(#[from] TrajLogError),
     /// rerun refused to create or write the recording.
-    #[error("{}: cannot write the rerun recording: {reason}", path.display())]
+    #[error("{target}: cannot write the rerun recording: {reason}")]
     Rerun {
-        /// The `.rrd` (or `.rbl`) file.
-        path: PathBuf,
+        /// The `.rrd` (or `.rbl`) file, or the viewer's URL.
+        target: String,
         /// What rerun said.
+        reason: String,
+    },
+    /// No rerun viewer could be started.
+    #[error("cannot start the rerun viewer: {reason}")]
+    Spawn {
+        /// What rerun said (it names the executable it looked for and how to install it).
         reason: String,
     },
     /// The output folder could not be created.
@@ -58,11 +66,59 @@ pub struct ReplayOptions {
     pub iterations: Option<Vec<u64>>,
 }
 
+/// Where [`write_recording`] sends a recording.
+#[derive(Clone, Copy, Debug)]
+pub enum Sink<'a> {
+    /// An `.rrd` file (its folder is created).
+    File(&'a Path),
+    /// A running rerun viewer (or `rerun --serve-grpc`), by its gRPC URL, e.g.
+    /// `rerun+http://127.0.0.1:9876/proxy`.
+    Viewer(&'a str),
+}
+
+impl std::fmt::Display for Sink<'_> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Sink::File(path) => write!(f, "{}", path.display()),
+            Sink::Viewer(url) => write!(f, "the rerun viewer at {url}"),
+        }
+    }
+}
+
+impl<'a> From<&'a Path> for Sink<'a> {
+    fn from(path: &'a Path) -> Self {
+        Sink::File(path)
+    }
+}
+
+impl<'a> From<&'a PathBuf> for Sink<'a> {
+    fn from(path: &'a PathBuf) -> Self {
+        Sink::File(path)
+    }
+}
+
+/// How long a recording streamed to a viewer may take to arrive before [`write_recording`]
+/// reports the viewer unreachable.
+const VIEWER_TIMEOUT: std::time::Duration = std::time::Duration::from_secs(10);
+
+/// Starts a rerun viewer (the `rerun` executable on `PATH`) listening on rerun's default port,
+/// unless something already listens there, and returns the URL to stream to.
+pub fn start_viewer() -> Result<String, VizError> {
+    let opts = rerun::SpawnOptions {
+        wait_for_bind: true,
+        ..Default::default()
+    };
+    let info = rerun::spawn(&opts).map_err(|e| VizError::Spawn {
+        reason: e.to_string(),
+    })?;
+    Ok(format!("rerun+http://127.0.0.1:{}/proxy", info.port))
+}
+
 /// What [`write_recording`] wrote.
 #[derive(Clone, Debug, Default)]
 pub struct RecordingSummary {
-    /// The `.rrd` file.
-    pub path: PathBuf,
+    /// The `.rrd` file, or the viewer's URL.
+    pub target: String,
     /// Every entity path logged, sorted.
     pub entities: BTreeSet<String>,
     /// Whether the environment's geometry drew the bodies (else states are drawn as points).
@@ -76,23 +132,25 @@ pub struct RecordingSummary {
 }
 
 /// The rerun application id of an environment's recordings (blueprints match on it): letters,
-/// Builds the recording of the run whose MCAP log is `mcap` into `out` (`.rrd`).
+/// Builds the recording of the run whose MCAP log is `mcap` into `sink`: an `.rrd` file (a
+/// path converts) or a running viewer.
 ///
 /// The environment is built through `registry` from the log's environment name (with the
 /// run's options when the store has the run, else the defaults); its geometry places the
 /// bodies, with the run's true parameters (from the store, else the plugin defaults). With
 /// `store`, every metric of the run is logged as a scalar series too.
-pub fn write_recording(
+pub fn write_recording<'a>(
     mcap: &Path,
-    out: &Path,
+    sink: impl Into<Sink<'a>>,
     store: Option<&Store>,
     registry: &Registry,
     opts: &ReplayOptions,
 ) -> Result<RecordingSummary, VizError> {
+    let sink = sink.into();
     let file = read_trajectories(mcap)?;
     let meta = &file.meta;
     let mut summary = RecordingSummary {
-        path: out.to_path_buf(),
+        target: sink.to_string(),
         ..RecordingSummary::default()
     };
     if !file.complete {
@@ -103,18 +161,20 @@ pub fn write_recording(
     }
     let ctx = context(meta, store, registry, &mut summary.notes);
     summary.geometry = ctx.geometry.is_some();
-    if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(dir).map_err(|source| VizError::Io {
-            path: dir.to_path_buf(),
-            source,
-        })?;
+    if let Sink::File(out) = sink {
+        if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty()) {
+            std::fs::create_dir_all(dir).map_err(|source| VizError::Io {
+                path: dir.to_path_buf(),
+                source,
+            })?;
+        }
     }
     let err = |e: &dyn std::fmt::Display| VizError::Rerun {
-        path: out.to_path_buf(),
+        target: sink.to_string(),
         reason: e.to_string(),
     };
     let app = rerun::ApplicationId::try_new(application_id(&meta.env)).map_err(|e| err(&e))?;
-    let rec = RecordingStreamBuilder::new(app)
+    let builder = RecordingStreamBuilder::new(app)
         .recording_id(meta.run_key.clone())
         .send_properties(true)
         .recording_name(format!(
@@ -123,9 +183,12 @@ pub fn write_recording(
             meta.method,
             oclab_core::identity::run_id(&meta.run_key)
         ))
-        .with_blueprint(blueprint(&meta.env))
-        .save(out)
-        .map_err(|e| err(&e))?;
+        .with_blueprint(blueprint(&meta.env));
+    let rec = match sink {
+        Sink::File(out) => builder.save(out),
+        Sink::Viewer(url) => builder.connect_grpc_opts(url),
+    }
+    .map_err(|e| err(&e))?;
     let mut log = draw::Logger::new(&rec, &mut summary.entities);
     log.header(meta, &ctx, file.complete).map_err(|e| err(&e))?;
     for obj in &ctx.scene {
@@ -186,7 +249,11 @@ pub fn write_recording(
             .push("no store: metric series left out (cost and loss of the iterates are in)".into()),
     }
     drop(log);
-    rec.flush_blocking().map_err(|e| err(&e))?;
+    match sink {
+        Sink::File(_) => rec.flush_blocking(),
+        Sink::Viewer(_) => rec.flush_with_timeout(VIEWER_TIMEOUT),
+    }
+    .map_err(|e| err(&e))?;
     drop(rec);
     Ok(summary)
 }

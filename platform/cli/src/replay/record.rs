@@ -7,7 +7,9 @@ use oclab_core::identity::{run_id, CODE_VERSION};
 use oclab_core::manifest::Manifest;
 use oclab_core::store::{sha256_file, RunStatus, Store};
 use oclab_core::Registry;
-use oclab_viz::{write_blueprint, write_recording, ReplayOptions, RERUN_VERSION};
+use oclab_viz::{
+    start_viewer, write_blueprint, write_recording, ReplayOptions, Sink, RERUN_VERSION,
+};
 use std::path::{Path, PathBuf};
 
 fn not_installed() -> String {
@@ -178,4 +180,69 @@ pub fn after_run(manifest: &Manifest, registry: &Registry, results: &Path) -> us
         }
     }
     written
+}
+
+/// `oclab play --rerun`: the rerun viewer every round of a game is streamed to, live.
+pub struct Viewer {
+    /// Its gRPC URL; `None` once it could not be reached (the game goes on, writing files).
+    pub(super) url: Option<String>,
+}
+
+impl Viewer {
+    /// The viewer at `url` (`--viewer`), else one started now (or already listening on rerun's
+    /// default port). A viewer that cannot be started is reported, and the game goes on with
+    /// the `.rrd` files only; a malformed `url` is an error.
+    pub fn open(url: Option<&str>) -> Result<Viewer, Failure> {
+        let url = match url {
+            Some(url) => {
+                let scheme = ["rerun://", "rerun+http://", "rerun+https://"]
+                    .iter()
+                    .any(|s| url.starts_with(s));
+                if !scheme || !url.ends_with("/proxy") {
+                    return Err(Failure::input(format!(
+                        "--viewer {url}: not a rerun gRPC URL: it starts with rerun://, \
+                         rerun+http:// or rerun+https:// and ends with /proxy, e.g. \
+                         rerun+http://127.0.0.1:9876/proxy"
+                    )));
+                }
+                url.to_string()
+            }
+            None => match start_viewer() {
+                Ok(url) => url,
+                Err(e) => {
+                    eprintln!(
+                        "rerun: {e}\nrerun: the rounds are not shown live; their recordings are \
+                         still written (results/runs/<run-id>/run.rrd)"
+                    );
+                    return Ok(Viewer { url: None });
+                }
+            },
+        };
+        println!("rerun: every round is shown live in the viewer at {url}");
+        Ok(Viewer { url: Some(url) })
+    }
+
+    /// Streams the recording of run `id` (under `results`) to the viewer. A viewer that does
+    /// not take it is reported once, and no later round is streamed.
+    pub fn show(&mut self, registry: &Registry, results: &Path, id: &str) {
+        let Some(url) = &self.url else {
+            return;
+        };
+        let mcap = results.join("runs").join(id).join("trajectories.mcap");
+        let store = Store::open_read_only(&results.join("oclab.db")).ok();
+        let sent = write_recording(
+            &mcap,
+            Sink::Viewer(url),
+            store.as_ref(),
+            registry,
+            &ReplayOptions::default(),
+        );
+        if let Err(e) = sent {
+            eprintln!(
+                "rerun: {e}\nrerun: later rounds are not streamed (start a viewer with `rerun`, \
+                 or name one with --viewer); their recordings are still written"
+            );
+            self.url = None;
+        }
+    }
 }

@@ -274,3 +274,58 @@ fn recordings_draw_every_environment_and_its_scene() {
         assert!(bytes > 10_000, "{}: {bytes} bytes", out.display());
     }
 }
+
+/// `oclab play --rerun --viewer URL`: a URL that is not rerun's gRPC one is refused naming the
+/// flag; a viewer that does not answer is an error naming its URL, within the timeout, and the
+/// game's viewer then stops streaming instead of failing each round. (.ci/run streams a whole
+/// game to a real `rerun --serve-grpc` and checks what it received.)
+#[test]
+fn a_viewer_that_is_not_there_is_reported() {
+    let bad = super::Viewer::open(Some("http://127.0.0.1:9876"))
+        .err()
+        .unwrap();
+    assert!(
+        bad.message.contains("--viewer http://127.0.0.1:9876"),
+        "{}",
+        bad.message
+    );
+
+    let dir = tempfile::tempdir().unwrap();
+    let results = dir.path().join("results");
+    assert_eq!(
+        cli(&[
+            "run",
+            s(&quickstart_path()),
+            "--results",
+            s(&results),
+            "--quiet"
+        ]),
+        0
+    );
+    let m = manifest::load(&quickstart_path(), &crate::registry()).unwrap();
+    let key = m.runs[0].key(CODE_VERSION);
+    let id = run_id(&key);
+    let mcap = results.join("runs").join(id).join("trajectories.mcap");
+    // A port nothing listens on: bound, then released.
+    let port = std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port();
+    let url = format!("rerun+http://127.0.0.1:{port}/proxy");
+    let start = std::time::Instant::now();
+    let err = write_recording(
+        &mcap,
+        oclab_viz::Sink::Viewer(&url),
+        None,
+        &crate::registry(),
+        &ReplayOptions::default(),
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(err.contains(&url), "{err}");
+    assert!(start.elapsed() < std::time::Duration::from_secs(30));
+    let mut viewer = super::Viewer::open(Some(&url)).unwrap();
+    viewer.show(&crate::registry(), &results, id);
+    assert!(viewer.url.is_none(), "streaming stops after a failed round");
+}
