@@ -195,6 +195,83 @@ fn spatial_arm() -> UrdfArm {
         .with_gravity_direction(UrdfArm::GRAVITY_ROS)
 }
 
+/// A planar chain in a skewed plane: its mount turned arbitrarily, joint origins turned about
+/// the (parallel) joint axes and offset along them, centres of mass off the plane, full
+/// inertia tensors — only the in-plane parts may matter.
+const TILTED_PLANAR: &str = r#"<robot name="tilted">
+  <link name="world"/>
+  <joint name="mount" type="fixed"><parent link="world"/><child link="base"/>
+    <origin xyz="0.1 -0.2 0.3" rpy="0.3 -0.2 0.5"/></joint>
+  <link name="base"/>
+  <joint name="j1" type="revolute"><parent link="base"/><child link="a"/>
+    <origin xyz="0 0 0.2" rpy="0 0 0.4"/><axis xyz="0 0 1"/>
+    <limit lower="-3" upper="3" effort="10" velocity="5"/></joint>
+  <link name="a"><inertial><origin xyz="0.3 0.02 0.1" rpy="0.1 0.2 0.3"/><mass value="1.2"/>
+    <inertia ixx="0.05" ixy="0.004" ixz="-0.003" iyy="0.04" iyz="0.002" izz="0.02"/></inertial></link>
+  <joint name="j2" type="continuous"><parent link="a"/><child link="b"/>
+    <origin xyz="0.6 0.1 -0.15" rpy="0 0 -0.3"/><axis xyz="0 0 1"/></joint>
+  <link name="b"><inertial><origin xyz="0.25 0.01 0.05" rpy="0 0.5 0"/><mass value="0.7"/>
+    <inertia ixx="0.01" ixy="0.001" ixz="0" iyy="0.03" iyz="-0.001" izz="0.025"/></inertial></link>
+  <joint name="j3" type="continuous"><parent link="b"/><child link="c"/>
+    <origin xyz="0.5 0 0" rpy="0 0 0.7"/><axis xyz="0 0 -1"/></joint>
+  <link name="c"><inertial><origin xyz="0.2 0 0.02"/><mass value="0.4"/>
+    <inertia ixx="0.002" ixy="0" ixz="0" iyy="0.006" iyz="0" izz="0.005"/></inertial></link>
+</robot>"#;
+
+/// The planar recursion (2-D, used for every chain with parallel joint axes) against the
+/// general 3-D one on the same arms: every bundled arm under both gravity conventions, the
+/// two-link arm in the x–z plane, and a planar chain in a skewed plane; the spatial chain is
+/// not planar.
+#[test]
+fn the_planar_recursion_equals_the_spatial_one() {
+    assert!(!spatial_arm().is_planar());
+    // A reversed axis (j3: 0 0 −1) takes the 3-D recursion: only equal axes count as parallel.
+    let tilted = UrdfArm::from_str(TILTED_PLANAR, "tilted.urdf").unwrap();
+    assert!(!tilted.is_planar());
+    let tilted = UrdfArm::from_str(
+        &TILTED_PLANAR.replace(r#"<axis xyz="0 0 -1"/>"#, r#"<axis xyz="0 0 1"/>"#),
+        "tilted.urdf",
+    )
+    .unwrap();
+    let mut arms = vec![("tilted", tilted), ("x-z plane", vertical_xz_arm())];
+    for (name, arm) in [
+        ("two-link", UrdfArm::two_link_default()),
+        ("appendix A.2", UrdfArm::two_link_appendix_a2()),
+        ("three-link", UrdfArm::three_link_default()),
+        ("squat human", UrdfArm::squat_human()),
+    ] {
+        arms.push((
+            name,
+            arm.clone().with_gravity_direction(UrdfArm::GRAVITY_ROS),
+        ));
+        arms.push((name, arm));
+    }
+    let mut rng = Rng(11);
+    for (name, arm) in arms {
+        assert!(arm.is_planar(), "{name}");
+        let spatial = arm.clone().with_spatial_recursion();
+        let k = arm.dof();
+        let mut worst = 0.0_f64;
+        for g in [0.0, 9.81] {
+            for _ in 0..20 {
+                let p = random_params(&mut rng, k, g);
+                let mut x = rng.vec(k, -3.2, 3.2);
+                x.extend(rng.vec(k, -3.0, 3.0));
+                let u = rng.vec(k, -5.0, 5.0);
+                let a = DynModel::dynamics(&arm, Stage::default(), &x, &u, &p);
+                let b = DynModel::dynamics(&spatial, Stage::default(), &x, &u, &p);
+                for i in 0..2 * k {
+                    worst = worst.max((a[i] - b[i]).abs() / b[i].abs().max(1.0));
+                }
+            }
+        }
+        assert!(
+            worst <= 1e-12,
+            "{name}: planar and spatial ẋ differ by {worst:e}"
+        );
+    }
+}
+
 /// Step Jacobians, cost gradients and Hamiltonian Hessian blocks of `arm` against finite
 /// differences (`oclab_oc::finite_diff::derivatives`) at four random stages.
 fn derivative_check(

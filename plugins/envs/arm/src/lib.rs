@@ -6,6 +6,7 @@ pub mod features;
 pub mod geometry;
 pub mod observations;
 pub mod physics;
+mod planar;
 pub mod urdf_arm;
 
 pub use arm_closed_form::ArmClosedForm;

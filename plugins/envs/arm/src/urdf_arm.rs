@@ -5,9 +5,11 @@
 //! accelerations, the bias `C(q, q̇)q̇ + g(q)` from one more RNEA pass, and `q̈` from an LDLᵀ
 //! solve; everything is plain 3-vectors and 3×3 arrays of `D`, so no linear-algebra crate enters
 //! the generic code. For k ≤ 10 joints this O(k²) scheme costs less than the dual arithmetic
-//! around it.
+//! around it. A chain whose joint axes are all parallel (every bundled arm) runs the same
+//! recursion in the plane ([`crate::planar`]), at about a third of the cost.
 
 use crate::arm_closed_form::ArmClosedForm;
+use crate::planar::{self, LinkFrame, PlanarChain, ScaledLink};
 use arrayvec::ArrayVec;
 use oclab_oc::{Model, ModelInfo, Scalar, Stage};
 use std::collections::{HashMap, HashSet};
@@ -20,7 +22,7 @@ pub const MAX_JOINTS: usize = 10;
 
 /// One value per joint, on the stack: the dynamics run once per derivative pass, hundreds of
 /// times per stage, and heap allocations were a third of a two-link arm's evaluation.
-type Joints<T> = ArrayVec<T, MAX_JOINTS>;
+pub(crate) type Joints<T> = ArrayVec<T, MAX_JOINTS>;
 
 /// Why a URDF file cannot be turned into a [`UrdfArm`]. Every message names the file and the
 /// URDF element or field at fault.
@@ -180,6 +182,9 @@ pub struct UrdfArm {
     /// Unit gravity direction in the world (root link) frame.
     gravity: [f64; 3],
     defaults: Vec<f64>,
+    /// The chain in plane coordinates when its joint axes are parallel (the dynamics then run
+    /// in 2-D); `None`: the 3-D recursion.
+    planar: Option<PlanarChain>,
 }
 
 impl UrdfArm {
@@ -263,6 +268,18 @@ impl UrdfArm {
             "gravity direction {dir:?} must be a non-zero vector"
         );
         self.gravity = dir.map(|v| v / norm);
+        self
+    }
+
+    /// Whether the joint axes are parallel, so that the dynamics run in the plane.
+    pub fn is_planar(&self) -> bool {
+        self.planar.is_some()
+    }
+
+    /// The same arm with its dynamics computed by the general 3-D recursion even when it is
+    /// planar (to cross-check the planar one).
+    pub fn with_spatial_recursion(mut self) -> Self {
+        self.planar = None;
         self
     }
 
@@ -517,20 +534,27 @@ impl UrdfArm {
         &self,
         body: &Bodies<D>,
     ) -> ArrayVec<D, { MAX_JOINTS * MAX_JOINTS }> {
-        let k = self.dof();
         let zero = [D::from(0.0); 3];
-        let mut m: ArrayVec<D, { MAX_JOINTS * MAX_JOINTS }> =
-            (0..k * k).map(|_| D::from(0.0)).collect();
-        let mut unit: Joints<D> = (0..k).map(|_| D::from(0.0)).collect();
-        for j in 0..k {
-            unit[j] = D::from(1.0);
-            let col = self.rnea(body, None, Some(&unit), zero);
-            unit[j] = D::from(0.0);
-            for (i, v) in col.into_iter().enumerate() {
-                m[i * k + j] = v;
-            }
+        by_columns(self.dof(), |unit| self.rnea(body, None, Some(unit), zero))
+    }
+
+    /// The links in plane coordinates at `q`, θ, scaled as [`Self::bodies`] scales them.
+    fn planar_links<D: Scalar>(
+        &self,
+        chain: &PlanarChain,
+        q: &[D],
+        p: &[D],
+    ) -> Joints<ScaledLink<D>> {
+        let mut parent_scale = D::from(1.0);
+        let mut links = Joints::new();
+        for (i, link) in self.chain.iter().enumerate() {
+            let s = p[2 * i] / link.length;
+            let mass = p[2 * i + 1];
+            let factor = mass / link.mass * s * s;
+            links.push(chain.scaled(i, parent_scale, s, factor, mass, q[i]));
+            parent_scale = s;
         }
-        m
+        links
     }
 
     /// The shared part of the stage and final costs.
@@ -584,9 +608,26 @@ impl Model for UrdfArm {
     fn dynamics<D: Scalar>(&self, _s: Stage, x: &[D], u: &[D], p: &[D], dxdt: &mut [D]) {
         let k = self.dof();
         let (q, dq) = x.split_at(k);
-        let body = self.bodies(q, p);
-        let bias = self.rnea(&body, Some(dq), None, self.gravity_acceleration(p));
-        let mut m = self.mass_matrix_of(&body);
+        let (bias, mut m) = match &self.planar {
+            Some(chain) => {
+                let links = self.planar_links(chain, q, p);
+                let g = p[self.g()];
+                let gravity = chain.in_plane(self.gravity).map(|v| g * v);
+                let zero = [D::from(0.0); 2];
+                (
+                    planar::rnea(&links, Some(dq), None, gravity),
+                    by_columns(k, |unit| planar::rnea(&links, None, Some(unit), zero)),
+                )
+            }
+            None => {
+                let body = self.bodies(q, p);
+                let gravity = self.gravity_acceleration(p);
+                (
+                    self.rnea(&body, Some(dq), None, gravity),
+                    self.mass_matrix_of(&body),
+                )
+            }
+        };
         let mut rhs: Joints<D> = u.iter().zip(&bias).map(|(&t, &b)| t - b).collect();
         solve_spd(&mut m, &mut rhs);
         dxdt[..k].copy_from_slice(dq);
@@ -599,6 +640,25 @@ impl Model for UrdfArm {
     fn final_cost<D: Scalar>(&self, x: &[D], p: &[D]) -> D {
         self.state_cost(x, p)
     }
+}
+
+/// The k×k matrix (row-major) whose column j is `column(e_j)`: the mass matrix from an inverse
+/// dynamics with unit accelerations.
+fn by_columns<D: Scalar>(
+    k: usize,
+    column: impl Fn(&[D]) -> Joints<D>,
+) -> ArrayVec<D, { MAX_JOINTS * MAX_JOINTS }> {
+    let mut m: ArrayVec<D, { MAX_JOINTS * MAX_JOINTS }> =
+        (0..k * k).map(|_| D::from(0.0)).collect();
+    let mut unit: Joints<D> = (0..k).map(|_| D::from(0.0)).collect();
+    for j in 0..k {
+        unit[j] = D::from(1.0);
+        for (i, v) in column(&unit).into_iter().enumerate() {
+            m[i * k + j] = v;
+        }
+        unit[j] = D::from(0.0);
+    }
+    m
 }
 
 /// Solves `A y = b` in place (`b` becomes `y`) for symmetric positive definite `A` (row-major
@@ -1131,6 +1191,17 @@ impl UrdfArm {
             controls,
             params,
         };
+        let frames: Vec<LinkFrame<'_>> = chain
+            .iter()
+            .map(|link| LinkFrame {
+                origin_xyz: &link.origin_xyz,
+                origin_rot: &link.origin_rot,
+                axis: &link.axis,
+                com: &link.com,
+                inertia: &link.inertia,
+            })
+            .collect();
+        let planar = PlanarChain::of(&frames);
         UrdfArm {
             info,
             robot,
@@ -1138,6 +1209,7 @@ impl UrdfArm {
             tip,
             gravity: Self::GRAVITY_THESIS,
             defaults,
+            planar,
         }
     }
 }

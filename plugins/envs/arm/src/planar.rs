@@ -1,0 +1,216 @@
+//! The dynamics of a planar chain — every joint axis parallel in the world, as in every bundled
+//! arm — in two dimensions.
+//!
+//! About a fixed axis the angular velocities and accelerations are scalars, rotations are 2-D,
+//! and only the in-plane parts of the geometry, the inertia about the axis and the in-plane
+//! part of gravity produce joint torques. The recursive Newton–Euler algorithm then costs about
+//! a quarter of the 3-D one ([`super::urdf_arm`]), which matters because the engine runs it in
+//! dual numbers for every derivative pass.
+
+use crate::urdf_arm::Joints;
+use oclab_oc::Scalar;
+
+/// How far (per component) a joint axis may be from parallel to its parent's and still count
+/// as planar.
+const PARALLEL: f64 = 1e-12;
+
+/// One moving link in its plane coordinates: the basis `(e1, e2)` of each link frame is chosen
+/// so that the joint rotation is the plain 2-D rotation by `q`.
+#[derive(Clone, Debug)]
+struct PlanarLink {
+    /// Joint origin in the parent's plane coordinates, unscaled.
+    pos: [f64; 2],
+    /// Centre of mass in this link's plane coordinates, unscaled.
+    com: [f64; 2],
+    /// Inertia about the joint axis through the centre of mass, unscaled.
+    inertia: f64,
+}
+
+/// A planar chain's data in plane coordinates (see [`PlanarChain::of`]).
+#[derive(Clone, Debug)]
+pub(crate) struct PlanarChain {
+    links: Vec<PlanarLink>,
+    /// The base's plane basis in world coordinates (gravity is projected on it).
+    base: [[f64; 3]; 2],
+}
+
+/// What [`PlanarChain::of`] reads of a moving link (all in the link's own frame, except
+/// `origin_*`, which place it in its parent).
+pub(crate) struct LinkFrame<'a> {
+    pub origin_xyz: &'a [f64; 3],
+    pub origin_rot: &'a [[f64; 3]; 3],
+    pub axis: &'a [f64; 3],
+    pub com: &'a [f64; 3],
+    pub inertia: &'a [[f64; 3]; 3],
+}
+
+/// Link quantities at parameters θ, in plane coordinates.
+pub(crate) struct ScaledLink<D> {
+    pub pos: [D; 2],
+    pub com: [D; 2],
+    pub inertia: D,
+    pub mass: D,
+    /// cos q, sin q of the joint.
+    pub cs: (D, D),
+}
+
+impl PlanarChain {
+    /// The chain in plane coordinates, or `None` when some joint axis is not parallel to its
+    /// parent's (`origin_rot · axis ≠ parent axis`): then the motion is not planar.
+    pub(crate) fn of(links: &[LinkFrame<'_>]) -> Option<PlanarChain> {
+        let first = links.first()?;
+        for pair in links.windows(2) {
+            let turned = mat_vec(pair[1].origin_rot, *pair[1].axis);
+            if (0..3).any(|i| (turned[i] - pair[0].axis[i]).abs() > PARALLEL) {
+                return None;
+            }
+        }
+        // The base basis: the world axis least aligned with the joint axis, made orthogonal.
+        let axis = mat_vec(first.origin_rot, *first.axis);
+        let seed = (0..3)
+            .min_by(|&i, &j| axis[i].abs().total_cmp(&axis[j].abs()))
+            .map(|i| std::array::from_fn(|j| if i == j { 1.0 } else { 0.0 }))
+            .unwrap_or([1.0, 0.0, 0.0]);
+        let e1 = normalize(sub(seed, scale(axis, dot(seed, axis))));
+        let base = [e1, cross(axis, e1)];
+        // Each link's e1 is its parent's e1 seen from the link (origin_rot maps link → parent);
+        // its e2 is axis × e1, so that rotating by q about the axis is the 2-D rotation.
+        let mut parent = base;
+        let mut out = Vec::with_capacity(links.len());
+        for link in links {
+            let e1 = mat_t_vec(link.origin_rot, parent[0]);
+            let e2 = cross(*link.axis, e1);
+            let plane =
+                |v: &[f64; 3], basis: &[[f64; 3]; 2]| [dot(*v, basis[0]), dot(*v, basis[1])];
+            out.push(PlanarLink {
+                pos: plane(link.origin_xyz, &parent),
+                com: plane(link.com, &[e1, e2]),
+                inertia: dot(*link.axis, mat_vec(link.inertia, *link.axis)),
+            });
+            parent = [e1, e2];
+        }
+        Some(PlanarChain { links: out, base })
+    }
+
+    /// The in-plane part of a world vector (gravity), in base plane coordinates.
+    pub(crate) fn in_plane(&self, v: [f64; 3]) -> [f64; 2] {
+        [dot(v, self.base[0]), dot(v, self.base[1])]
+    }
+
+    /// Link `i` at position scale `parent_scale` of its joint origin, length scale `s`, inertia
+    /// factor `factor` and mass `mass`, joint angle `q`.
+    pub(crate) fn scaled<D: Scalar>(
+        &self,
+        i: usize,
+        parent_scale: D,
+        s: D,
+        factor: D,
+        mass: D,
+        q: D,
+    ) -> ScaledLink<D> {
+        let link = &self.links[i];
+        ScaledLink {
+            pos: link.pos.map(|v| parent_scale * v),
+            com: link.com.map(|v| s * v),
+            inertia: factor * link.inertia,
+            mass,
+            cs: (q.cos(), q.sin()),
+        }
+    }
+}
+
+/// Recursive Newton–Euler in the plane: joint torques for velocities `dq` and accelerations
+/// `ddq` (`None`: zero, their terms skipped) under the in-plane gravity acceleration `gravity`.
+pub(crate) fn rnea<D: Scalar>(
+    links: &[ScaledLink<D>],
+    dq: Option<&[D]>,
+    ddq: Option<&[D]>,
+    gravity: [D; 2],
+) -> Joints<D> {
+    let zero = D::from(0.0);
+    // Per link: the force on it at its centre of mass (link coordinates), its moment about it.
+    let mut force: Joints<[D; 2]> = Joints::new();
+    let mut moment: Joints<D> = Joints::new();
+    // Motion of the current frame: angular velocity and acceleration, origin acceleration
+    // (gravity enters as an upward base acceleration).
+    let (mut w, mut dw) = (zero, zero);
+    let mut a = gravity.map(|v| -v);
+    for (i, link) in links.iter().enumerate() {
+        // The joint origin's acceleration in the parent frame, then in this link's.
+        let p = link.pos;
+        let mut ao = [a[0] - dw * p[1], a[1] + dw * p[0]];
+        if dq.is_some() {
+            let w2 = w * w;
+            ao = [ao[0] - w2 * p[0], ao[1] - w2 * p[1]];
+        }
+        let (c, s) = link.cs;
+        a = [c * ao[0] + s * ao[1], c * ao[1] - s * ao[0]];
+        if let Some(dq) = dq {
+            w += dq[i];
+        }
+        if let Some(ddq) = ddq {
+            dw += ddq[i];
+        }
+        let r = link.com;
+        let mut ac = [a[0] - dw * r[1], a[1] + dw * r[0]];
+        if dq.is_some() {
+            let w2 = w * w;
+            ac = [ac[0] - w2 * r[0], ac[1] - w2 * r[1]];
+        }
+        force.push([link.mass * ac[0], link.mass * ac[1]]);
+        moment.push(link.inertia * dw);
+    }
+    // Backward: the force and moment (about the joint) each link passes to its parent.
+    let k = links.len();
+    let mut tau: Joints<D> = (0..k).map(|_| zero).collect();
+    let (mut f, mut n) = ([zero; 2], zero);
+    for i in (0..k).rev() {
+        // The child's force in this link's coordinates, and its moment about this joint.
+        let mut f_child = [zero; 2];
+        let mut n_child = zero;
+        if i + 1 < k {
+            let (c, s) = links[i + 1].cs;
+            f_child = [c * f[0] - s * f[1], s * f[0] + c * f[1]];
+            let p = links[i + 1].pos;
+            n_child = n + p[0] * f_child[1] - p[1] * f_child[0];
+        }
+        let r = links[i].com;
+        let fi = force[i];
+        n = moment[i] + n_child + r[0] * fi[1] - r[1] * fi[0];
+        f = [fi[0] + f_child[0], fi[1] + f_child[1]];
+        tau[i] = n;
+    }
+    tau
+}
+
+fn mat_vec(m: &[[f64; 3]; 3], v: [f64; 3]) -> [f64; 3] {
+    std::array::from_fn(|i| dot(m[i], v))
+}
+
+fn mat_t_vec(m: &[[f64; 3]; 3], v: [f64; 3]) -> [f64; 3] {
+    std::array::from_fn(|j| m[0][j] * v[0] + m[1][j] * v[1] + m[2][j] * v[2])
+}
+
+fn dot(a: [f64; 3], b: [f64; 3]) -> f64 {
+    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+}
+
+fn cross(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
+    [
+        a[1] * b[2] - a[2] * b[1],
+        a[2] * b[0] - a[0] * b[2],
+        a[0] * b[1] - a[1] * b[0],
+    ]
+}
+
+fn sub(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
+    [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
+}
+
+fn scale(a: [f64; 3], s: f64) -> [f64; 3] {
+    a.map(|v| v * s)
+}
+
+fn normalize(a: [f64; 3]) -> [f64; 3] {
+    scale(a, 1.0 / dot(a, a).sqrt())
+}
