@@ -119,14 +119,17 @@ impl PlanarChain {
     }
 }
 
-/// Recursive Newton–Euler in the plane: joint torques for velocities `dq` and accelerations
-/// `ddq` (`None`: zero, their terms skipped) under the in-plane gravity acceleration `gravity`.
+/// Recursive Newton–Euler in the plane: the joint torques `tau` for velocities `dq` and
+/// accelerations `ddq` (`None`: zero, their terms skipped) under the in-plane gravity
+/// acceleration `gravity`. (Results go to slices, not return values: a dual number of many
+/// directions is large, and the engine calls this in every derivative pass.)
 pub(crate) fn rnea<D: Scalar>(
     links: &[ScaledLink<D>],
     dq: Option<&[D]>,
     ddq: Option<&[D]>,
     gravity: [D; 2],
-) -> Joints<D> {
+    tau: &mut [D],
+) {
     let zero = D::from(0.0);
     // Per link: the force on it at its centre of mass (link coordinates), its moment about it.
     let mut force: Joints<[D; 2]> = Joints::new();
@@ -162,7 +165,6 @@ pub(crate) fn rnea<D: Scalar>(
     }
     // Backward: the force and moment (about the joint) each link passes to its parent.
     let k = links.len();
-    let mut tau: Joints<D> = (0..k).map(|_| zero).collect();
     let (mut f, mut n) = ([zero; 2], zero);
     for i in (0..k).rev() {
         // The child's force in this link's coordinates, and its moment about this joint.
@@ -180,7 +182,6 @@ pub(crate) fn rnea<D: Scalar>(
         f = [fi[0] + f_child[0], fi[1] + f_child[1]];
         tau[i] = n;
     }
-    tau
 }
 
 fn mat_vec(m: &[[f64; 3]; 3], v: [f64; 3]) -> [f64; 3] {

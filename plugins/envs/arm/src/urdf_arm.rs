@@ -6,7 +6,7 @@
 //! solve; everything is plain 3-vectors and 3×3 arrays of `D`, so no linear-algebra crate enters
 //! the generic code. For k ≤ 10 joints this O(k²) scheme costs less than the dual arithmetic
 //! around it. A chain whose joint axes are all parallel (every bundled arm) runs the same
-//! recursion in the plane ([`crate::planar`]), at about a third of the cost.
+//! recursion in the plane (`planar.rs`), at about a third of the cost.
 
 use crate::arm_closed_form::ArmClosedForm;
 use crate::planar::{self, LinkFrame, PlanarChain, ScaledLink};
@@ -535,7 +535,14 @@ impl UrdfArm {
         body: &Bodies<D>,
     ) -> ArrayVec<D, { MAX_JOINTS * MAX_JOINTS }> {
         let zero = [D::from(0.0); 3];
-        by_columns(self.dof(), |unit| self.rnea(body, None, Some(unit), zero))
+        let k = self.dof();
+        let mut m = (0..k * k).map(|_| D::from(0.0)).collect::<ArrayVec<_, _>>();
+        by_columns(
+            k,
+            |unit, col| col.copy_from_slice(&self.rnea(body, None, Some(unit), zero)),
+            &mut m,
+        );
+        m
     }
 
     /// The links in plane coordinates at `q`, θ, scaled as [`Self::bodies`] scales them.
@@ -544,9 +551,9 @@ impl UrdfArm {
         chain: &PlanarChain,
         q: &[D],
         p: &[D],
-    ) -> Joints<ScaledLink<D>> {
+        links: &mut Joints<ScaledLink<D>>,
+    ) {
         let mut parent_scale = D::from(1.0);
-        let mut links = Joints::new();
         for (i, link) in self.chain.iter().enumerate() {
             let s = p[2 * i] / link.length;
             let mass = p[2 * i + 1];
@@ -554,7 +561,6 @@ impl UrdfArm {
             links.push(chain.scaled(i, parent_scale, s, factor, mass, q[i]));
             parent_scale = s;
         }
-        links
     }
 
     /// The shared part of the stage and final costs.
@@ -608,27 +614,35 @@ impl Model for UrdfArm {
     fn dynamics<D: Scalar>(&self, _s: Stage, x: &[D], u: &[D], p: &[D], dxdt: &mut [D]) {
         let k = self.dof();
         let (q, dq) = x.split_at(k);
-        let (bias, mut m) = match &self.planar {
+        let zero = D::from(0.0);
+        let mut m = (0..k * k)
+            .map(|_| zero)
+            .collect::<ArrayVec<_, { MAX_JOINTS * MAX_JOINTS }>>();
+        let mut rhs = (0..k).map(|_| zero).collect::<Joints<_>>();
+        match &self.planar {
             Some(chain) => {
-                let links = self.planar_links(chain, q, p);
+                let mut links = Joints::new();
+                self.planar_links(chain, q, p, &mut links);
                 let g = p[self.g()];
                 let gravity = chain.in_plane(self.gravity).map(|v| g * v);
-                let zero = [D::from(0.0); 2];
-                (
-                    planar::rnea(&links, Some(dq), None, gravity),
-                    by_columns(k, |unit| planar::rnea(&links, None, Some(unit), zero)),
-                )
+                planar::rnea(&links, Some(dq), None, gravity, &mut rhs);
+                let none = [zero; 2];
+                by_columns(
+                    k,
+                    |unit, col| planar::rnea(&links, None, Some(unit), none, col),
+                    &mut m,
+                );
             }
             None => {
                 let body = self.bodies(q, p);
                 let gravity = self.gravity_acceleration(p);
-                (
-                    self.rnea(&body, Some(dq), None, gravity),
-                    self.mass_matrix_of(&body),
-                )
+                rhs.copy_from_slice(&self.rnea(&body, Some(dq), None, gravity));
+                m = self.mass_matrix_of(&body);
             }
-        };
-        let mut rhs: Joints<D> = u.iter().zip(&bias).map(|(&t, &b)| t - b).collect();
+        }
+        for (r, &t) in rhs.iter_mut().zip(u) {
+            *r = t - *r;
+        }
         solve_spd(&mut m, &mut rhs);
         dxdt[..k].copy_from_slice(dq);
         dxdt[k..].copy_from_slice(&rhs);
@@ -642,23 +656,19 @@ impl Model for UrdfArm {
     }
 }
 
-/// The k×k matrix (row-major) whose column j is `column(e_j)`: the mass matrix from an inverse
-/// dynamics with unit accelerations.
-fn by_columns<D: Scalar>(
-    k: usize,
-    column: impl Fn(&[D]) -> Joints<D>,
-) -> ArrayVec<D, { MAX_JOINTS * MAX_JOINTS }> {
-    let mut m: ArrayVec<D, { MAX_JOINTS * MAX_JOINTS }> =
-        (0..k * k).map(|_| D::from(0.0)).collect();
+/// Fills the k×k matrix `m` (row-major) with the columns `column(e_j, ·)` writes: the mass
+/// matrix from an inverse dynamics with unit accelerations.
+fn by_columns<D: Scalar>(k: usize, mut column: impl FnMut(&[D], &mut [D]), m: &mut [D]) {
     let mut unit: Joints<D> = (0..k).map(|_| D::from(0.0)).collect();
+    let mut col = unit.clone();
     for j in 0..k {
         unit[j] = D::from(1.0);
-        for (i, v) in column(&unit).into_iter().enumerate() {
+        column(&unit, &mut col);
+        for (i, &v) in col.iter().enumerate() {
             m[i * k + j] = v;
         }
         unit[j] = D::from(0.0);
     }
-    m
 }
 
 /// Solves `A y = b` in place (`b` becomes `y`) for symmetric positive definite `A` (row-major
