@@ -395,29 +395,50 @@ fn urdf_energy_is_conserved_without_torque() {
 
 #[test]
 fn urdf_mass_matrix_is_symmetric_and_matches_inverse_dynamics() {
-    let arm = spatial_arm();
+    // The spatial chain (3-D recursion), and planar ones (the composite-rigid-body mass matrix
+    // against the 2-D recursion's unit-acceleration columns).
+    let tilted = TILTED_PLANAR.replace(r#"<axis xyz="0 0 -1"/>"#, r#"<axis xyz="0 0 1"/>"#);
+    let arms = [
+        spatial_arm(),
+        UrdfArm::three_link_default(),
+        UrdfArm::from_str(&tilted, "tilted.urdf").unwrap(),
+    ];
     let mut rng = Rng(9);
-    let p = random_params(&mut rng, 3, 10.0);
-    let (q, dq, ddq) = (
-        rng.vec(3, -2.0, 2.0),
-        rng.vec(3, -1.0, 1.0),
-        rng.vec(3, -1.0, 1.0),
-    );
-    let m = arm.mass_matrix(&q, &p);
-    for i in 0..3 {
-        for j in 0..3 {
-            assert!((m[i * 3 + j] - m[j * 3 + i]).abs() < 1e-14);
-        }
-    }
-    let tau = arm.inverse_dynamics(&q, &dq, &ddq, &p);
-    let mut x = q.clone();
-    x.extend(&dq);
-    let dx = DynModel::dynamics(&arm, Stage::default(), &x, &tau, &p);
-    for i in 0..3 {
-        assert!(
-            (dx[3 + i] - ddq[i]).abs() < 1e-12,
-            "forward ∘ inverse dynamics"
+    for arm in &arms {
+        let p = random_params(&mut rng, 3, 10.0);
+        let (q, dq, ddq) = (
+            rng.vec(3, -2.0, 2.0),
+            rng.vec(3, -1.0, 1.0),
+            rng.vec(3, -1.0, 1.0),
         );
+        let m = arm.mass_matrix(&q, &p);
+        let bias = arm.inverse_dynamics(&q, &[0.0; 3], &[0.0; 3], &p);
+        for j in 0..3 {
+            let mut unit = [0.0; 3];
+            unit[j] = 1.0;
+            let column = arm.inverse_dynamics(&q, &[0.0; 3], &unit, &p);
+            for i in 0..3 {
+                assert!((m[i * 3 + j] - m[j * 3 + i]).abs() < 1e-14);
+                let want = column[i] - bias[i];
+                assert!(
+                    (m[i * 3 + j] - want).abs() < 1e-12 * want.abs().max(1.0),
+                    "{}: M[{i}][{j}] = {} against inverse dynamics {want}",
+                    arm.robot_name(),
+                    m[i * 3 + j]
+                );
+            }
+        }
+        let tau = arm.inverse_dynamics(&q, &dq, &ddq, &p);
+        let mut x = q.clone();
+        x.extend(&dq);
+        let dx = DynModel::dynamics(arm, Stage::default(), &x, &tau, &p);
+        for i in 0..3 {
+            assert!(
+                (dx[3 + i] - ddq[i]).abs() < 1e-12,
+                "{}: forward ∘ inverse dynamics",
+                arm.robot_name()
+            );
+        }
     }
 }
 

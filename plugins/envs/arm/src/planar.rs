@@ -114,7 +114,10 @@ impl PlanarChain {
             com: link.com.map(|v| s * v),
             inertia: factor * link.inertia,
             mass,
-            cs: (q.cos(), q.sin()),
+            cs: {
+                let (sin, cos) = q.sin_cos();
+                (cos, sin)
+            },
         }
     }
 }
@@ -181,6 +184,46 @@ pub(crate) fn rnea<D: Scalar>(
         n = moment[i] + n_child + r[0] * fi[1] - r[1] * fi[0];
         f = [fi[0] + f_child[0], fi[1] + f_child[1]];
         tau[i] = n;
+    }
+}
+
+/// The mass matrix `M(q)` (row-major k×k, into `m`) from the kinetic energy: with `P_i` the
+/// joint points and `C_l` the centres of mass in the base plane,
+/// `M_ij = Σ_{l ≥ max(i, j)} I_l + m_l (C_l − P_i)·(C_l − P_j)`, summed from the tip as
+/// composite masses, first and second moments (the composite-rigid-body algorithm in the plane).
+pub(crate) fn mass_matrix<D: Scalar>(links: &[ScaledLink<D>], m: &mut [D]) {
+    let k = links.len();
+    let (zero, one) = (D::from(0.0), D::from(1.0));
+    let rotate = |(c, s): (D, D), v: [D; 2]| [c * v[0] - s * v[1], s * v[0] + c * v[1]];
+    let dot = |a: [D; 2], b: [D; 2]| a[0] * b[0] + a[1] * b[1];
+    // Joint points and centres of mass, the first joint at the origin (M does not depend on
+    // where the base is).
+    let mut joints: Joints<[D; 2]> = Joints::new();
+    let mut coms: Joints<[D; 2]> = Joints::new();
+    let (mut frame, mut point) = ((one, zero), [zero; 2]);
+    for (i, link) in links.iter().enumerate() {
+        if i > 0 {
+            let step = rotate(frame, link.pos);
+            point = [point[0] + step[0], point[1] + step[1]];
+        }
+        let (c, s) = link.cs;
+        frame = (frame.0 * c - frame.1 * s, frame.1 * c + frame.0 * s);
+        let r = rotate(frame, link.com);
+        joints.push(point);
+        coms.push([point[0] + r[0], point[1] + r[1]]);
+    }
+    let (mut mass, mut first, mut second) = (zero, [zero; 2], zero);
+    for j in (0..k).rev() {
+        let (link, c) = (&links[j], coms[j]);
+        mass += link.mass;
+        first = [first[0] + link.mass * c[0], first[1] + link.mass * c[1]];
+        second += link.inertia + link.mass * dot(c, c);
+        for i in 0..=j {
+            let (pi, pj) = (joints[i], joints[j]);
+            let v = second - dot([pi[0] + pj[0], pi[1] + pj[1]], first) + mass * dot(pi, pj);
+            m[i * k + j] = v;
+            m[j * k + i] = v;
+        }
     }
 }
 

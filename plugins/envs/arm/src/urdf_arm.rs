@@ -359,16 +359,38 @@ impl UrdfArm {
         self.gravity_acceleration(p)
     }
 
-    /// Joint-space mass matrix `M(q)`, row-major k×k.
+    /// Joint-space mass matrix `M(q)`, row-major k×k (of a planar chain by the composite-rigid-
+    /// body algorithm, else by inverse dynamics with unit accelerations).
     pub fn mass_matrix<D: Scalar>(&self, q: &[D], p: &[D]) -> Vec<D> {
-        self.mass_matrix_of(&self.bodies(q, p)).to_vec()
+        match &self.planar {
+            Some(chain) => {
+                let mut links = Joints::new();
+                self.planar_links(chain, q, p, &mut links);
+                let mut m = vec![D::from(0.0); self.dof() * self.dof()];
+                planar::mass_matrix(&links, &mut m);
+                m
+            }
+            None => self.mass_matrix_of(&self.bodies(q, p)).to_vec(),
+        }
     }
 
     /// Inverse dynamics `τ = M(q)q̈ + C(q, q̇)q̇ + g(q)` (recursive Newton–Euler).
     pub fn inverse_dynamics<D: Scalar>(&self, q: &[D], dq: &[D], ddq: &[D], p: &[D]) -> Vec<D> {
-        let body = self.bodies(q, p);
-        let gravity = self.gravity_acceleration(p);
-        self.rnea(&body, Some(dq), Some(ddq), gravity).to_vec()
+        match &self.planar {
+            Some(chain) => {
+                let mut links = Joints::new();
+                self.planar_links(chain, q, p, &mut links);
+                let mut tau = vec![D::from(0.0); self.dof()];
+                let gravity = self.planar_gravity(chain, p);
+                planar::rnea(&links, Some(dq), Some(ddq), gravity, &mut tau);
+                tau
+            }
+            None => {
+                let body = self.bodies(q, p);
+                let gravity = self.gravity_acceleration(p);
+                self.rnea(&body, Some(dq), Some(ddq), gravity).to_vec()
+            }
+        }
     }
 
     /// Total mechanical energy `½ q̇ᵀ M(q) q̇ + V(q)`, with `V = −Σ m_i g·c_i` (c_i: world centre
@@ -545,6 +567,12 @@ impl UrdfArm {
         m
     }
 
+    /// The in-plane part of the gravity acceleration, in the base's plane coordinates.
+    fn planar_gravity<D: Scalar>(&self, chain: &PlanarChain, p: &[D]) -> [D; 2] {
+        let g = p[self.g()];
+        chain.in_plane(self.gravity).map(|v| g * v)
+    }
+
     /// The links in plane coordinates at `q`, θ, scaled as [`Self::bodies`] scales them.
     fn planar_links<D: Scalar>(
         &self,
@@ -623,15 +651,9 @@ impl Model for UrdfArm {
             Some(chain) => {
                 let mut links = Joints::new();
                 self.planar_links(chain, q, p, &mut links);
-                let g = p[self.g()];
-                let gravity = chain.in_plane(self.gravity).map(|v| g * v);
+                let gravity = self.planar_gravity(chain, p);
                 planar::rnea(&links, Some(dq), None, gravity, &mut rhs);
-                let none = [zero; 2];
-                by_columns(
-                    k,
-                    |unit, col| planar::rnea(&links, None, Some(unit), none, col),
-                    &mut m,
-                );
+                planar::mass_matrix(&links, &mut m);
             }
             None => {
                 let body = self.bodies(q, p);
