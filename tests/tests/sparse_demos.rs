@@ -504,13 +504,17 @@ fn a_neural_objective_fits_table_4_3_better_than_the_weighted_distance() {
 
 #[test]
 fn the_warped_quadrotor_regenerates_table_4_5() {
-    // Spec T4-10 [V]: the thesis code's ground truth (β = 2, all ten weights 0.5 — equal per
-    // axis, so the environment's weight per block is the same cost), J = I, m = l = 1,
+    // Spec T4-10 [V]: the thesis code's ground truth (β = 2, all ten weights of eq. 4.43 0.5:
+    // `weights = "per_axis"`), J = I, m = l = 1,
     // c = 0.02, g = 10, attitude error tr(I − R_gᵀR) (no ½), 0.1‖T‖²; 15 steps over T = 2 s of
     // 4 RK4 sub-steps. The positions and quaternions at τ = 2/15, 6/15, 12/15, 20/15, 26/15 s
     // are Table 4.5's (the spec's replica of its two decimals; q(τ1)'s last entry is printed
     // with the wrong sign).
-    let built = env("quadrotor", &[("time_warp", 1), ("substeps", 4)], &[]);
+    let built = env(
+        "quadrotor",
+        &[("time_warp", 1), ("substeps", 4)],
+        &[("weights", "per_axis")],
+    );
     let mut set = vec![
         ("mass", 1.0),
         ("l", 1.0),
@@ -519,7 +523,11 @@ fn the_warped_quadrotor_regenerates_table_4_5() {
         ("beta1", 2.0),
     ];
     set.extend([("Jx", 1.0), ("Jy", 1.0), ("Jz", 1.0), ("wthrust", 0.1)]);
-    set.extend([("wr", 0.5), ("wv", 0.5), ("wq", 0.5), ("ww", 0.5)]);
+    for w in [
+        "wr_x", "wr_y", "wr_z", "wv_x", "wv_y", "wv_z", "wq", "ww_x", "ww_y", "ww_z",
+    ] {
+        set.push((w, 0.5));
+    }
     let p = params(&built, &set);
     let mut x0 = vec![0.0; 13];
     x0[..6].copy_from_slice(&[-8.0, 0.0, 10.0, -3.0, -9.0, 0.0]);

@@ -94,3 +94,34 @@ fn feature_geometry_reads_the_physical_parameters_through_the_map() {
         Ok(_) => panic!("an unknown feature set must be refused"),
     }
 }
+
+/// `weights = "per_axis"` gives the quadrotor eq. 4.43's ten weights (and its geometry and
+/// physics keep working, the physical parameters in their places); with a cost family that
+/// replaces the environment's cost it is an error naming both options.
+#[test]
+fn the_quadrotor_weighs_each_axis_on_request() {
+    let env = QuadrotorEnv;
+    let mut s = settings(&env, "weights", "distance");
+    s.0.insert("weights".into(), SettingValue::Text("per_axis".into()));
+    let built = env.build(&s).unwrap();
+    let names = &built.model.info().params;
+    for w in [
+        "wr_x", "wr_y", "wr_z", "wv_x", "wv_y", "wv_z", "wq", "ww_x", "ww_y", "ww_z",
+    ] {
+        assert!(names.iter().any(|n| n == w), "{w} in {names:?}");
+    }
+    assert!(!names.iter().any(|n| n == "wr"));
+    let theta: Vec<f64> = built.params.iter().map(|p| p.default).collect();
+    let u = vec![vec![2.5; 4]; 2];
+    let physics = built.physics.as_ref().expect("physics");
+    assert_eq!(
+        physics.simulate(&built.x0, &u, &theta, 0.01).unwrap().len(),
+        3
+    );
+    s.0.insert("cost".into(), SettingValue::Text("features".into()));
+    let err = env.build(&s).err().expect("per_axis with features");
+    assert!(
+        err.contains("per_axis") && err.contains("cost = \"features\""),
+        "{err}"
+    );
+}

@@ -218,3 +218,67 @@ fn axis_angle_quaternion_is_unit_and_normalizes_the_axis() {
         Quadrotor::DEFAULTS.len()
     );
 }
+
+/// The per-axis cost of eq. 4.43: with every axis weighed as its block it is the block cost;
+/// each axis weight scales its own square only; its derivatives (the θ-blocks of the new
+/// weights included) match finite differences.
+#[test]
+fn the_per_axis_cost_weighs_each_axis() {
+    let (blocks, axes) = (Quadrotor::new(), Quadrotor::per_axis());
+    let q = quaternion_from_axis_angle(0.9, [1.0, -2.0, 0.5]);
+    let x = state([0.3, -0.2, 1.1], [0.4, -0.5, 0.2], q, [0.3, -0.7, 0.4]);
+    let u = [2.1, 3.0, 2.4, 2.7];
+    let mut pb = Quadrotor::DEFAULTS;
+    pb[6..10].copy_from_slice(&[0.7, 1.3, 2.0, 0.4]);
+    let mut pa = Quadrotor::PER_AXIS_DEFAULTS;
+    pa[..12].copy_from_slice(&pb);
+    for (i, w) in [
+        (12, 0.7),
+        (13, 0.7),
+        (14, 1.3),
+        (15, 1.3),
+        (16, 0.4),
+        (17, 0.4),
+    ] {
+        pa[i] = w;
+    }
+    let s = Stage::default();
+    let (cb, ca) = (
+        DynModel::stage_cost(&blocks, s, &x, &u, &pb),
+        DynModel::stage_cost(&axes, s, &x, &u, &pa),
+    );
+    assert!((cb - ca).abs() <= 1e-14 * cb.abs(), "{cb} against {ca}");
+    let fb = DynModel::final_cost(&blocks, &x, &pb);
+    assert!((fb - DynModel::final_cost(&axes, &x, &pa)).abs() <= 1e-14 * fb.abs());
+    // Each axis weight multiplies its own coordinate's square, in stage and final cost.
+    for (index, coordinate) in [
+        (6, 0),
+        (12, 1),
+        (13, 2),
+        (7, 3),
+        (14, 4),
+        (15, 5),
+        (9, 10),
+        (16, 11),
+        (17, 12),
+    ] {
+        let mut more = pa;
+        more[index] += 1.0;
+        let grew = DynModel::stage_cost(&axes, s, &x, &u, &more) - ca;
+        let want = x[coordinate] * x[coordinate];
+        assert!(
+            (grew - want).abs() <= 1e-12,
+            "{}: {grew} against {want}",
+            Quadrotor::PER_AXIS[index]
+        );
+        let grew_final =
+            DynModel::final_cost(&axes, &x, &more) - DynModel::final_cost(&axes, &x, &pa);
+        assert!((grew_final - want).abs() <= 1e-12);
+    }
+    let lam: Vec<f64> = (0..13).map(|i| 0.5 * ((i + 1) as f64).sin()).collect();
+    for (block, err) in
+        finite_diff::derivatives(&axes, &Discretization::rk4(0.1), s, &x, &u, &pa, &lam)
+    {
+        assert!(err <= 1e-6, "per-axis {block}: rel err {err:e}");
+    }
+}

@@ -12,7 +12,7 @@ pub use physics::QuadrotorRapier;
 
 use oclab_core::{BuiltEnv, Environment, Registry, SettingSpec, SettingValue, Settings};
 use oclab_env_kit::assembly::{
-    assemble, cost_options, family, rigid_observations, specs, Parts, RIGID_SIZES,
+    assemble, cost_options, family, option, rigid_observations, specs, Parts, RIGID_SIZES,
 };
 use std::sync::Arc;
 
@@ -38,6 +38,11 @@ impl Environment for QuadrotorEnv {
                 "goal",
                 "with cost = \"features\": the landing point r_g = [x, y, z] the features measure ‖r − r_g‖² from (empty: the origin; the thesis's gate course lands at [8, 8, 0])",
             ),
+            SettingSpec::choice(
+                "weights",
+                &["blocks", "per_axis"],
+                "the cost's weights: `blocks` (wr, wv, wq, ww: one per block of the state) or `per_axis` (wr_x … ww_z: one per axis of r, v and ω, and wq; thesis eq. 4.43)",
+            ),
             SettingSpec::float(
                 "square_factor",
                 1.0,
@@ -61,17 +66,48 @@ impl Environment for QuadrotorEnv {
             "cost weight on ‖T‖² (fixed in imitation)",
             "gravity [m/s²]",
         ];
+        let axis_help = [
+            "cost weight on ry²",
+            "cost weight on rz²",
+            "cost weight on vy²",
+            "cost weight on vz²",
+            "cost weight on ωy²",
+            "cost weight on ωz²",
+        ];
+        let per_axis = option(options, "weights", "blocks") == "per_axis";
+        let cost = option(options, "cost", "weights");
+        if per_axis && cost != "weights" {
+            return Err(format!(
+                "weights = \"per_axis\" weighs the environment's own cost (cost = \"weights\"), \
+                 but cost = \"{cost}\" replaces it: remove one of the two options"
+            ));
+        }
+        let (model, names, defaults, help): (_, &[&str], &[f64], Vec<&str>) = match per_axis {
+            true => {
+                let mut help = help.to_vec();
+                help[6] = "cost weight on rx²";
+                help[7] = "cost weight on vx²";
+                help[9] = "cost weight on ωx²";
+                help.extend(axis_help);
+                (
+                    Quadrotor::per_axis(),
+                    &Quadrotor::PER_AXIS,
+                    &Quadrotor::PER_AXIS_DEFAULTS,
+                    help,
+                )
+            }
+            false => (
+                Quadrotor::new(),
+                &Quadrotor::PARAMS,
+                &Quadrotor::DEFAULTS,
+                help.to_vec(),
+            ),
+        };
         let mut x0 = vec![0.0; 13];
         x0[..3].copy_from_slice(&[-8.0, -6.0, 9.0]);
         x0[6] = 1.0;
-        let model = Quadrotor::new();
         let parts = Parts {
-            params: specs(
-                &Quadrotor::PARAMS,
-                &Quadrotor::DEFAULTS,
-                &help,
-                &RIGID_SIZES,
-            ),
+            params: specs(names, defaults, &help, &RIGID_SIZES),
             x0,
             horizon: 35,
             dt: 0.1,

@@ -13,9 +13,12 @@ use oclab_oc::{Model, ModelInfo, Scalar, Stage};
 /// Cost: `w_r‖r‖² + w_v‖v‖² + w_q tr(I − C_{B/I}(q_g)ᵀC_{B/I}(q)) + w_w‖ω‖² + w_thrust‖T‖²`, final
 /// cost without the thrust term. The goal is fixed, as in the reference: the origin at rest with
 /// identity attitude `q_g = [1, 0, 0, 0]`; there is no goal field yet, so moving the goal
-/// means adding one.
+/// means adding one. [`Quadrotor::per_axis`] weighs each axis of `r`, `v` and `ω` on its own
+/// (thesis eq. 4.43).
 pub struct Quadrotor {
     info: ModelInfo,
+    /// Whether `r`, `v` and `ω` have a weight per axis ([`Quadrotor::PER_AXIS`]).
+    per_axis: bool,
 }
 
 /// Goal attitude `q_g` of the attitude-error term: identity.
@@ -31,16 +34,51 @@ impl Quadrotor {
     /// experiment, not the thesis's 0.1).
     pub const DEFAULTS: [f64; 12] = [1.0, 1.0, 1.0, 1.0, 0.4, 0.01, 1.0, 1.0, 5.0, 1.0, 0.1, 10.0];
 
+    /// The parameters of [`Quadrotor::per_axis`]: [`Self::PARAMS`] with `wr`, `wv`, `ww` the
+    /// x-axis weights (same places, so every other index is the same), then the y- and z-axis
+    /// ones.
+    pub const PER_AXIS: [&'static str; 18] = [
+        "Jx", "Jy", "Jz", "mass", "l", "c", "wr_x", "wv_x", "wq", "ww_x", "wthrust", "g", "wr_y",
+        "wr_z", "wv_y", "wv_z", "ww_y", "ww_z",
+    ];
+    /// Defaults of [`Self::PER_AXIS`]: each axis weighed as [`Self::DEFAULTS`] weighs its block.
+    pub const PER_AXIS_DEFAULTS: [f64; 18] = [
+        1.0, 1.0, 1.0, 1.0, 0.4, 0.01, 1.0, 1.0, 5.0, 1.0, 0.1, 10.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0,
+    ];
+    /// θ indices of the weights on r, v and ω along x, y, z in [`Self::PER_AXIS`].
+    const AXIS_WEIGHTS: [[usize; 3]; 3] = [[6, 12, 13], [7, 14, 15], [9, 16, 17]];
+
     /// The model with the reference variable names.
     pub fn new() -> Self {
+        Self::with_params(&Self::PARAMS, false)
+    }
+
+    /// The model whose cost weighs each axis of `r`, `v` and `ω` on its own (thesis eq. 4.43,
+    /// the sparse-demonstration experiment of Table 4.5): parameters [`Self::PER_AXIS`].
+    pub fn per_axis() -> Self {
+        Self::with_params(&Self::PER_AXIS, true)
+    }
+
+    fn with_params(params: &[&str], per_axis: bool) -> Self {
         Self {
             info: ModelInfo::new(
                 &[
                     "rx", "ry", "rz", "vx", "vy", "vz", "q0", "q1", "q2", "q3", "wx", "wy", "wz",
                 ],
                 &["T1", "T2", "T3", "T4"],
-                &Self::PARAMS,
+                params,
             ),
+            per_axis,
+        }
+    }
+
+    /// `Σ w_j a_j²` over the three axes of block `block` (0: r, 1: v, 2: ω) of `x`.
+    fn weighted<D: Scalar>(&self, a: &[D], p: &[D], block: usize) -> D {
+        if self.per_axis {
+            let w = Self::AXIS_WEIGHTS[block];
+            (0..3).fold(D::from(0.0), |s, j| s + p[w[j]] * a[j] * a[j])
+        } else {
+            p[Self::AXIS_WEIGHTS[block][0]] * a.iter().fold(D::from(0.0), |s, &v| s + v * v)
         }
     }
 }
@@ -80,7 +118,6 @@ impl Model for Quadrotor {
         self.final_cost(x, p) + p[10] * thrust2
     }
     fn final_cost<D: Scalar>(&self, x: &[D], p: &[D]) -> D {
-        let sq = |v: &[D]| v.iter().fold(D::from(0.0), |s, &a| s + a * a);
         let goal = dcm_body_from_inertial(&GOAL_ATTITUDE);
         let cbi = dcm_body_from_inertial(&x[6..10]);
         // tr(I − C_gᵀ C) = 3 − Σ_ij C_g[i][j] C[i][j].
@@ -90,6 +127,9 @@ impl Model for Quadrotor {
                 attitude -= cbi[i][j] * goal[i][j];
             }
         }
-        p[6] * sq(&x[0..3]) + p[7] * sq(&x[3..6]) + p[8] * attitude + p[9] * sq(&x[10..13])
+        self.weighted(&x[0..3], p, 0)
+            + self.weighted(&x[3..6], p, 1)
+            + p[8] * attitude
+            + self.weighted(&x[10..13], p, 2)
     }
 }

@@ -26,10 +26,10 @@ pub struct LevenbergMarquardt {
 const TRIALS: usize = 16;
 
 impl LevenbergMarquardt {
-    /// Damping from 1e-2; stops when a step changes θ by less than `tolerance` relative.
-    pub fn new(tolerance: f64) -> Self {
+    /// Damping from `damping`; stops when a step changes θ by less than `tolerance` relative.
+    pub fn new(damping: f64, tolerance: f64) -> Self {
         Self {
-            damping: 1e-2,
+            damping,
             growth: 2.0,
             tolerance,
         }

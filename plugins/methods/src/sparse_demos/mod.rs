@@ -114,6 +114,12 @@ impl Method for SparseDemos {
             ),
             SettingSpec::float("tolerance", 1e-10, "PMP residual tolerance of the forward solves").at_least(0.0),
             SettingSpec::float(
+                "lm_damping",
+                1e-2,
+                "gauss_newton: the initial damping μ of (JᵀJ + μ diag JᵀJ) Δ = −Jᵀr (larger: shorter first steps, nearer gradient descent; Nielsen's rule adapts it from there)",
+            )
+            .at_least(0.0),
+            SettingSpec::float(
                 "fd_step",
                 1e-5,
                 "sparse_demos.numerical_gradient: central-difference step, relative to max(1, |θ_j|)",
@@ -260,7 +266,9 @@ impl Method for SparseDemos {
             Ok(e)
         };
         let rule = match settings.text("optimizer") {
-            "gauss_newton" => Rule::GaussNewton(LevenbergMarquardt::new(1e-12)),
+            "gauss_newton" => {
+                Rule::GaussNewton(LevenbergMarquardt::new(settings.float("lm_damping"), 1e-12))
+            }
             _ => Rule::Gradient(Optimizer::new(settings, start.len())),
         };
         // A Gauss–Newton trial: its solve starts from the optimum it steps from, and one that
