@@ -96,8 +96,9 @@ fn feature_geometry_reads_the_physical_parameters_through_the_map() {
 }
 
 /// `weights = "per_axis"` gives the quadrotor eq. 4.43's ten weights (and its geometry and
-/// physics keep working, the physical parameters in their places); with a cost family that
-/// replaces the environment's cost it is an error naming both options.
+/// physics keep working, the physical parameters in their places); like every option that
+/// does not apply, it changes nothing under a cost family that replaces the environment's
+/// cost.
 #[test]
 fn the_quadrotor_weighs_each_axis_on_request() {
     let env = QuadrotorEnv;
@@ -119,9 +120,7 @@ fn the_quadrotor_weighs_each_axis_on_request() {
         3
     );
     s.0.insert("cost".into(), SettingValue::Text("features".into()));
-    let err = env.build(&s).err().expect("per_axis with features");
-    assert!(
-        err.contains("per_axis") && err.contains("cost = \"features\""),
-        "{err}"
-    );
+    let per_axis = env.build(&s).unwrap().model.info().params.clone();
+    s.0.insert("weights".into(), SettingValue::Text("blocks".into()));
+    assert_eq!(per_axis, env.build(&s).unwrap().model.info().params);
 }

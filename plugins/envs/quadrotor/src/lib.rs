@@ -41,7 +41,7 @@ impl Environment for QuadrotorEnv {
             SettingSpec::choice(
                 "weights",
                 &["blocks", "per_axis"],
-                "the cost's weights: `blocks` (wr, wv, wq, ww: one per block of the state) or `per_axis` (wr_x … ww_z: one per axis of r, v and ω, and wq; thesis eq. 4.43)",
+                "with cost = \"weights\": `blocks` (wr, wv, wq, ww: one per block of the state) or `per_axis` (wr_x … ww_z: one per axis of r, v and ω, and wq; thesis eq. 4.43)",
             ),
             SettingSpec::float(
                 "square_factor",
@@ -75,13 +75,6 @@ impl Environment for QuadrotorEnv {
             "cost weight on ωz²",
         ];
         let per_axis = option(options, "weights", "blocks") == "per_axis";
-        let cost = option(options, "cost", "weights");
-        if per_axis && cost != "weights" {
-            return Err(format!(
-                "weights = \"per_axis\" weighs the environment's own cost (cost = \"weights\"), \
-                 but cost = \"{cost}\" replaces it: remove one of the two options"
-            ));
-        }
         let (model, names, defaults, help): (_, &[&str], &[f64], Vec<&str>) = match per_axis {
             true => {
                 let mut help = help.to_vec();
