@@ -6,8 +6,9 @@ use oclab_envs::kit::rigid_body::quaternion_from_axis_angle;
 use oclab_envs::{ArmClosedForm, CartPole, Pendulum, Quadrotor, Rocket, UrdfArm};
 use oclab_oc::{
     closed_loop_sensitivity, finite_diff, optimal_sensitivity, rollout_sensitivity, solve,
-    solve_for_sensitivity, AuxiliarySystem, DdpOptions, Discretization, DynModel, Hessian, Model,
-    ModelInfo, Policy, Problem, Scalar, Sensitivity, Stage, Trajectory,
+    solve_for_sensitivity, solve_for_sensitivity_near, AuxiliarySystem, DdpOptions, Discretization,
+    DynModel, Hessian, Model, ModelInfo, Policy, Problem, Scalar, Sensitivity, Stage, Trajectory,
+    NEAR_ITERATIONS,
 };
 use std::f64::consts::FRAC_PI_2;
 
@@ -494,6 +495,33 @@ fn solved_sensitivity_reuses_the_expansion_and_predicts_the_next_optimum() {
                 let (a, b) = (flatten_column(&reused, j), flatten_column(&fresh, j));
                 let gap = (&a - &b).amax() / (1.0 + b.amax());
                 assert!(gap <= 1e-12, "{name} ({hessian:?}), column {j}: {gap:e}");
+            }
+            if *hessian != Hessian::Exact {
+                continue;
+            }
+            // A warm solve of a nearby problem from this solution and its curvature makes
+            // the θ-blocks beside its last (exact) expansion: the same sensitivity again.
+            // From the first-order prediction, as a learning loop starts it.
+            let (first, curvature) = solved.into_parts();
+            let mut p = c.params.clone();
+            let mut step = DVector::zeros(wrt.len());
+            step[0] = 1e-3 * p[wrt[0]].abs().max(1.0);
+            p[wrt[0]] += step[0];
+            let nearby = at(&p);
+            let predicted = reused.predict_controls(&first.traj.u, &step);
+            let near =
+                solve_for_sensitivity_near(&nearby, Some(&predicted), curvature, &opts, &wrt)
+                    .unwrap();
+            assert!(
+                near.solution.iterations < NEAR_ITERATIONS,
+                "{name}: the borrowed curvature served"
+            );
+            let reused = near.sensitivity(&wrt).unwrap();
+            let fresh = optimal_sensitivity(&nearby, &near.solution, &wrt).unwrap();
+            for j in 0..wrt.len() {
+                let (a, b) = (flatten_column(&reused, j), flatten_column(&fresh, j));
+                let gap = (&a - &b).amax() / (1.0 + b.amax());
+                assert!(gap <= 1e-12, "{name} (near), column {j}: {gap:e}");
             }
         }
         let sol = solve(&problem, guess(&c, c.horizon).as_deref(), &tight()).unwrap();

@@ -8,7 +8,7 @@
 //!
 //! All r parameter columns are carried at once; cost and memory are linear in T.
 
-use crate::ddp::{Solution, Solved};
+use crate::ddp::{param_blocks_along, Solution, Solved};
 use crate::derivs::{ExpansionOrder, FinalDerivs, ParamBlocks, StageDerivs, StageExpansion};
 use crate::error::{OcError, OcResult};
 use crate::policy::DynPolicy;
@@ -70,14 +70,26 @@ impl AuxiliarySystem {
         let (xs, us) = (&sol.traj.x[..horizon], &sol.traj.u[..]);
         let mut exp = vec![StageExpansion::zeros(info.n(), info.m()); horizon];
         model.stage_expansions(&problem.disc, xs, us, p, ExpansionOrder::Exact, &mut exp);
-        Ok(Self::from_expansion(problem, sol, &exp, wrt))
+        let blocks = param_blocks_along(problem, &sol.traj, &sol.costate, wrt);
+        Ok(Self::from_expansion(problem, sol, &exp, blocks, wrt))
     }
 
-    /// [`AuxiliarySystem::along`] for a solution whose exact expansion is at hand.
+    /// [`AuxiliarySystem::along`] for a solution whose exact expansion (and maybe θ-blocks) is
+    /// at hand.
     pub fn of(solved: &Solved, wrt: &[usize]) -> OcResult<Self> {
         let (problem, sol) = (solved.problem, &solved.solution);
         Self::check(problem, sol)?;
-        Ok(Self::from_expansion(problem, sol, &solved.expansion, wrt))
+        let blocks = match &solved.blocks {
+            Some((made_for, blocks)) if made_for == wrt => blocks.clone(),
+            _ => param_blocks_along(problem, &sol.traj, &sol.costate, wrt),
+        };
+        Ok(Self::from_expansion(
+            problem,
+            sol,
+            &solved.expansion,
+            blocks,
+            wrt,
+        ))
     }
 
     /// Errors when `sol` does not fit `problem` or touches a control bound (where the
@@ -95,22 +107,17 @@ impl AuxiliarySystem {
         check_len("solution costates", sol.costate.len(), problem.horizon)
     }
 
-    /// The system from the exact expansions `exp` at `sol` and the θ-blocks (one hyper-dual
-    /// pass).
+    /// The system from the exact expansions `exp` at `sol` and its θ-blocks `blocks`.
     fn from_expansion(
         problem: &Problem,
         sol: &Solution,
         exp: &[StageExpansion],
+        blocks: Vec<ParamBlocks>,
         wrt: &[usize],
     ) -> Self {
         let (model, p, horizon) = (problem.model, &problem.params, problem.horizon);
         let info = model.info();
-        let (n, m, r) = (info.n(), info.m(), wrt.len());
-        let (xs, us) = (&sol.traj.x[..horizon], &sol.traj.u[..]);
-        let mut blocks = vec![ParamBlocks::zeros(n, m, r); horizon];
-        if r > 0 {
-            model.param_blocks(&problem.disc, xs, us, p, &sol.costate, wrt, &mut blocks);
-        }
+        let (n, m) = (info.n(), info.m());
         let mut h = DMatrix::zeros(n + m, n + m);
         // Borrowed: the expansions' dynamics Hessians (n(n+m)² numbers a stage) stay where
         // they are; copying them was a tenth of a rocket's learning iteration.

@@ -1,7 +1,7 @@
 //! Differential dynamic programming (and its Gauss–Newton cousin iLQR) with box-bounded
 //! controls, backtracking line search and adaptive regularization.
 
-use crate::derivs::{ExpansionOrder, StageExpansion};
+use crate::derivs::{ExpansionOrder, ParamBlocks, StageExpansion};
 use crate::error::{OcError, OcResult};
 use crate::pmp::costates_into;
 use crate::problem::{ControlBounds, Problem, Trajectory};
@@ -282,7 +282,7 @@ pub fn solve_observed(
     opts: &DdpOptions,
     observe: &mut dyn FnMut(&Iterate),
 ) -> OcResult<Solution> {
-    Ok(solve_expanded(problem, warm, None, opts, observe)?.0)
+    Ok(solve_expanded(problem, warm, None, opts, None, observe)?.0)
 }
 
 /// A [`Solution`] of a problem together with the exact second-order expansion of the stages
@@ -296,6 +296,9 @@ pub struct Solved<'p> {
     pub solution: Solution,
     /// Exact expansions at `solution.traj` (one per stage, `fzz` included).
     pub(crate) expansion: Vec<StageExpansion>,
+    /// The θ-blocks at `solution.traj` for these parameter indices, when the solve made them
+    /// beside its last expansion ([`solve_for_sensitivity_near`]).
+    pub(crate) blocks: Option<(Vec<usize>, Vec<ParamBlocks>)>,
 }
 
 /// [`solve`], keeping the exact expansion at the solution for its differentiation: the
@@ -309,7 +312,8 @@ pub fn solve_for_sensitivity<'p>(
 ) -> OcResult<Solved<'p>> {
     sensitivity_ready(
         problem,
-        solve_expanded(problem, warm, None, opts, &mut |_| {})?,
+        solve_expanded(problem, warm, None, opts, None, &mut |_| {})?,
+        None,
     )
 }
 
@@ -327,14 +331,20 @@ pub fn solve_for_sensitivity<'p>(
 /// the solve fails with [`OcError::NotAMinimum`] — solve again with
 /// [`solve_for_sensitivity`]. After [`NEAR_ITERATIONS`] iterations without convergence, or when
 /// the curvature is of other sizes, the solve goes on as [`solve_for_sensitivity`] does.
+///
+/// The θ-blocks of the parameters `wrt` at the solution (what [`Solved::sensitivity`] needs
+/// beside the expansion) are made alongside that exact expansion, on a second thread of the
+/// caller's rayon pool when it has one free: a learning loop with a single demonstration and
+/// two cores keeps both busy there.
 pub fn solve_for_sensitivity_near<'p>(
     problem: &'p Problem<'p>,
     warm: Option<&[DVector<f64>]>,
     near: Curvature,
     opts: &DdpOptions,
+    wrt: &[usize],
 ) -> OcResult<Solved<'p>> {
-    let solved = solve_expanded(problem, warm, Some(near), opts, &mut |_| {})?;
-    sensitivity_ready(problem, solved)
+    let solved = solve_expanded(problem, warm, Some(near), opts, Some(wrt), &mut |_| {})?;
+    sensitivity_ready(problem, solved, Some(wrt))
 }
 
 /// Iterations [`solve_for_sensitivity_near`] takes with a nearby solution's curvature before
@@ -352,33 +362,75 @@ impl Solved<'_> {
     }
 }
 
-/// A solve's result with its expansion made exact.
+/// A solve's result with its expansion made exact, and with the θ-blocks of `wrt` (made
+/// beside that expansion when the solve has not made them yet).
 fn sensitivity_ready<'p>(
     problem: &'p Problem<'p>,
-    (solution, mut expansion, exact): (Solution, Vec<StageExpansion>, bool),
+    (solution, mut expansion, exact, blocks): Expanded,
+    wrt: Option<&[usize]>,
 ) -> OcResult<Solved<'p>> {
-    if !exact {
-        let traj = &solution.traj;
-        let (model, p) = (problem.model, &problem.params);
-        let order = ExpansionOrder::Exact;
-        model.stage_expansions(&problem.disc, &traj.x, &traj.u, p, order, &mut expansion);
-    }
+    let traj = &solution.traj;
+    let (model, p) = (problem.model, &problem.params);
+    let (_, blocks) = rayon::join(
+        || {
+            if !exact {
+                let order = ExpansionOrder::Exact;
+                model.stage_expansions(&problem.disc, &traj.x, &traj.u, p, order, &mut expansion);
+            }
+        },
+        || blocks.or_else(|| wrt.map(|wrt| param_blocks_at(problem, &solution, wrt))),
+    );
     Ok(Solved {
         problem,
         solution,
         expansion,
+        blocks: blocks.map(|b| (wrt.unwrap_or_default().to_vec(), b)),
     })
 }
 
+/// The θ-blocks of `wrt` along a solution (its trajectory and costates).
+fn param_blocks_at(problem: &Problem, sol: &Solution, wrt: &[usize]) -> Vec<ParamBlocks> {
+    param_blocks_along(problem, &sol.traj, &sol.costate, wrt)
+}
+
+/// The θ-blocks of `wrt` along `traj` with costates `lambda` (λ_{t+1} for stage t).
+pub(crate) fn param_blocks_along(
+    problem: &Problem,
+    traj: &Trajectory,
+    lambda: &[DVector<f64>],
+    wrt: &[usize],
+) -> Vec<ParamBlocks> {
+    let (model, horizon) = (problem.model, problem.horizon);
+    let (n, m) = (model.info().n(), model.info().m());
+    let mut blocks = vec![ParamBlocks::zeros(n, m, wrt.len()); horizon];
+    if !wrt.is_empty() {
+        let (xs, us) = (&traj.x[..horizon], &traj.u[..]);
+        let p = &problem.params;
+        model.param_blocks(&problem.disc, xs, us, p, lambda, wrt, &mut blocks);
+    }
+    blocks
+}
+
+/// What [`solve_expanded`] returns: the solution, the expansion at it, whether that expansion
+/// is exact, and the θ-blocks when it made them.
+type Expanded = (
+    Solution,
+    Vec<StageExpansion>,
+    bool,
+    Option<Vec<ParamBlocks>>,
+);
+
 /// The solver, its first iterations with the curvature `near` when given; also returns the
-/// expansion at the solution and whether it is exact.
+/// expansion at the solution and whether it is exact. When a solution reached with the
+/// borrowed curvature is expanded exactly, the θ-blocks of `blocks_for` are made beside it.
 fn solve_expanded(
     problem: &Problem,
     warm: Option<&[DVector<f64>]>,
     near: Option<Curvature>,
     opts: &DdpOptions,
+    blocks_for: Option<&[usize]>,
     observe: &mut dyn FnMut(&Iterate),
-) -> OcResult<(Solution, Vec<StageExpansion>, bool)> {
+) -> OcResult<Expanded> {
     let u0 = match warm {
         Some(u) => u.to_vec(),
         None => problem.zero_controls(),
@@ -429,25 +481,36 @@ fn solve_expanded(
             cost,
             residual,
         });
+        let mut blocks = None;
         if residual <= opts.tolerance && reuse {
             // A stationary point reached with another trajectory's curvature may be a saddle
             // that exact steps would not have stopped at: it stands only if the exact backward
-            // pass finds every Q_uu positive definite there.
-            let order = ExpansionOrder::Exact;
-            model.stage_expansions(&problem.disc, &traj.x, &traj.u, p, order, &mut ws.exp);
+            // pass finds every Q_uu positive definite there. The θ-blocks there (the costates
+            // are final) need neither, so they are made meanwhile.
+            let lambda = std::mem::take(&mut ws.lambda);
+            let (minimum, made) = rayon::join(
+                || {
+                    let order = ExpansionOrder::Exact;
+                    model.stage_expansions(&problem.disc, &traj.x, &traj.u, p, order, &mut ws.exp);
+                    let mu = opts.mu_init;
+                    backward(
+                        problem,
+                        &traj,
+                        &fin.hx,
+                        &fin.hxx,
+                        mu,
+                        Hessian::Exact,
+                        &mut ws,
+                    )
+                },
+                || blocks_for.map(|wrt| param_blocks_along(problem, &traj, &lambda, wrt)),
+            );
+            ws.lambda = lambda;
             exact = true;
-            let mu = opts.mu_init;
-            if !backward(
-                problem,
-                &traj,
-                &fin.hx,
-                &fin.hxx,
-                mu,
-                Hessian::Exact,
-                &mut ws,
-            ) {
+            if !minimum {
                 return Err(OcError::NotAMinimum { iteration });
             }
+            blocks = made;
         }
         if residual <= opts.tolerance {
             let solution = Solution {
@@ -457,7 +520,7 @@ fn solve_expanded(
                 iterations: iteration,
                 pmp_residual: residual,
             };
-            return Ok((solution, ws.exp, exact));
+            return Ok((solution, ws.exp, exact, blocks));
         }
         if iteration == opts.max_iterations {
             return Err(OcError::IterationLimit {

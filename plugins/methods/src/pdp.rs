@@ -8,7 +8,7 @@ use crate::learning::{
     init_settings, initial_params, learn, settings, timed, Evaluation, Iteration, Optimizer, Plan,
 };
 use crate::policies::{Lagrange, Mlp, PerStep};
-use crate::warm_start::{forward, WarmStart};
+use crate::warm_start::{forward, solve_pool, WarmStart};
 use nalgebra::DVector;
 use oclab_core::trajlog::Channel;
 use oclab_core::{Method, MethodError, RunContext, SettingSpec, Settings, Task};
@@ -56,21 +56,6 @@ struct Demo {
     backward_ms: f64,
     restarted: bool,
     prediction_error: Option<f64>,
-}
-
-/// A pool of `threads` threads for `demos` independent demonstrations, or `None` when they
-/// run one after the other (one thread, or one demonstration). A pool of its own, not the
-/// runner's: a thread waiting there for a demonstration must not pick up another run.
-fn demo_pool(threads: usize, demos: usize) -> Result<Option<rayon::ThreadPool>, MethodError> {
-    let threads = threads.min(demos);
-    if threads <= 1 {
-        return Ok(None);
-    }
-    let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build();
-    pool.map(Some).map_err(|e| MethodError::Failed {
-        iteration: None,
-        reason: format!("cannot start {threads} threads for the demonstrations: {e}"),
-    })
 }
 
 /// How the imitation loop differentiates each optimal trajectory.
@@ -178,7 +163,7 @@ impl Method for PdpIoc {
         let mut last: Vec<Solution> = Vec::new();
         let plan = Plan::learned(task, iterations);
         let mut optimizer = Optimizer::new(settings, start.len());
-        let pool = demo_pool(ctx.threads(), task.data.len())?;
+        let pool = solve_pool(ctx.threads(), task.data.len())?;
         let evaluate = |theta: &[f64], it: Iteration, ctx: &mut RunContext| {
             let k = it.index;
             let params = task.with_learned(theta);
@@ -188,8 +173,16 @@ impl Method for PdpIoc {
                 let data = &task.data[i];
                 let problem =
                     task.problem_over(data.traj.x[0].as_slice(), &params, data.traj.horizon())?;
-                let (solved, forward_ms) =
-                    timed(|| forward(&problem, theta, warm.as_mut(), cold[i].as_deref(), &opts));
+                let (solved, forward_ms) = timed(|| {
+                    forward(
+                        &problem,
+                        theta,
+                        &task.learn,
+                        warm.as_mut(),
+                        cold[i].as_deref(),
+                        &opts,
+                    )
+                });
                 let solved = solved.map_err(|e| {
                     MethodError::at(
                         k,

@@ -2,6 +2,7 @@
 //! solution moved to first order along the parameter step, and falls back to colder starts.
 
 use nalgebra::DVector;
+use oclab_core::MethodError;
 use oclab_oc::{
     solve_for_sensitivity, solve_for_sensitivity_near, Curvature, DdpOptions, OcResult, Problem,
     Sensitivity, Solved,
@@ -35,10 +36,12 @@ pub(crate) struct Forward<'p> {
 /// The forward solve of one demonstration at learned values `theta`: from the warm start's
 /// prediction with its curvature, then (should that fail, e.g. after a large parameter step)
 /// from the prediction and from its last controls with exact expansions, then from the
-/// environment's cold-start guess. The error is the cold start's.
+/// environment's cold-start guess. The error is the cold start's. `wrt`: the learned θ
+/// indices, whose θ-blocks a warm solve makes beside its last expansion.
 pub(crate) fn forward<'p>(
     problem: &'p Problem<'p>,
     theta: &[f64],
+    wrt: &[usize],
     warm: Option<&mut WarmStart>,
     cold: Option<&[DVector<f64>]>,
     opts: &DdpOptions,
@@ -54,7 +57,7 @@ pub(crate) fn forward<'p>(
     let predicted = w.sens.predict_controls(&w.u, &step);
     let near = w.curvature.take();
     let solved = near
-        .and_then(|c| solve_for_sensitivity_near(problem, Some(&predicted), c, opts).ok())
+        .and_then(|c| solve_for_sensitivity_near(problem, Some(&predicted), c, opts, wrt).ok())
         .map(|s| (s, false))
         .or_else(|| {
             [(false, &predicted), (true, &w.u)]
@@ -81,5 +84,25 @@ pub(crate) fn forward<'p>(
         solved,
         restarted,
         prediction_error: Some(prediction_error),
+    })
+}
+
+/// A pool of up to `threads` threads for the warm solves of `demos` independent
+/// demonstrations, or `None` with one thread. A single demonstration gets two: a warm solve makes its θ-blocks on the second
+/// while the first expands the stages ([`oclab_oc::solve_for_sensitivity_near`]). A pool of
+/// its own, not the runner's: a thread waiting there for a demonstration must not pick up
+/// another run.
+pub(crate) fn solve_pool(
+    threads: usize,
+    demos: usize,
+) -> Result<Option<rayon::ThreadPool>, MethodError> {
+    let threads = threads.min(demos.max(2));
+    if threads <= 1 {
+        return Ok(None);
+    }
+    let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build();
+    pool.map(Some).map_err(|e| MethodError::Failed {
+        iteration: None,
+        reason: format!("cannot start {threads} threads for the demonstrations: {e}"),
     })
 }

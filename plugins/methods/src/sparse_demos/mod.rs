@@ -16,7 +16,7 @@ pub mod waypoints;
 use crate::learning::{
     init_settings, initial_params, learn, settings, timed, Evaluation, Iteration, Optimizer, Plan,
 };
-use crate::warm_start::{forward, WarmStart};
+use crate::warm_start::{forward, solve_pool, WarmStart};
 use gauss_newton::LevenbergMarquardt;
 use nalgebra::DVector;
 use oclab_core::learning::{Step, Stepped};
@@ -181,12 +181,21 @@ impl Method for SparseDemos {
         let fd_step = settings.float("fd_step");
         let mut warm: Option<WarmStart> = None;
         let mut last: Option<Solution> = None;
+        let pool = solve_pool(ctx.threads(), 1)?;
         let evaluate = |theta: &[f64], it: Iteration, ctx: &mut RunContext| {
             let k = it.index;
             let params = task.with_learned(theta);
             let problem = task.problem(x0, &params)?;
-            let (solved, forward_ms) =
-                timed(|| forward(&problem, theta, warm.as_mut(), cold.as_deref(), &opts));
+            let (solved, forward_ms) = timed(|| {
+                let mut solve = || {
+                    let cold = cold.as_deref();
+                    forward(&problem, theta, &task.learn, warm.as_mut(), cold, &opts)
+                };
+                match &pool {
+                    Some(pool) => pool.install(solve),
+                    None => solve(),
+                }
+            });
             let solved = solved
                 .map_err(|e| MethodError::at(k, format!("forward solve at θ = {theta:?}: {e}")))?;
             let restarted = solved.restarted;
