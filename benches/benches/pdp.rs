@@ -59,7 +59,6 @@ struct Case {
     name: String,
     spec: oclab_core::manifest::RunSpec,
     task: oclab_core::Task,
-    demos: usize,
 }
 
 fn cases(registry: &Registry) -> Vec<Case> {
@@ -87,7 +86,6 @@ fn cases(registry: &Registry) -> Vec<Case> {
             );
             Case {
                 name: format!("{env}/{mode}"),
-                demos: task.data.len(),
                 spec: spec.clone(),
                 task,
             }
@@ -149,10 +147,10 @@ fn timed_run(
     took
 }
 
-/// The thread counts a case is timed with: multi-demonstration imitation also with two (the
-/// demonstrations in parallel).
+/// The thread counts a case is timed with: imitation also with two (the demonstrations in
+/// parallel; a single one makes its θ-blocks on the second thread).
 fn threads(case: &Case) -> &'static [usize] {
-    if case.name.ends_with("/ioc") && case.demos > 1 {
+    if case.name.ends_with("/ioc") {
         &[1, 2]
     } else {
         &[1]
