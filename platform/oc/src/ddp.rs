@@ -378,7 +378,11 @@ fn sensitivity_ready<'p>(
                 model.stage_expansions(&problem.disc, &traj.x, &traj.u, p, order, &mut expansion);
             }
         },
-        || blocks.or_else(|| wrt.map(|wrt| param_blocks_at(problem, &solution, wrt))),
+        || {
+            blocks.or_else(|| {
+                wrt.map(|wrt| param_blocks_along(problem, traj, &solution.costate, wrt))
+            })
+        },
     );
     Ok(Solved {
         problem,
@@ -386,11 +390,6 @@ fn sensitivity_ready<'p>(
         expansion,
         blocks: blocks.map(|b| (wrt.unwrap_or_default().to_vec(), b)),
     })
-}
-
-/// The θ-blocks of `wrt` along a solution (its trajectory and costates).
-fn param_blocks_at(problem: &Problem, sol: &Solution, wrt: &[usize]) -> Vec<ParamBlocks> {
-    param_blocks_along(problem, &sol.traj, &sol.costate, wrt)
 }
 
 /// The θ-blocks of `wrt` along `traj` with costates `lambda` (λ_{t+1} for stage t).

@@ -4,10 +4,10 @@
 //! About a fixed axis the angular velocities and accelerations are scalars, rotations are 2-D,
 //! and only the in-plane parts of the geometry, the inertia about the axis and the in-plane
 //! part of gravity produce joint torques. The recursive Newton–Euler algorithm then costs about
-//! a quarter of the 3-D one ([`super::urdf_arm`]), which matters because the engine runs it in
+//! a third of the 3-D one ([`super::urdf_arm`]), which matters because the engine runs it in
 //! dual numbers for every derivative pass.
 
-use crate::urdf_arm::Joints;
+use crate::urdf_arm::{add, cross, dot, mat_t_vec, mat_vec, norm, scale, Joints};
 use oclab_oc::Scalar;
 
 /// How far (per component) a joint axis may be from parallel to its parent's and still count
@@ -71,7 +71,8 @@ impl PlanarChain {
             .min_by(|&i, &j| axis[i].abs().total_cmp(&axis[j].abs()))
             .map(|i| std::array::from_fn(|j| if i == j { 1.0 } else { 0.0 }))
             .unwrap_or([1.0, 0.0, 0.0]);
-        let e1 = normalize(sub(seed, scale(axis, dot(seed, axis))));
+        let e1 = add(seed, scale(axis, -dot(seed, axis)));
+        let e1 = scale(e1, 1.0 / norm(e1));
         let base = [e1, cross(axis, e1)];
         // Each link's e1 is its parent's e1 seen from the link (origin_rot maps link → parent);
         // its e2 is axis × e1, so that rotating by q about the axis is the 2-D rotation.
@@ -225,36 +226,4 @@ pub(crate) fn mass_matrix<D: Scalar>(links: &[ScaledLink<D>], m: &mut [D]) {
             m[j * k + i] = v;
         }
     }
-}
-
-fn mat_vec(m: &[[f64; 3]; 3], v: [f64; 3]) -> [f64; 3] {
-    std::array::from_fn(|i| dot(m[i], v))
-}
-
-fn mat_t_vec(m: &[[f64; 3]; 3], v: [f64; 3]) -> [f64; 3] {
-    std::array::from_fn(|j| m[0][j] * v[0] + m[1][j] * v[1] + m[2][j] * v[2])
-}
-
-fn dot(a: [f64; 3], b: [f64; 3]) -> f64 {
-    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
-}
-
-fn cross(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
-    [
-        a[1] * b[2] - a[2] * b[1],
-        a[2] * b[0] - a[0] * b[2],
-        a[0] * b[1] - a[1] * b[0],
-    ]
-}
-
-fn sub(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
-    [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
-}
-
-fn scale(a: [f64; 3], s: f64) -> [f64; 3] {
-    a.map(|v| v * s)
-}
-
-fn normalize(a: [f64; 3]) -> [f64; 3] {
-    scale(a, 1.0 / dot(a, a).sqrt())
 }

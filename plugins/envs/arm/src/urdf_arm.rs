@@ -727,15 +727,15 @@ fn solve_spd<D: Scalar>(a: &mut [D], b: &mut [D]) {
 
 // --- small generic 3-vector / 3×3 helpers (row-major arrays) ---
 
-fn add<D: Scalar>(a: [D; 3], b: [D; 3]) -> [D; 3] {
+pub(crate) fn add<D: Scalar>(a: [D; 3], b: [D; 3]) -> [D; 3] {
     [a[0] + b[0], a[1] + b[1], a[2] + b[2]]
 }
 
-fn scale<D: Scalar>(a: [D; 3], s: D) -> [D; 3] {
+pub(crate) fn scale<D: Scalar>(a: [D; 3], s: D) -> [D; 3] {
     [a[0] * s, a[1] * s, a[2] * s]
 }
 
-fn dot<D: Scalar>(a: [D; 3], b: [D; 3]) -> D {
+pub(crate) fn dot<D: Scalar>(a: [D; 3], b: [D; 3]) -> D {
     a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 }
 
@@ -749,7 +749,7 @@ fn dot_const<D: Scalar>(a: &[f64; 3], b: [D; 3]) -> D {
     b[0] * a[0] + b[1] * a[1] + b[2] * a[2]
 }
 
-fn cross<D: Scalar>(a: [D; 3], b: [D; 3]) -> [D; 3] {
+pub(crate) fn cross<D: Scalar>(a: [D; 3], b: [D; 3]) -> [D; 3] {
     [
         a[1] * b[2] - a[2] * b[1],
         a[2] * b[0] - a[0] * b[2],
@@ -757,12 +757,12 @@ fn cross<D: Scalar>(a: [D; 3], b: [D; 3]) -> [D; 3] {
     ]
 }
 
-fn mat_vec<D: Scalar>(m: &[[D; 3]; 3], v: [D; 3]) -> [D; 3] {
+pub(crate) fn mat_vec<D: Scalar>(m: &[[D; 3]; 3], v: [D; 3]) -> [D; 3] {
     m.map(|row| dot(row, v))
 }
 
 /// `mᵀ v`.
-fn mat_t_vec<D: Scalar>(m: &[[D; 3]; 3], v: [D; 3]) -> [D; 3] {
+pub(crate) fn mat_t_vec<D: Scalar>(m: &[[D; 3]; 3], v: [D; 3]) -> [D; 3] {
     std::array::from_fn(|j| m[0][j] * v[0] + m[1][j] * v[1] + m[2][j] * v[2])
 }
 
@@ -819,7 +819,7 @@ fn transpose(m: &[[f64; 3]; 3]) -> [[f64; 3]; 3] {
     std::array::from_fn(|i| std::array::from_fn(|j| m[j][i]))
 }
 
-fn norm(v: [f64; 3]) -> f64 {
+pub(crate) fn norm(v: [f64; 3]) -> f64 {
     dot(v, v).sqrt()
 }
 
