@@ -171,17 +171,28 @@ fn registry() -> Registry {
     registry
 }
 
+/// A group of 10 samples of [`ITERATIONS`] iterations each (throughput: iterations/s),
+/// measured for `seconds`.
+fn group<'c>(
+    c: &'c mut Criterion,
+    name: &str,
+    seconds: u64,
+) -> criterion::BenchmarkGroup<'c, criterion::measurement::WallTime> {
+    let mut group = c.benchmark_group(name);
+    group
+        .sample_size(10)
+        .warm_up_time(Duration::from_millis(500))
+        .measurement_time(Duration::from_secs(seconds))
+        .throughput(Throughput::Elements(ITERATIONS as u64));
+    group
+}
+
 /// The first [`ITERATIONS`] iterations of every case, cold solves from θ₀ included.
 fn iterations(c: &mut Criterion) {
     let registry = registry();
     let dir = tempfile::tempdir().unwrap();
     let store = Store::open(&dir.path().join("oclab.db")).unwrap();
-    let mut group = c.benchmark_group("pdp_iteration");
-    group
-        .sample_size(10)
-        .warm_up_time(Duration::from_millis(500))
-        .measurement_time(Duration::from_secs(5))
-        .throughput(Throughput::Elements(ITERATIONS as u64));
+    let mut group = group(c, "pdp_iteration", 5);
     for case in cases(&registry) {
         for &t in threads(&case) {
             group.bench_function(bench_name(&case, t), |b| {
@@ -203,12 +214,7 @@ fn steady(c: &mut Criterion) {
     let registry = registry();
     let dir = tempfile::tempdir().unwrap();
     let store = Store::open(&dir.path().join("oclab.db")).unwrap();
-    let mut group = c.benchmark_group("pdp_steady");
-    group
-        .sample_size(10)
-        .warm_up_time(Duration::from_millis(500))
-        .measurement_time(Duration::from_secs(8))
-        .throughput(Throughput::Elements(ITERATIONS as u64));
+    let mut group = group(c, "pdp_steady", 8);
     for case in cases(&registry)
         .into_iter()
         .filter(|c| ROWS.contains(&c.name.as_str()))

@@ -489,13 +489,17 @@ fn solved_sensitivity_reuses_the_expansion_and_predicts_the_next_optimum() {
             };
             let solved =
                 solve_for_sensitivity(&problem, guess(&c, c.horizon).as_deref(), &opts).unwrap();
+            // Column by column, relative to the fresh one's size.
+            let same = |reused: &Sensitivity, fresh: &Sensitivity, what: &str| {
+                for j in 0..wrt.len() {
+                    let (a, b) = (flatten_column(reused, j), flatten_column(fresh, j));
+                    let gap = (&a - &b).amax() / (1.0 + b.amax());
+                    assert!(gap <= 1e-12, "{name} ({what}), column {j}: {gap:e}");
+                }
+            };
             let reused = solved.sensitivity(&wrt).unwrap();
             let fresh = optimal_sensitivity(&problem, &solved.solution, &wrt).unwrap();
-            for j in 0..wrt.len() {
-                let (a, b) = (flatten_column(&reused, j), flatten_column(&fresh, j));
-                let gap = (&a - &b).amax() / (1.0 + b.amax());
-                assert!(gap <= 1e-12, "{name} ({hessian:?}), column {j}: {gap:e}");
-            }
+            same(&reused, &fresh, &format!("{hessian:?}"));
             if *hessian != Hessian::Exact {
                 continue;
             }
@@ -516,13 +520,8 @@ fn solved_sensitivity_reuses_the_expansion_and_predicts_the_next_optimum() {
                 near.solution.iterations < NEAR_ITERATIONS,
                 "{name}: the borrowed curvature served"
             );
-            let reused = near.sensitivity(&wrt).unwrap();
             let fresh = optimal_sensitivity(&nearby, &near.solution, &wrt).unwrap();
-            for j in 0..wrt.len() {
-                let (a, b) = (flatten_column(&reused, j), flatten_column(&fresh, j));
-                let gap = (&a - &b).amax() / (1.0 + b.amax());
-                assert!(gap <= 1e-12, "{name} (near), column {j}: {gap:e}");
-            }
+            same(&near.sensitivity(&wrt).unwrap(), &fresh, "near");
         }
         let sol = solve(&problem, guess(&c, c.horizon).as_deref(), &tight()).unwrap();
         let sens = optimal_sensitivity(&problem, &sol, &wrt).unwrap();

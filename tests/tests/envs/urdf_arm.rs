@@ -213,10 +213,14 @@ const TILTED_PLANAR: &str = r#"<robot name="tilted">
   <link name="b"><inertial><origin xyz="0.25 0.01 0.05" rpy="0 0.5 0"/><mass value="0.7"/>
     <inertia ixx="0.01" ixy="0.001" ixz="0" iyy="0.03" iyz="-0.001" izz="0.025"/></inertial></link>
   <joint name="j3" type="continuous"><parent link="b"/><child link="c"/>
-    <origin xyz="0.5 0 0" rpy="0 0 0.7"/><axis xyz="0 0 -1"/></joint>
+    <origin xyz="0.5 0 0" rpy="0 0 0.7"/><axis xyz="0 0 1"/></joint>
   <link name="c"><inertial><origin xyz="0.2 0 0.02"/><mass value="0.4"/>
     <inertia ixx="0.002" ixy="0" ixz="0" iyy="0.006" iyz="0" izz="0.005"/></inertial></link>
 </robot>"#;
+
+fn tilted_arm() -> UrdfArm {
+    UrdfArm::from_str(TILTED_PLANAR, "tilted.urdf").unwrap()
+}
 
 /// The planar recursion (2-D, used for every chain with parallel joint axes) against the
 /// general 3-D one on the same arms: every bundled arm under both gravity conventions, the
@@ -226,14 +230,12 @@ const TILTED_PLANAR: &str = r#"<robot name="tilted">
 fn the_planar_recursion_equals_the_spatial_one() {
     assert!(!spatial_arm().is_planar());
     // A reversed axis (j3: 0 0 −1) takes the 3-D recursion: only equal axes count as parallel.
-    let tilted = UrdfArm::from_str(TILTED_PLANAR, "tilted.urdf").unwrap();
-    assert!(!tilted.is_planar());
-    let tilted = UrdfArm::from_str(
-        &TILTED_PLANAR.replace(r#"<axis xyz="0 0 -1"/>"#, r#"<axis xyz="0 0 1"/>"#),
-        "tilted.urdf",
-    )
-    .unwrap();
-    let mut arms = vec![("tilted", tilted), ("x-z plane", vertical_xz_arm())];
+    let last = r#"rpy="0 0 0.7"/><axis xyz="0 0 1"/>"#;
+    let reversed = TILTED_PLANAR.replace(last, r#"rpy="0 0 0.7"/><axis xyz="0 0 -1"/>"#);
+    assert!(!UrdfArm::from_str(&reversed, "reversed.urdf")
+        .unwrap()
+        .is_planar());
+    let mut arms = vec![("tilted", tilted_arm()), ("x-z plane", vertical_xz_arm())];
     for (name, arm) in [
         ("two-link", UrdfArm::two_link_default()),
         ("appendix A.2", UrdfArm::two_link_appendix_a2()),
@@ -397,12 +399,7 @@ fn urdf_energy_is_conserved_without_torque() {
 fn urdf_mass_matrix_is_symmetric_and_matches_inverse_dynamics() {
     // The spatial chain (3-D recursion), and planar ones (the composite-rigid-body mass matrix
     // against the 2-D recursion's unit-acceleration columns).
-    let tilted = TILTED_PLANAR.replace(r#"<axis xyz="0 0 -1"/>"#, r#"<axis xyz="0 0 1"/>"#);
-    let arms = [
-        spatial_arm(),
-        UrdfArm::three_link_default(),
-        UrdfArm::from_str(&tilted, "tilted.urdf").unwrap(),
-    ];
+    let arms = [spatial_arm(), UrdfArm::three_link_default(), tilted_arm()];
     let mut rng = Rng(9);
     for arm in &arms {
         let p = random_params(&mut rng, 3, 10.0);

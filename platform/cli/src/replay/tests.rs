@@ -20,22 +20,20 @@ fn quickstart_path() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../../experiments/quickstart.toml")
 }
 
+/// `oclab run` of the quickstart into `results` with `extra` flags; its exit code.
+fn run_quickstart(results: &Path, extra: &[&str]) -> u8 {
+    let (manifest, results) = (quickstart_path(), results.to_path_buf());
+    let mut args = vec!["run", s(&manifest), "--results", s(&results), "--quiet"];
+    args.extend(extra);
+    cli(&args)
+}
+
 #[test]
 fn replay_and_run_rerun_write_recordings() {
     let dir = tempfile::tempdir().unwrap();
     let results = dir.path().join("results");
     let m = manifest::load(&quickstart_path(), &crate::registry()).unwrap();
-    assert_eq!(
-        cli(&[
-            "run",
-            s(&quickstart_path()),
-            "--results",
-            s(&results),
-            "--quiet",
-            "--rerun"
-        ]),
-        0
-    );
+    assert_eq!(run_quickstart(&results, &["--rerun"]), 0);
     for spec in &m.runs {
         let rrd = results
             .join("runs")
@@ -292,16 +290,7 @@ fn a_viewer_that_is_not_there_is_reported() {
 
     let dir = tempfile::tempdir().unwrap();
     let results = dir.path().join("results");
-    assert_eq!(
-        cli(&[
-            "run",
-            s(&quickstart_path()),
-            "--results",
-            s(&results),
-            "--quiet"
-        ]),
-        0
-    );
+    assert_eq!(run_quickstart(&results, &[]), 0);
     let m = manifest::load(&quickstart_path(), &crate::registry()).unwrap();
     let key = m.runs[0].key(CODE_VERSION);
     let id = run_id(&key);
