@@ -334,7 +334,7 @@ pub fn solve_for_sensitivity<'p>(
 ///
 /// The θ-blocks of the parameters `wrt` at the solution (what [`Solved::sensitivity`] needs
 /// beside the expansion) are made alongside that exact expansion, on a second thread of the
-/// caller's rayon pool when it has one free: a learning loop with a single demonstration and
+/// caller's rayon pool when it has one (else after it): a learning loop with a single demonstration and
 /// two cores keeps both busy there.
 pub fn solve_for_sensitivity_near<'p>(
     problem: &'p Problem<'p>,
@@ -371,7 +371,7 @@ fn sensitivity_ready<'p>(
 ) -> OcResult<Solved<'p>> {
     let traj = &solution.traj;
     let (model, p) = (problem.model, &problem.params);
-    let (_, blocks) = rayon::join(
+    let (_, blocks) = beside(
         || {
             if !exact {
                 let order = ExpansionOrder::Exact;
@@ -390,6 +390,20 @@ fn sensitivity_ready<'p>(
         expansion,
         blocks: blocks.map(|b| (wrt.unwrap_or_default().to_vec(), b)),
     })
+}
+
+/// `(a(), b())`: on two threads of the caller's rayon pool when it has more than one, else
+/// one after the other — outside any pool too, rather than a hop into rayon's global pool
+/// (whose wake-up costs more than the work saved at these sizes).
+fn beside<RA: Send, RB: Send>(
+    a: impl FnOnce() -> RA + Send,
+    b: impl FnOnce() -> RB + Send,
+) -> (RA, RB) {
+    if rayon::current_thread_index().is_some() && rayon::current_num_threads() > 1 {
+        rayon::join(a, b)
+    } else {
+        (a(), b())
+    }
 }
 
 /// The θ-blocks of `wrt` along `traj` with costates `lambda` (λ_{t+1} for stage t).
@@ -487,7 +501,7 @@ fn solve_expanded(
             // pass finds every Q_uu positive definite there. The θ-blocks there (the costates
             // are final) need neither, so they are made meanwhile.
             let lambda = std::mem::take(&mut ws.lambda);
-            let (minimum, made) = rayon::join(
+            let (minimum, made) = beside(
                 || {
                     let order = ExpansionOrder::Exact;
                     model.stage_expansions(&problem.disc, &traj.x, &traj.u, p, order, &mut ws.exp);
