@@ -561,12 +561,17 @@ fn the_warped_quadrotor_regenerates_table_4_5() {
     eprintln!("J = {}", sol.cost);
 }
 
-#[test]
-fn the_gate_course_loss_at_the_start_is_the_reference_implementations() {
-    // The authors' uav_random.py (CasADi 3.8.2 + IPOPT, run on this machine) prints the loss
-    // 158.38388630682425 at its start on Table 4.6's five waypoints; the same set-up here (its
-    // ½ on the squares, goal (8, 8, 0), final weights 1 / 11 / 100 / 10, 20 intervals of 4 RK4
-    // steps) gives it to IPOPT's accuracy.
+/// The gate course as the authors' scripts set it up, with their ½ on the squares, goal (8, 8, 0),
+/// final weights 1 / 11 / 100 / 10 and 4 RK4 steps per interval: its position loss (thesis eq.
+/// 4.30, unweighted) on `waypoints` (times in s, positions) at `theta` = (p1 … p6, β), for gravity
+/// `g`, initial velocity `v0` and `steps` intervals of `dt`.
+fn gate_course_loss(
+    g: f64,
+    v0: [f64; 3],
+    (dt, steps): (f64, usize),
+    waypoints: (&[f64], &[f64]),
+    theta: [f64; 7],
+) -> f64 {
     let registry = registry();
     let env = registry.env("quadrotor").unwrap();
     let mut options = Settings::defaults(&env.options());
@@ -588,49 +593,108 @@ fn the_gate_course_loss_at_the_start_is_the_reference_implementations() {
         ("mass", 1.0),
         ("l", 1.0),
     ];
-    set.extend([("c", 0.02), ("g", 10.0), ("w_u_sq", 0.1), ("beta1", 1.0)]);
-    set.extend([
-        ("w_rx_sq", 0.1),
-        ("w_rx", 0.1),
-        ("w_ry_sq", 0.1),
-        ("w_ry", 0.1),
-    ]);
-    set.extend([
-        ("w_rz_sq", 0.1),
-        ("w_rz", -1.0),
-        ("wf_r_sq", 1.0),
-        ("wf_v_sq", 11.0),
-    ]);
+    set.extend([("c", 0.02), ("g", g), ("w_u_sq", 0.1)]);
+    set.extend([("wf_r_sq", 1.0), ("wf_v_sq", 11.0)]);
     set.extend([("wf_att", 100.0), ("wf_w_sq", 10.0)]);
+    let learned = [
+        "w_rx_sq", "w_rx", "w_ry_sq", "w_ry", "w_rz_sq", "w_rz", "beta1",
+    ];
+    set.extend(learned.into_iter().zip(theta));
     let p = params(&built, &set);
     let mut x0 = vec![0.0; 13];
-    x0[..6].copy_from_slice(&[-8.0, -8.0, 5.0, 15.5, 5.5, -10.5]);
+    x0[..3].copy_from_slice(&[-8.0, -8.0, 5.0]);
+    x0[3..6].copy_from_slice(&v0);
     x0[6] = 1.0;
     let problem = Problem::new(
         built.model.as_ref(),
-        Discretization::euler(0.05),
+        Discretization::euler(dt),
         p.clone(),
         x0,
-        20,
+        steps,
     )
     .unwrap();
-    let sol = solve(&problem, built.cold_start(&p, 20).as_deref(), &tight()).unwrap();
-    let waypoints = Waypoints::new(
-        &[1.0 / 15.0, 0.2, 0.4, 7.0 / 15.0, 10.0 / 15.0],
-        &[
-            -4.0, -6.0, 4.0, 1.0, -5.0, 3.0, 1.0, -1.0, 4.0, -1.0, 1.0, 4.0, 2.0, 3.0, 4.0,
-        ],
-        3,
-        &[],
-        0.05,
-        20,
-    )
-    .unwrap();
+    let sol = solve(&problem, built.cold_start(&p, steps).as_deref(), &tight()).unwrap();
+    let (times, positions) = waypoints;
+    let waypoints = Waypoints::new(times, positions, 3, &[], dt, steps).unwrap();
     let observation = built.observations["position"].clone();
-    let loss = waypoints
+    waypoints
         .fit(observation.as_ref(), &sol.traj.x, &p, None)
-        .loss;
+        .loss
+}
+
+/// Table 4.6's five positions.
+const GATE_WAYPOINTS: [f64; 15] = [
+    -4.0, -6.0, 4.0, 1.0, -5.0, 3.0, 1.0, -1.0, 4.0, -1.0, 1.0, 4.0, 2.0, 3.0, 4.0,
+];
+
+/// The authors' start: p = (0.1, 0.1, 0.1, 0.1, 0.1, −1), β = 1.
+const GATE_START: [f64; 7] = [0.1, 0.1, 0.1, 0.1, 0.1, -1.0, 1.0];
+
+#[test]
+fn the_gate_course_loss_at_the_start_is_the_reference_implementations() {
+    // The authors' uav_random.py (CasADi 3.8.2 + IPOPT, run on this machine) prints the loss
+    // 158.38388630682425 at its start on Table 4.6's five waypoints, with g = 10 and
+    // v(0) = (15.5, 5.5, −10.5) on 20 intervals of 0.05 s; the same set-up here gives it to
+    // IPOPT's accuracy.
+    let times = [1.0 / 15.0, 0.2, 0.4, 7.0 / 15.0, 10.0 / 15.0];
+    let loss = gate_course_loss(
+        10.0,
+        [15.5, 5.5, -10.5],
+        (0.05, 20),
+        (&times, &GATE_WAYPOINTS),
+        GATE_START,
+    );
     assert!((loss - 158.38388630682425).abs() < 1e-5, "L = {loss:.10}");
+}
+
+#[test]
+fn the_authors_saved_gate_course_run_has_our_loss_at_its_start_and_at_its_end() {
+    // The result file data/uav_results_random_20210203205052.mat of the authors' repository
+    // (its uav_random2.py at commit 829c459: g = 9.81, v(0) = 0, T = 5 s on 20 intervals, the
+    // five positions at 0.8, 1.5, 2, 2.7 and 3.8 s, 1000 GD steps) records the loss at every
+    // step and the parameters it was taken at. Our forward solve gives its first loss and, at the
+    // parameters of its last step, its last loss (here to 5e-14 and 7e-9: IPOPT's accuracy
+    // bounds what can be asked).
+    let times = [0.8, 1.5, 2.0, 2.7, 3.8];
+    let loss =
+        |theta| gate_course_loss(9.81, [0.0; 3], (0.25, 20), (&times, &GATE_WAYPOINTS), theta);
+    let start = loss(GATE_START);
+    assert!((start - 192.7003854735613).abs() < 1e-7, "L = {start:.13}");
+    let last = loss([
+        2.317769452186377,
+        -1.0045551615737143,
+        0.17094058388927696,
+        0.06086488844920551,
+        1.5659531524851484,
+        -5.569765236888186,
+        1.179805415106313,
+    ]);
+    assert!((last - 10.813177153025592).abs() < 1e-6, "L = {last:.12}");
+    // data/uav_results_random_20210202130109.mat: the thesis's T = 1 s and v(0), g = 9.81, 20
+    // intervals, the positions at 0.2 and 0.46666667 s, 20 GD steps.
+    let times = [0.2, 0.46666667];
+    let positions = [1.0, -5.0, 3.0, -1.0, 1.0, 4.0];
+    let loss = |theta| {
+        gate_course_loss(
+            9.81,
+            [15.5, 5.5, -10.5],
+            (0.05, 20),
+            (&times, &positions),
+            theta,
+        )
+    };
+    let start = loss(GATE_START);
+    assert!((start - 73.4074321293271).abs() < 1e-7, "L = {start:.13}");
+    let last = loss([
+        0.35952626571442353,
+        0.16154045194664926,
+        0.024281190770425683,
+        0.05916278074426543,
+        -0.06993707189850554,
+        -1.1592954020769919,
+        1.8568909706407266,
+    ]);
+    assert!((last - 33.634403105656006).abs() < 1e-6, "L = {last:.12}");
 }
 
 #[test]
