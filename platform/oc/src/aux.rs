@@ -108,7 +108,7 @@ impl AuxiliarySystem {
     }
 
     /// The system from the exact expansions `exp` at `sol` and its θ-blocks `blocks`.
-    fn from_expansion(
+    pub(crate) fn from_expansion(
         problem: &Problem,
         sol: &Solution,
         exp: &[StageExpansion],
@@ -166,6 +166,18 @@ impl AuxiliarySystem {
     /// `K_t = −Q_uu⁻¹Q_ux`, `k_t = −Q_uu⁻¹q_u`, `P_t = Q_xx + Q_uxᵀK_t`, `W_t = q_x + Q_uxᵀk_t`;
     /// then forward from `X_0 = 0`.
     pub fn solve_into(&self, ws: &mut RiccatiWorkspace) -> OcResult<()> {
+        self.sweep(ws, Indefinite::Solve)
+    }
+
+    /// [`AuxiliarySystem::solve`], doing what `indefinite` says at a `Q_uu` that is not
+    /// positive definite.
+    pub(crate) fn solve_requiring(&self, indefinite: Indefinite) -> OcResult<Sensitivity> {
+        let mut ws = RiccatiWorkspace::for_system(self);
+        self.sweep(&mut ws, indefinite)?;
+        Ok(ws.out)
+    }
+
+    fn sweep(&self, ws: &mut RiccatiWorkspace, indefinite: Indefinite) -> OcResult<()> {
         let horizon = self.stages.len();
         let (n, r) = (self.terminal.hxx.nrows(), self.terminal.hxp.ncols());
         let m = self.stages.first().map_or(0, |s| s.huu.nrows());
@@ -205,6 +217,9 @@ impl AuxiliarySystem {
             if (0..m).all(|i| l[(i, i)].is_finite() && l[(i, i)] > 0.0) {
                 chol.solve_mut(kx);
                 chol.solve_mut(kf);
+            } else if let Indefinite::Refuse { iteration } = indefinite {
+                w.chol = Some(chol.unpack_dirty());
+                return Err(OcError::NotAMinimum { iteration });
             } else {
                 let lu = w.quu.clone().lu();
                 let singular = || OcError::Singular {
@@ -252,6 +267,16 @@ impl AuxiliarySystem {
         }
         Ok(())
     }
+}
+
+/// What the Riccati sweep does at a stage whose `Q_uu` is not positive definite.
+#[derive(Clone, Copy, Debug)]
+pub(crate) enum Indefinite {
+    /// Solves with it by LU: the sensitivity of a stationary point that is not a minimum.
+    Solve,
+    /// Fails with [`OcError::NotAMinimum`] at this solver iteration: the sweep checks that a
+    /// stationary point is a minimum.
+    Refuse { iteration: usize },
 }
 
 /// Storage of one Riccati solve of an [`AuxiliarySystem`]: gains, temporaries and the result.
@@ -323,9 +348,13 @@ pub fn optimal_sensitivity(
 
 impl Solved<'_> {
     /// `∂ξ*/∂θ_wrt` of the solution (IOC mode), like [`optimal_sensitivity`] but from the
-    /// solver's own last expansion.
+    /// solver's own last expansion; the one a near solve made while checking its solution
+    /// ([`crate::solve_for_sensitivity_near`]) when it is for the same `wrt`.
     pub fn sensitivity(&self, wrt: &[usize]) -> OcResult<Sensitivity> {
-        AuxiliarySystem::of(self, wrt)?.solve()
+        match &self.sensitivity {
+            Some((made_for, sens)) if made_for == wrt => Ok(sens.clone()),
+            _ => AuxiliarySystem::of(self, wrt)?.solve(),
+        }
     }
 }
 

@@ -1,6 +1,7 @@
 //! Differential dynamic programming (and its Gauss–Newton cousin iLQR) with box-bounded
 //! controls, backtracking line search and adaptive regularization.
 
+use crate::aux::{AuxiliarySystem, Indefinite, Sensitivity};
 use crate::derivs::{ExpansionOrder, ParamBlocks, StageExpansion};
 use crate::error::{OcError, OcResult};
 use crate::pmp::costates_into;
@@ -282,7 +283,7 @@ pub fn solve_observed(
     opts: &DdpOptions,
     observe: &mut dyn FnMut(&Iterate),
 ) -> OcResult<Solution> {
-    Ok(solve_expanded(problem, warm, None, opts, None, observe)?.0)
+    Ok(solve_expanded(problem, warm, None, opts, observe)?.solution)
 }
 
 /// A [`Solution`] of a problem together with the exact second-order expansion of the stages
@@ -299,6 +300,9 @@ pub struct Solved<'p> {
     /// The θ-blocks at `solution.traj` for these parameter indices, when the solve made them
     /// beside its last expansion ([`solve_for_sensitivity_near`]).
     pub(crate) blocks: Option<(Vec<usize>, Vec<ParamBlocks>)>,
+    /// The sensitivity to these parameter indices, when the solve made it to check its
+    /// solution ([`solve_for_sensitivity_near`]).
+    pub(crate) sensitivity: Option<(Vec<usize>, Sensitivity)>,
 }
 
 /// [`solve`], keeping the exact expansion at the solution for its differentiation: the
@@ -312,7 +316,7 @@ pub fn solve_for_sensitivity<'p>(
 ) -> OcResult<Solved<'p>> {
     sensitivity_ready(
         problem,
-        solve_expanded(problem, warm, None, opts, None, &mut |_| {})?,
+        solve_expanded(problem, warm, None, opts, &mut |_| {})?,
         None,
     )
 }
@@ -329,12 +333,15 @@ pub fn solve_for_sensitivity<'p>(
 /// A stationary point reached so is accepted only if the exact backward pass there finds
 /// every `Q_uu` positive definite (a minimum, not a saddle the borrowed curvature hid), else
 /// the solve fails with [`OcError::NotAMinimum`] — solve again with
-/// [`solve_for_sensitivity`]. After [`NEAR_ITERATIONS`] iterations without convergence, or when
-/// the curvature is of other sizes, the solve goes on as [`solve_for_sensitivity`] does.
+/// [`solve_for_sensitivity`]. That backward pass is the Riccati sweep of the auxiliary system
+/// (the two recursions are the same at a solution), so the sensitivity to the parameters `wrt`
+/// comes with the check and [`Solved::sensitivity`] returns it. After [`NEAR_ITERATIONS`]
+/// iterations without convergence, or when the curvature is of other sizes, the solve goes on
+/// as [`solve_for_sensitivity`] does.
 ///
-/// The θ-blocks of the parameters `wrt` at the solution (what [`Solved::sensitivity`] needs
-/// beside the expansion) are made alongside that exact expansion, on a second thread of the
-/// caller's rayon pool when it has one (else after it): a learning loop with a single demonstration and
+/// The θ-blocks of `wrt` at the solution (what the auxiliary system needs beside the
+/// expansion) are made alongside that exact expansion, on a second thread of the caller's
+/// rayon pool when it has one (else after it): a learning loop with a single demonstration and
 /// two cores keeps both busy there.
 pub fn solve_for_sensitivity_near<'p>(
     problem: &'p Problem<'p>,
@@ -343,7 +350,7 @@ pub fn solve_for_sensitivity_near<'p>(
     opts: &DdpOptions,
     wrt: &[usize],
 ) -> OcResult<Solved<'p>> {
-    let solved = solve_expanded(problem, warm, Some(near), opts, Some(wrt), &mut |_| {})?;
+    let solved = solve_expanded(problem, warm, Some((near, wrt)), opts, &mut |_| {})?;
     sensitivity_ready(problem, solved, Some(wrt))
 }
 
@@ -363,12 +370,28 @@ impl Solved<'_> {
 }
 
 /// A solve's result with its expansion made exact, and with the θ-blocks of `wrt` (made
-/// beside that expansion when the solve has not made them yet).
+/// beside that expansion) when the solve has not made the sensitivity to them.
 fn sensitivity_ready<'p>(
     problem: &'p Problem<'p>,
-    (solution, mut expansion, exact, blocks): Expanded,
+    expanded: Expanded,
     wrt: Option<&[usize]>,
 ) -> OcResult<Solved<'p>> {
+    let Expanded {
+        solution,
+        mut expansion,
+        exact,
+        sensitivity,
+    } = expanded;
+    let wrt_vec = || wrt.unwrap_or_default().to_vec();
+    if let Some(sens) = sensitivity {
+        return Ok(Solved {
+            problem,
+            solution,
+            expansion,
+            blocks: None,
+            sensitivity: Some((wrt_vec(), sens)),
+        });
+    }
     let traj = &solution.traj;
     let (model, p) = (problem.model, &problem.params);
     let (_, blocks) = beside(
@@ -378,17 +401,14 @@ fn sensitivity_ready<'p>(
                 model.stage_expansions(&problem.disc, &traj.x, &traj.u, p, order, &mut expansion);
             }
         },
-        || {
-            blocks.or_else(|| {
-                wrt.map(|wrt| param_blocks_along(problem, traj, &solution.costate, wrt))
-            })
-        },
+        || wrt.map(|wrt| param_blocks_along(problem, traj, &solution.costate, wrt)),
     );
     Ok(Solved {
         problem,
         solution,
         expansion,
-        blocks: blocks.map(|b| (wrt.unwrap_or_default().to_vec(), b)),
+        blocks: blocks.map(|b| (wrt_vec(), b)),
+        sensitivity: None,
     })
 }
 
@@ -424,24 +444,26 @@ pub(crate) fn param_blocks_along(
     blocks
 }
 
-/// What [`solve_expanded`] returns: the solution, the expansion at it, whether that expansion
-/// is exact, and the θ-blocks when it made them.
-type Expanded = (
-    Solution,
-    Vec<StageExpansion>,
-    bool,
-    Option<Vec<ParamBlocks>>,
-);
+/// What [`solve_expanded`] returns.
+struct Expanded {
+    solution: Solution,
+    /// The expansion at the solution.
+    expansion: Vec<StageExpansion>,
+    /// Whether that expansion is exact.
+    exact: bool,
+    /// The sensitivity to the parameters `near` named, when the solve made it.
+    sensitivity: Option<Sensitivity>,
+}
 
-/// The solver, its first iterations with the curvature `near` when given; also returns the
-/// expansion at the solution and whether it is exact. When a solution reached with the
-/// borrowed curvature is expanded exactly, the θ-blocks of `blocks_for` are made beside it.
+/// The solver, its first iterations with the curvature `near.0` when given. A solution reached
+/// with that borrowed curvature is expanded exactly (with the θ-blocks of the parameters
+/// `near.1` beside it), and the auxiliary system's Riccati sweep there both checks that it is a
+/// minimum and gives the sensitivity to those parameters.
 fn solve_expanded(
     problem: &Problem,
     warm: Option<&[DVector<f64>]>,
-    near: Option<Curvature>,
+    near: Option<(Curvature, &[usize])>,
     opts: &DdpOptions,
-    blocks_for: Option<&[usize]>,
     observe: &mut dyn FnMut(&Iterate),
 ) -> OcResult<Expanded> {
     let u0 = match warm {
@@ -462,7 +484,10 @@ fn solve_expanded(
         let sizes = |e: &StageExpansion| e.fx.shape() == (n, n) && e.fu.shape() == (n, m);
         c.0.len() == horizon && c.0.iter().all(sizes)
     };
-    let near = near.filter(fits).map(|c| c.0);
+    let (near, wrt) = match near {
+        Some((c, wrt)) if fits(&c) => (Some(c.0), wrt),
+        _ => (None, &[][..]),
+    };
     let mut reuse = near.is_some();
     let mut ws = Workspace::new(problem, near);
     let mut exact = !reuse && exact_mode && (warm.is_some() || opts.exact_below >= f64::INFINITY);
@@ -494,37 +519,6 @@ fn solve_expanded(
             cost,
             residual,
         });
-        let mut blocks = None;
-        if residual <= opts.tolerance && reuse {
-            // A stationary point reached with another trajectory's curvature may be a saddle
-            // that exact steps would not have stopped at: it stands only if the exact backward
-            // pass finds every Q_uu positive definite there. The θ-blocks there (the costates
-            // are final) need neither, so they are made meanwhile.
-            let lambda = std::mem::take(&mut ws.lambda);
-            let (minimum, made) = beside(
-                || {
-                    let order = ExpansionOrder::Exact;
-                    model.stage_expansions(&problem.disc, &traj.x, &traj.u, p, order, &mut ws.exp);
-                    let mu = opts.mu_init;
-                    backward(
-                        problem,
-                        &traj,
-                        &fin.hx,
-                        &fin.hxx,
-                        mu,
-                        Hessian::Exact,
-                        &mut ws,
-                    )
-                },
-                || blocks_for.map(|wrt| param_blocks_along(problem, &traj, &lambda, wrt)),
-            );
-            ws.lambda = lambda;
-            exact = true;
-            if !minimum {
-                return Err(OcError::NotAMinimum { iteration });
-            }
-            blocks = made;
-        }
         if residual <= opts.tolerance {
             let solution = Solution {
                 traj,
@@ -533,7 +527,41 @@ fn solve_expanded(
                 iterations: iteration,
                 pmp_residual: residual,
             };
-            return Ok((solution, ws.exp, exact, blocks));
+            let mut expansion = ws.exp;
+            let sensitivity = if reuse {
+                // A stationary point reached with another trajectory's curvature may be a
+                // saddle that exact steps would not have stopped at: it stands only if the
+                // exact backward pass finds every Q_uu positive definite there. At a solution
+                // that pass is the auxiliary system's Riccati sweep, so the check also gives
+                // the sensitivity. Its θ-blocks (the costates are final) are made beside the
+                // exact expansion.
+                let traj = &solution.traj;
+                let (_, blocks) = beside(
+                    || {
+                        let order = ExpansionOrder::Exact;
+                        model.stage_expansions(
+                            &problem.disc,
+                            &traj.x,
+                            &traj.u,
+                            p,
+                            order,
+                            &mut expansion,
+                        );
+                    },
+                    || param_blocks_along(problem, traj, &solution.costate, wrt),
+                );
+                let aux =
+                    AuxiliarySystem::from_expansion(problem, &solution, &expansion, blocks, wrt);
+                Some(aux.solve_requiring(Indefinite::Refuse { iteration })?)
+            } else {
+                None
+            };
+            return Ok(Expanded {
+                solution,
+                expansion,
+                exact: exact || reuse,
+                sensitivity,
+            });
         }
         if iteration == opts.max_iterations {
             return Err(OcError::IterationLimit {
@@ -1010,8 +1038,31 @@ pub(crate) fn line_search(
 #[cfg(test)]
 mod tests {
     use super::BoxQp;
+    use crate::alloc_tests::{model, problem};
+    use crate::aux::{AuxiliarySystem, Indefinite};
     use crate::problem::ControlBounds;
+    use crate::OcError;
     use nalgebra::{DMatrix, DVector};
+
+    /// The Riccati sweep that checks a near solve's solution gives the plain sweep's
+    /// sensitivity at a minimum, and refuses a stage whose `Q_uu` is indefinite, where the plain
+    /// one solves by LU.
+    #[test]
+    fn the_minimum_check_refuses_an_indefinite_q_uu() {
+        let model = model();
+        let problem = problem(&model, 20);
+        let sol = super::solve(&problem, None, &super::DdpOptions::default()).unwrap();
+        let mut aux = AuxiliarySystem::along(&problem, &sol, &[0, 1, 2]).unwrap();
+        let check = Indefinite::Refuse { iteration: 3 };
+        let (plain, checked) = (aux.solve().unwrap(), aux.solve_requiring(check).unwrap());
+        assert_eq!((&plain.dx, &plain.du), (&checked.dx, &checked.du));
+        aux.stages[7].huu[(0, 0)] = -1e3;
+        assert!(aux.solve().is_ok());
+        match aux.solve_requiring(check) {
+            Err(OcError::NotAMinimum { iteration: 3 }) => {}
+            other => panic!("{other:?}"),
+        }
+    }
 
     /// The box QP's answer satisfies the QP's optimality conditions (convex, so they are
     /// sufficient): zero gradient on free components, a gradient pushing outwards on clamped
