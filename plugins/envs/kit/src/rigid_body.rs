@@ -11,25 +11,40 @@ use oclab_oc::Scalar;
 /// It is not normalized by `‖q‖`: the dynamics keep `‖q‖ = 1` only up to integration error,
 /// and the reference's costs use this same unnormalized form.
 pub fn dcm_body_from_inertial<D: Scalar>(q: &[D]) -> [[D; 3]; 3] {
+    [0, 1, 2].map(|i| dcm_row(q, i))
+}
+
+/// Row `i` of [`dcm_body_from_inertial`]: `C_{I/B} e_i`, body axis `i` in inertial
+/// coordinates, without the other six entries (which the models' derivative passes would pay
+/// for).
+#[inline(always)]
+pub fn dcm_row<D: Scalar>(q: &[D], i: usize) -> [D; 3] {
+    [0, 1, 2].map(|j| dcm_entry(q, i, j))
+}
+
+/// `tr(I − C_{B/I}(q)) = 3 − Σ_i C_ii`: the attitude error to the level, unrotated attitude
+/// (the identity quaternion), from the diagonal of [`dcm_body_from_inertial`] alone.
+pub fn attitude_error_to_level<D: Scalar>(q: &[D]) -> D {
+    D::from(3.0) - dcm_entry(q, 0, 0) - dcm_entry(q, 1, 1) - dcm_entry(q, 2, 2)
+}
+
+/// Entry `(i, j)` of [`dcm_body_from_inertial`]; inlined so that a constant `(i, j)` leaves
+/// only its own formula.
+#[inline(always)]
+fn dcm_entry<D: Scalar>(q: &[D], i: usize, j: usize) -> D {
     let (q0, q1, q2, q3) = (q[0], q[1], q[2], q[3]);
     let one = D::from(1.0);
-    [
-        [
-            one - (q2 * q2 + q3 * q3) * 2.0,
-            (q1 * q2 + q0 * q3) * 2.0,
-            (q1 * q3 - q0 * q2) * 2.0,
-        ],
-        [
-            (q1 * q2 - q0 * q3) * 2.0,
-            one - (q1 * q1 + q3 * q3) * 2.0,
-            (q2 * q3 + q0 * q1) * 2.0,
-        ],
-        [
-            (q1 * q3 + q0 * q2) * 2.0,
-            (q2 * q3 - q0 * q1) * 2.0,
-            one - (q1 * q1 + q2 * q2) * 2.0,
-        ],
-    ]
+    match (i, j) {
+        (0, 0) => one - (q2 * q2 + q3 * q3) * 2.0,
+        (0, 1) => (q1 * q2 + q0 * q3) * 2.0,
+        (0, 2) => (q1 * q3 - q0 * q2) * 2.0,
+        (1, 0) => (q1 * q2 - q0 * q3) * 2.0,
+        (1, 1) => one - (q1 * q1 + q3 * q3) * 2.0,
+        (1, 2) => (q2 * q3 + q0 * q1) * 2.0,
+        (2, 0) => (q1 * q3 + q0 * q2) * 2.0,
+        (2, 1) => (q2 * q3 - q0 * q1) * 2.0,
+        _ => one - (q1 * q1 + q2 * q2) * 2.0,
+    }
 }
 
 /// Attitude part of a rigid body's state derivative: writes `q̇ = ½ Ω(ω) q` into `dq` (length 4)

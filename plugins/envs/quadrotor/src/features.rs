@@ -3,14 +3,8 @@
 use oclab_env_kit::features::{
     poly, position_poly_specs, sq, sum_sq, Family, FeatureSet, FeatureSpec,
 };
-use oclab_env_kit::rigid_body::dcm_body_from_inertial;
+use oclab_env_kit::rigid_body::attitude_error_to_level as attitude_error;
 use oclab_oc::Scalar;
-
-/// `tr(I − C_{B/I}(q))`: the quadrotor's attitude error to the identity goal.
-fn attitude_error<D: Scalar>(q: &[D]) -> D {
-    let c = dcm_body_from_inertial(q);
-    D::from(3.0) - c[0][0] - c[1][1] - c[2][2]
-}
 
 /// Quadrotor features (state `[r, v, q, ω]`, goal `r_g` at rest, level; `r_g` the origin
 /// unless [`QuadrotorFeatures::goal`] moves it).

@@ -1,7 +1,7 @@
 //! The 6-DoF quadrotor of the thesis's reference code (thesis Appendix A.3, spec §6.4), with the
 //! rigid-body kinematics and conventions of [`oclab_env_kit::rigid_body`].
 
-use oclab_env_kit::rigid_body::{attitude_rates, dcm_body_from_inertial};
+use oclab_env_kit::rigid_body::{attitude_error_to_level, attitude_rates, dcm_row};
 use oclab_oc::{Model, ModelInfo, Scalar, Stage};
 
 /// A quadrotor driven by four rotor thrusts `[T1, T2, T3, T4]` (rotors on the body axes +x, −y,
@@ -20,9 +20,6 @@ pub struct Quadrotor {
     /// Whether `r`, `v` and `ω` have a weight per axis ([`Quadrotor::PER_AXIS`]).
     per_axis: bool,
 }
-
-/// Goal attitude `q_g` of the attitude-error term: identity.
-const GOAL_ATTITUDE: [f64; 4] = [1.0, 0.0, 0.0, 0.0];
 
 impl Quadrotor {
     /// Parameter names, in θ order: inertia, mass, arm length `l`, yaw-torque coefficient `c`,
@@ -103,11 +100,11 @@ impl Model for Quadrotor {
             (u[2] - u[0]) * half_l,
             (u[0] - u[1] + u[2] - u[3]) * c,
         ];
-        let cbi = dcm_body_from_inertial(&x[6..10]);
+        // C_{I/B} e_z is the third row of C_{B/I}.
+        let thrust_axis = dcm_row(&x[6..10], 2);
         for i in 0..3 {
             dxdt[i] = x[3 + i];
-            // C_{I/B} e_z is the third row of C_{B/I}.
-            dxdt[3 + i] = cbi[2][i] * thrust / mass;
+            dxdt[3 + i] = thrust_axis[i] * thrust / mass;
         }
         dxdt[5] -= g;
         let (dq, dw) = dxdt[6..].split_at_mut(4);
@@ -118,15 +115,8 @@ impl Model for Quadrotor {
         self.final_cost(x, p) + p[10] * thrust2
     }
     fn final_cost<D: Scalar>(&self, x: &[D], p: &[D]) -> D {
-        let goal = dcm_body_from_inertial(&GOAL_ATTITUDE);
-        let cbi = dcm_body_from_inertial(&x[6..10]);
-        // tr(I − C_gᵀ C) = 3 − Σ_ij C_g[i][j] C[i][j].
-        let mut attitude = D::from(3.0);
-        for i in 0..3 {
-            for j in 0..3 {
-                attitude -= cbi[i][j] * goal[i][j];
-            }
-        }
+        // tr(I − C_gᵀ C) with the level goal C_g = I.
+        let attitude = attitude_error_to_level(&x[6..10]);
         self.weighted(&x[0..3], p, 0)
             + self.weighted(&x[3..6], p, 1)
             + p[8] * attitude

@@ -1,13 +1,13 @@
 //! The rocket's weighted-feature cost (`cost = "features"`).
 
 use oclab_env_kit::features::{poly, position_poly_specs, sum_sq, Family, FeatureSet, FeatureSpec};
-use oclab_env_kit::rigid_body::dcm_body_from_inertial;
+use oclab_env_kit::rigid_body::dcm_row;
 use oclab_oc::Scalar;
 
 /// The rocket's tilt `(e_yᵀC_{I/B}e_x)² + (e_zᵀC_{I/B}e_x)²`.
 fn tilt<D: Scalar>(q: &[D]) -> D {
-    let c = dcm_body_from_inertial(q);
-    c[0][1] * c[0][1] + c[0][2] * c[0][2]
+    let nose = dcm_row(q, 0);
+    nose[1] * nose[1] + nose[2] * nose[2]
 }
 
 /// Rocket features (state `[r, v, q, ω]`, goal the origin at rest, upright).
