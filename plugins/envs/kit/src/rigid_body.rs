@@ -11,7 +11,7 @@ use oclab_oc::Scalar;
 /// It is not normalized by `‖q‖`: the dynamics keep `‖q‖ = 1` only up to integration error,
 /// and the reference's costs use this same unnormalized form.
 pub fn dcm_body_from_inertial<D: Scalar>(q: &[D]) -> [[D; 3]; 3] {
-    [0, 1, 2].map(|i| dcm_row(q, i))
+    [dcm_row(q, 0), dcm_row(q, 1), dcm_row(q, 2)]
 }
 
 /// Row `i` of [`dcm_body_from_inertial`]: `C_{I/B} e_i`, body axis `i` in inertial
@@ -19,7 +19,9 @@ pub fn dcm_body_from_inertial<D: Scalar>(q: &[D]) -> [[D; 3]; 3] {
 /// for).
 #[inline(always)]
 pub fn dcm_row<D: Scalar>(q: &[D], i: usize) -> [D; 3] {
-    [0, 1, 2].map(|j| dcm_entry(q, i, j))
+    // Written out rather than `[0, 1, 2].map(…)`, whose copies through `try_map` cost the
+    // rocket's dynamics a third more.
+    [dcm_entry(q, i, 0), dcm_entry(q, i, 1), dcm_entry(q, i, 2)]
 }
 
 /// `tr(I − C_{B/I}(q)) = 3 − Σ_i C_ii`: the attitude error to the level, unrotated attitude
