@@ -208,8 +208,7 @@ impl AuxiliarySystem {
                 }
             };
         }
-        // The bundled models' sizes, as in the DDP backward pass.
-        sized!((2, 1), (4, 1), (4, 2), (6, 3), (13, 3), (13, 4))?;
+        bundled_sizes!(sized)?;
         self.forward(ws)
     }
 

@@ -686,8 +686,7 @@ pub(crate) fn backward(
             }
         };
     }
-    // Pendulum, cart-pole, two-link arm, three-link arm, rocket, quadrotor.
-    sized!((2, 1), (4, 1), (4, 2), (6, 3), (13, 3), (13, 4))
+    bundled_sizes!(sized)
 }
 
 /// The inputs of one backward pass.
