@@ -4,8 +4,9 @@ use oclab_env_kit::features::{poly, position_poly_specs, sum_sq, Family, Feature
 use oclab_env_kit::rigid_body::dcm_row;
 use oclab_oc::Scalar;
 
-/// The rocket's tilt `(e_yᵀC_{I/B}e_x)² + (e_zᵀC_{I/B}e_x)²`.
-fn tilt<D: Scalar>(q: &[D]) -> D {
+/// The rocket's tilt `(e_yᵀC_{I/B}e_x)² + (e_zᵀC_{I/B}e_x)²`: how far its body axis leans off
+/// vertical (`e_yᵀC_{I/B}e_x = C_{B/I}[0][1]`, `e_zᵀC_{I/B}e_x = C_{B/I}[0][2]`).
+pub(crate) fn tilt<D: Scalar>(q: &[D]) -> D {
     let nose = dcm_row(q, 0);
     nose[1] * nose[1] + nose[2] * nose[2]
 }

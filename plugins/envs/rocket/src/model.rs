@@ -2,7 +2,8 @@
 //!
 //! The rigid-body conventions of [`oclab_env_kit::rigid_body`]; the inertial x axis points up.
 
-use oclab_env_kit::rigid_body::{attitude_rates, dcm_body_from_inertial, dcm_row};
+use crate::features::tilt;
+use oclab_env_kit::rigid_body::{attitude_rates, dcm_body_from_inertial};
 use oclab_oc::{Model, ModelInfo, Scalar, Stage};
 
 /// A rocket with a gimballed engine at its tail, body-frame thrust `T_B = [Tx, Ty, Tz]`, state
@@ -77,9 +78,6 @@ impl Model for Rocket {
         self.final_cost(x, p) + p[8] * sq(&u[1..3]) + p[10] * sq(u)
     }
     fn final_cost<D: Scalar>(&self, x: &[D], p: &[D]) -> D {
-        // e_yᵀ C_{I/B} e_x = C_{B/I}[0][1], e_zᵀ C_{I/B} e_x = C_{B/I}[0][2].
-        let nose = dcm_row(&x[6..10], 0);
-        let tilt = nose[1] * nose[1] + nose[2] * nose[2];
-        p[5] * sq(&x[0..3]) + p[6] * sq(&x[3..6]) + p[7] * tilt + p[9] * sq(&x[10..13])
+        p[5] * sq(&x[0..3]) + p[6] * sq(&x[3..6]) + p[7] * tilt(&x[6..10]) + p[9] * sq(&x[10..13])
     }
 }
