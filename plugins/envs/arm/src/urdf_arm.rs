@@ -643,10 +643,12 @@ impl Model for UrdfArm {
         let k = self.dof();
         let (q, dq) = x.split_at(k);
         let zero = D::from(0.0);
-        let mut m = (0..k * k)
-            .map(|_| zero)
-            .collect::<ArrayVec<_, { MAX_JOINTS * MAX_JOINTS }>>();
-        let mut rhs = (0..k).map(|_| zero).collect::<Joints<_>>();
+        // Filled in place: collected, the matrix (3.2 kB of hyper-duals) was copied out of
+        // `collect` on every derivative pass.
+        let mut m = ArrayVec::<D, { MAX_JOINTS * MAX_JOINTS }>::new();
+        m.extend((0..k * k).map(|_| zero));
+        let mut rhs = Joints::new();
+        rhs.extend((0..k).map(|_| zero));
         match &self.planar {
             Some(chain) => {
                 let mut links = Joints::new();
