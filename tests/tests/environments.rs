@@ -2,6 +2,7 @@
 //! (validated with located errors, resolved into the run's settings), the weighted-feature cost
 //! option, and a real run that records the physics and collision metrics.
 
+use nalgebra::DVector;
 use oclab_core::identity::CODE_VERSION;
 use oclab_core::manifest::{self, Manifest, ManifestError};
 use oclab_core::runner::{open_results, run_manifest, RunOptions};
@@ -10,7 +11,7 @@ use oclab_core::settings::{SettingKind, SettingSpec, SettingValue};
 use oclab_core::trajlog::{read_trajectories, Channel};
 use oclab_core::{BuiltEnv, Environment, ParamSpec, Registry, Settings};
 use oclab_envs::Pendulum;
-use oclab_oc::{finite_diff, Discretization};
+use oclab_oc::{finite_diff, Discretization, ExpansionOrder, StageExpansion};
 use std::path::Path;
 use std::sync::atomic::AtomicBool;
 use std::sync::Arc;
@@ -486,6 +487,28 @@ fn every_registered_environment_has_exact_derivatives_with_every_option() {
                 let model = built.model.as_ref();
                 for (block, err) in finite_diff::derivatives(model, &disc, s, &x, &u, &p, &lam) {
                     assert!(err <= 1e-6, "{what} {:?} {block}: {err:e}", disc.integrator);
+                }
+                // What a solver does at its solution: the Hessians added to a first-order (or
+                // Gauss–Newton) expansion there give the exact expansion, to the last bit.
+                let (xs, us) = (
+                    [DVector::from_column_slice(&x)],
+                    [DVector::from_column_slice(&u)],
+                );
+                let expanded = |orders: &[ExpansionOrder]| {
+                    let mut e = [StageExpansion::zeros(info.n(), info.m())];
+                    for &order in orders {
+                        model.stage_expansions(&disc, &xs, &us, &p, order, &mut e);
+                    }
+                    let [e] = e;
+                    (e.f, e.cost, e.fx, e.fu, e.cx, e.cu, e.czz, e.fzz)
+                };
+                let exact = expanded(&[ExpansionOrder::Exact]);
+                for lower in [ExpansionOrder::First, ExpansionOrder::GaussNewton] {
+                    assert!(
+                        expanded(&[lower, ExpansionOrder::Hessians]) == exact,
+                        "{what} {:?}: {lower:?} then Hessians is not Exact",
+                        disc.integrator
+                    );
                 }
             }
         }

@@ -397,7 +397,8 @@ fn sensitivity_ready<'p>(
     let (_, blocks) = beside(
         || {
             if !exact {
-                let order = ExpansionOrder::Exact;
+                // The last iteration expanded the solution to first order (or Gauss–Newton).
+                let order = ExpansionOrder::Hessians;
                 model.stage_expansions(&problem.disc, &traj.x, &traj.u, p, order, &mut expansion);
             }
         },
@@ -538,7 +539,8 @@ fn solve_expanded(
                 let traj = &solution.traj;
                 let (_, blocks) = beside(
                     || {
-                        let order = ExpansionOrder::Exact;
+                        // This iteration expanded the solution to first order.
+                        let order = ExpansionOrder::Hessians;
                         model.stage_expansions(
                             &problem.disc,
                             &traj.x,

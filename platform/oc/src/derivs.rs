@@ -163,6 +163,18 @@ pub enum ExpansionOrder {
     GaussNewton,
     /// Everything, the dynamics Hessians `fzz` included.
     Exact,
+    /// What [`ExpansionOrder::Exact`] adds to an expansion whose first-order terms are already
+    /// at these points (one to [`ExpansionOrder::First`] or [`ExpansionOrder::GaussNewton`]
+    /// there): the same result, without the first-order passes where the second-order ones do
+    /// not give them anyway.
+    Hessians,
+}
+
+impl ExpansionOrder {
+    /// Whether the order computes the dynamics Hessians `fzz`.
+    pub fn has_dynamics_hessians(self) -> bool {
+        matches!(self, Self::Exact | Self::Hessians)
+    }
 }
 
 /// The θ-blocks of one stage for the parameters asked for (θ_w).
@@ -292,7 +304,7 @@ pub trait DynModel: Send + Sync {
             let d0 = self.stage_derivs(disc, s, xt, ut, p, &lam, &[]);
             let h0 = hessian(&d0);
             e.czz.copy_from_slice(h0.as_slice());
-            if order == ExpansionOrder::Exact {
+            if order.has_dynamics_hessians() {
                 let len = (n + m) * (n + m);
                 for i in 0..n {
                     lam[i] = 1.0;
@@ -782,7 +794,7 @@ fn expand<M: Model>(
     if order == ExpansionOrder::First {
         return first_orders(model, disc, first, xs, us, p, out);
     }
-    let exact = order == ExpansionOrder::Exact;
+    let exact = order.has_dynamics_hessians();
     if const { vector_size(M::DIRECTIONS) > 0 } {
         assert_directions::<M>(n + m);
         return sized!(
@@ -795,8 +807,10 @@ fn expand<M: Model>(
     // The passes this order needs (each one allocation, made once per call).
     let mut tracer = traced.then(|| Pass::<Pattern>::new(n, m, p));
     let mut w2 = Pass::<HyperDual64>::new(n, m, p);
-    // An exact expansion over every pair has the first derivatives from its passes.
-    let mut w1 = (!exact || traced).then(|| Pass::<Dual64>::new(n, m, p));
+    // An exact expansion over every pair has the first derivatives from its passes; with
+    // `Hessians` they are in `out` already.
+    let first_done = order == ExpansionOrder::Hessians;
+    let mut w1 = ((!exact || traced) && !first_done).then(|| Pass::<Dual64>::new(n, m, p));
     for (t, e) in out.iter_mut().enumerate() {
         let s = first.after(t, disc.dt);
         let (x, u) = (xs[t].as_slice(), us[t].as_slice());

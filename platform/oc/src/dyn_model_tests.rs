@@ -80,6 +80,7 @@ fn default_batched_methods_agree_with_the_one_pass_versions() {
         ExpansionOrder::Exact,
         ExpansionOrder::GaussNewton,
         ExpansionOrder::First,
+        ExpansionOrder::Hessians,
     ] {
         let mut a = vec![StageExpansion::zeros(2, 2); horizon];
         let mut b = a.clone();

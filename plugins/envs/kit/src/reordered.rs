@@ -208,7 +208,7 @@ impl DynModel for Reordered<Arc<dyn DynModel>, ModelInfo> {
             e.fu = o.rows(&e.fu);
             e.cx = o.vector(&e.cx);
             e.czz = DVector::from_fn(z * z, |k, _| e.czz[zi(k % z) + z * zi(k / z)]);
-            if depth == oclab_oc::ExpansionOrder::Exact {
+            if depth.has_dynamics_hessians() {
                 let fzz = &e.fzz;
                 e.fzz = DMatrix::from_fn(z * z, n, |k, i| fzz[(zi(k % z) + z * zi(k / z), o.0[i])]);
             }
