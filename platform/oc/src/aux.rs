@@ -13,8 +13,7 @@ use crate::derivs::{ExpansionOrder, FinalDerivs, ParamBlocks, StageDerivs, Stage
 use crate::error::{OcError, OcResult};
 use crate::policy::DynPolicy;
 use crate::problem::{check_len, Problem, Trajectory};
-use nalgebra::allocator::Allocator;
-use nalgebra::{Cholesky, Const, DMatrix, DVector, DefaultAllocator, Dim, DimMin, Dyn, OMatrix};
+use nalgebra::{Cholesky, DMatrix, DVector};
 
 /// `X_t = ∂x_t/∂θ` (n×r, t = 0..T) and `U_t = ∂u_t/∂θ` (m×r, t = 0..T−1).
 #[derive(Clone, Debug)]
@@ -182,119 +181,68 @@ impl AuxiliarySystem {
         let horizon = self.stages.len();
         let (n, r) = (self.terminal.hxx.nrows(), self.terminal.hxp.ncols());
         let m = self.stages.first().map_or(0, |s| s.huu.nrows());
-        if ws.gain_x.len() != horizon || ws.square.pp.nrows() != n || ws.ww.ncols() != r {
+        if ws.gain_x.len() != horizon || ws.pp.nrows() != n || ws.ww.ncols() != r {
             return Err(OcError::Dimension {
                 what: "Riccati workspace".into(),
                 got: ws.gain_x.len(),
                 expected: horizon,
             });
         }
-        macro_rules! sized {
-            ($(($n:literal, $m:literal)),*) => {
-                match (n, m) {
-                    $(($n, $m) => self.backward(
-                        &mut SquareTemps::<Const<$n>, Const<$m>>::new(n, m),
-                        ws,
-                        indefinite,
-                    ),)*
-                    _ => {
-                        // Moved out (an empty stand-in allocates nothing) so that the sweep can
-                        // borrow the rest of the workspace.
-                        let mut square = std::mem::replace(&mut ws.square, SquareTemps::new(0, 0));
-                        let done = self.backward(&mut square, ws, indefinite);
-                        ws.square = square;
-                        done
-                    }
-                }
-            };
-        }
-        bundled_sizes!(sized)?;
-        self.forward(ws)
-    }
-
-    /// The backward half of [`AuxiliarySystem::sweep`]: the gains `K_t`, `k_t` into `w`, with
-    /// the n×n, n×m and m×m blocks in `tm` (of static sizes where the model's are known, so
-    /// that their products are unrolled) and the r-column ones in `w`, seen with `N` or `M`
-    /// rows.
-    fn backward<N: Dim, M: DimMin<M, Output = M>>(
-        &self,
-        tm: &mut SquareTemps<N, M>,
-        w: &mut RiccatiWorkspace,
-        indefinite: Indefinite,
-    ) -> OcResult<()>
-    where
-        DefaultAllocator: SquareAllocator<N, M>,
-    {
-        let (nd, md) = tm.fu.shape_generic();
-        let (m, r) = (md.value(), w.ww.ncols());
-        load(&mut tm.pp, &self.terminal.hxx);
+        let w = ws;
+        w.pp.copy_from(&self.terminal.hxx);
         w.ww.copy_from(&self.terminal.hxp);
-        for t in (0..self.stages.len()).rev() {
+        for t in (0..horizon).rev() {
             let s = &self.stages[t];
-            load(&mut tm.fx, &s.fx);
-            load(&mut tm.fu, &s.fu);
-            load(&mut tm.hxu, &s.hxu);
-            tm.pf.gemm(1.0, &tm.pp, &tm.fx, 0.0);
-            tm.pg.gemm(1.0, &tm.pp, &tm.fu, 0.0);
+            w.pf.gemm(1.0, &w.pp, &s.fx, 0.0);
+            w.pg.gemm(1.0, &w.pp, &s.fu, 0.0);
             w.pe.copy_from(&w.ww);
-            let mut pe = w.pe.generic_view_mut((0, 0), (nd, Dyn(r)));
-            pe.gemm(1.0, &tm.pp, &s.fp.generic_view((0, 0), (nd, Dyn(r))), 1.0);
-            load(&mut tm.qxx, &s.hxx);
-            tm.qxx.gemm_tr(1.0, &tm.fx, &tm.pf, 1.0);
-            tm.qux.tr_copy_from(&tm.hxu);
-            tm.qux.gemm_tr(1.0, &tm.fu, &tm.pf, 1.0);
-            load(&mut tm.quu, &s.huu);
-            tm.quu.gemm_tr(1.0, &tm.fu, &tm.pg, 1.0);
-            let pe = w.pe.generic_view((0, 0), (nd, Dyn(r)));
+            w.pe.gemm(1.0, &w.pp, &s.fp, 1.0);
+            w.qxx.copy_from(&s.hxx);
+            w.qxx.gemm_tr(1.0, &s.fx, &w.pf, 1.0);
+            w.qux.tr_copy_from(&s.hxu);
+            w.qux.gemm_tr(1.0, &s.fu, &w.pf, 1.0);
+            w.quu.copy_from(&s.huu);
+            w.quu.gemm_tr(1.0, &s.fu, &w.pg, 1.0);
             w.qx.copy_from(&s.hxp);
-            let mut qx = w.qx.generic_view_mut((0, 0), (nd, Dyn(r)));
-            qx.gemm_tr(1.0, &tm.fx, &pe, 1.0);
-            let kf = &mut w.gain_f[t];
-            kf.copy_from(&s.hup);
-            let mut kf = kf.generic_view_mut((0, 0), (md, Dyn(r)));
-            kf.gemm_tr(1.0, &tm.fu, &pe, 1.0);
-            tm.kx.copy_from(&tm.qux);
-            let mut storage = tm.chol.take().expect("Cholesky storage is in place");
-            storage.copy_from(&tm.quu);
+            w.qx.gemm_tr(1.0, &s.fx, &w.pe, 1.0);
+            w.qu.copy_from(&s.hup);
+            w.qu.gemm_tr(1.0, &s.fu, &w.pe, 1.0);
+            let (kx, kf) = (&mut w.gain_x[t], &mut w.gain_f[t]);
+            kx.copy_from(&w.qux);
+            kf.copy_from(&w.qu);
+            let mut storage = w.chol.take().expect("Cholesky storage is in place");
+            storage.copy_from(&w.quu);
             let chol = Cholesky::new_unchecked(storage);
             let l = chol.l_dirty();
             if (0..m).all(|i| l[(i, i)].is_finite() && l[(i, i)] > 0.0) {
-                chol.solve_mut(&mut tm.kx);
-                chol.solve_mut(&mut kf);
+                chol.solve_mut(kx);
+                chol.solve_mut(kf);
             } else if let Indefinite::Refuse { iteration } = indefinite {
-                tm.chol = Some(chol.unpack_dirty());
+                w.chol = Some(chol.unpack_dirty());
                 return Err(OcError::NotAMinimum { iteration });
             } else {
-                let lu = tm.quu.clone().lu();
+                let lu = w.quu.clone().lu();
+                let singular = || OcError::Singular {
+                    what: "Q_uu = H_uu + GᵀP G".into(),
+                    step: t,
+                };
                 // A nearly singular Q_uu (e.g. a control weight scaled towards 0 by a time warp
                 // or a non-convex objective) gives gains too large to represent: say so here
                 // rather than let them turn the sensitivities non-finite.
-                let solved = lu.solve_mut(&mut tm.kx) && lu.solve_mut(&mut kf);
-                if !(solved && tm.kx.iter().chain(kf.iter()).all(|v| v.is_finite())) {
-                    tm.chol = Some(chol.unpack_dirty());
-                    return Err(OcError::Singular {
-                        what: "Q_uu = H_uu + GᵀP G".into(),
-                        step: t,
-                    });
+                let solved = lu.solve_mut(kx) && lu.solve_mut(kf);
+                if !(solved && kx.iter().chain(kf.iter()).all(|v| v.is_finite())) {
+                    w.chol = Some(chol.unpack_dirty());
+                    return Err(singular());
                 }
             }
-            tm.chol = Some(chol.unpack_dirty());
-            tm.kx.neg_mut();
+            w.chol = Some(chol.unpack_dirty());
+            kx.neg_mut();
             kf.neg_mut();
-            w.gain_x[t].as_mut_slice().copy_from_slice(tm.kx.as_slice());
-            tm.pp.copy_from(&tm.qxx);
-            tm.pp.gemm_tr(1.0, &tm.qux, &tm.kx, 1.0);
+            w.pp.copy_from(&w.qxx);
+            w.pp.gemm_tr(1.0, &w.qux, kx, 1.0);
             w.ww.copy_from(&w.qx);
-            let mut ww = w.ww.generic_view_mut((0, 0), (nd, Dyn(r)));
-            ww.gemm_tr(1.0, &tm.qux, &kf, 1.0);
+            w.ww.gemm_tr(1.0, &w.qux, kf, 1.0);
         }
-        Ok(())
-    }
-
-    /// The forward half of [`AuxiliarySystem::sweep`]: `X_{t+1} = F X_t + G U_t + E` with
-    /// `U_t = K_t X_t + k_t` from `X_0 = 0`.
-    fn forward(&self, w: &mut RiccatiWorkspace) -> OcResult<()> {
-        let horizon = self.stages.len();
         let out = &mut w.out;
         out.dx[0].fill(0.0);
         for t in 0..horizon {
@@ -337,77 +285,18 @@ pub(crate) enum Indefinite {
 pub struct RiccatiWorkspace {
     gain_x: Vec<DMatrix<f64>>,
     gain_f: Vec<DMatrix<f64>>,
-    /// `W_t`, `P E + W`, `q_x`: the r-column blocks (`q_u` is made in `gain_f`).
+    pp: DMatrix<f64>,
     ww: DMatrix<f64>,
+    pf: DMatrix<f64>,
+    pg: DMatrix<f64>,
     pe: DMatrix<f64>,
+    qxx: DMatrix<f64>,
+    qux: DMatrix<f64>,
+    quu: DMatrix<f64>,
     qx: DMatrix<f64>,
-    /// The other blocks, for sizes the sweep has no static temporaries for.
-    square: SquareTemps<Dyn, Dyn>,
+    qu: DMatrix<f64>,
+    chol: Option<DMatrix<f64>>,
     out: Sensitivity,
-}
-
-/// The n×n, n×m and m×m blocks of one backward Riccati step (sizes N, M).
-#[derive(Clone, Debug)]
-struct SquareTemps<N: Dim, M: Dim>
-where
-    DefaultAllocator: SquareAllocator<N, M>,
-{
-    /// `P_{t+1}`, then `P_t`.
-    pp: OMatrix<f64, N, N>,
-    fx: OMatrix<f64, N, N>,
-    fu: OMatrix<f64, N, M>,
-    hxu: OMatrix<f64, N, M>,
-    /// `P F`, `P G`.
-    pf: OMatrix<f64, N, N>,
-    pg: OMatrix<f64, N, M>,
-    qxx: OMatrix<f64, N, N>,
-    qux: OMatrix<f64, M, N>,
-    quu: OMatrix<f64, M, M>,
-    /// `K_t`.
-    kx: OMatrix<f64, M, N>,
-    /// Storage of the Cholesky factor of `Q_uu` (moved in and out, never reallocated).
-    chol: Option<OMatrix<f64, M, M>>,
-}
-
-/// The allocations a [`SquareTemps`] of sizes N, M needs (stack for static sizes).
-trait SquareAllocator<N: Dim, M: Dim>:
-    Allocator<N, N> + Allocator<N, M> + Allocator<M, N> + Allocator<M, M> + Allocator<M>
-{
-}
-impl<N: Dim, M: Dim, A> SquareAllocator<N, M> for A where
-    A: Allocator<N, N> + Allocator<N, M> + Allocator<M, N> + Allocator<M, M> + Allocator<M>
-{
-}
-
-/// Copies `src` (of `dst`'s shape) into `dst`, column-major: how the stages' matrices enter the
-/// sized temporaries.
-fn load<R: Dim, C: Dim>(dst: &mut OMatrix<f64, R, C>, src: &DMatrix<f64>)
-where
-    DefaultAllocator: Allocator<R, C>,
-{
-    dst.as_mut_slice().copy_from_slice(src.as_slice());
-}
-
-impl<N: Dim, M: Dim> SquareTemps<N, M>
-where
-    DefaultAllocator: SquareAllocator<N, M>,
-{
-    fn new(n: usize, m: usize) -> Self {
-        let (nd, md) = (N::from_usize(n), M::from_usize(m));
-        Self {
-            pp: OMatrix::zeros_generic(nd, nd),
-            fx: OMatrix::zeros_generic(nd, nd),
-            fu: OMatrix::zeros_generic(nd, md),
-            hxu: OMatrix::zeros_generic(nd, md),
-            pf: OMatrix::zeros_generic(nd, nd),
-            pg: OMatrix::zeros_generic(nd, md),
-            qxx: OMatrix::zeros_generic(nd, nd),
-            qux: OMatrix::zeros_generic(md, nd),
-            quu: OMatrix::zeros_generic(md, md),
-            kx: OMatrix::zeros_generic(md, nd),
-            chol: Some(OMatrix::zeros_generic(md, md)),
-        }
-    }
 }
 
 impl RiccatiWorkspace {
@@ -416,10 +305,17 @@ impl RiccatiWorkspace {
         Self {
             gain_x: vec![DMatrix::zeros(m, n); horizon],
             gain_f: vec![DMatrix::zeros(m, r); horizon],
+            pp: DMatrix::zeros(n, n),
             ww: DMatrix::zeros(n, r),
+            pf: DMatrix::zeros(n, n),
+            pg: DMatrix::zeros(n, m),
             pe: DMatrix::zeros(n, r),
+            qxx: DMatrix::zeros(n, n),
+            qux: DMatrix::zeros(m, n),
+            quu: DMatrix::zeros(m, m),
             qx: DMatrix::zeros(n, r),
-            square: SquareTemps::new(n, m),
+            qu: DMatrix::zeros(m, r),
+            chol: Some(DMatrix::zeros(m, m)),
             out: Sensitivity {
                 dx: vec![DMatrix::zeros(n, r); horizon + 1],
                 du: vec![DMatrix::zeros(m, r); horizon],

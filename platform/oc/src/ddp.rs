@@ -688,7 +688,8 @@ pub(crate) fn backward(
             }
         };
     }
-    bundled_sizes!(sized)
+    // Pendulum, cart-pole, two-link arm, three-link arm, rocket, quadrotor.
+    sized!((2, 1), (4, 1), (4, 2), (6, 3), (13, 3), (13, 4))
 }
 
 /// The inputs of one backward pass.

@@ -5,15 +5,6 @@
 //! The engine knows nothing of manifests, stores or plugins: it takes a [`Problem`] built on
 //! any [`DynModel`] and returns trajectories, costates and sensitivities.
 
-/// `$kernel!((n, m), …)` over the (states, controls) sizes of the bundled models — pendulum,
-/// cart-pole, two-link arm, three-link arm, rocket, quadrotor — for which the Riccati sweeps
-/// (DDP's backward pass, the auxiliary system's) have temporaries of static size.
-macro_rules! bundled_sizes {
-    ($kernel:ident) => {
-        $kernel!((2, 1), (4, 1), (4, 2), (6, 3), (13, 3), (13, 4))
-    };
-}
-
 #[cfg(test)]
 mod alloc_tests;
 pub mod aux;
