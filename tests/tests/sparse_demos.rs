@@ -778,6 +778,33 @@ fn the_quadrotor_learns_to_fly_through_both_gates_from_five_waypoints() {
     );
 }
 
+#[test]
+fn the_arm_learns_to_go_around_the_block_from_one_waypoint() {
+    // experiments/sparse_demos/arm_obstacle.toml (Table 4.7, Fig. 4.12): the initial cost sweeps
+    // the arm into the block; Gauss–Newton on the one waypoint learns a cost and warp whose
+    // motion meets it and clears the block. Ten of its 30 steps: at the first, the lower-level
+    // problem has two local optima, and a change of rounding once sent the run to the one it
+    // cannot leave (L = 4.6 after ten steps, against the block).
+    let path = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../experiments/sparse_demos/arm_obstacle.toml"
+    );
+    let text = std::fs::read_to_string(path).unwrap();
+    let first = text.find("[[method]]").unwrap();
+    let gn = text.rfind("[[method]]").unwrap();
+    let initial_end = text[first + 1..].find("[[method]]").unwrap() + first + 1;
+    let learned = text[gn..].replace("iterations = 30", "iterations = 10");
+    let manifest = format!("{}{}{}", &text[..first], &text[first..initial_end], learned);
+    let ran = run_with(&registry(), &manifest, false);
+    assert_eq!(single(&ran, "initial cost", "collision/collides"), 1.0);
+    let label = "sparse_demos.gauss_newton";
+    let (_, last_loss) = ran.first_last(label, "loss");
+    assert!(last_loss < 1e-6, "L = {last_loss:e} after ten steps");
+    assert_eq!(single(&ran, label, "collision/collides"), 0.0);
+    let clearance = single(&ran, label, "collision/min_clearance");
+    assert!(clearance > 0.3, "clearance {clearance}");
+}
+
 /// The one value of a metric logged once (at step 0).
 fn single(ran: &Ran, label: &str, name: &str) -> f64 {
     let series = ran.series(label, name);
