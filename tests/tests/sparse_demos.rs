@@ -8,6 +8,7 @@ use oclab_core::{BuiltEnv, Registry, SettingValue, Settings};
 use oclab_methods::sparse_demos::waypoints::Waypoints;
 use oclab_oc::{solve, solve_for_sensitivity, DdpOptions, Discretization, Problem};
 use rand::{Rng, SeedableRng};
+use std::path::Path;
 
 fn registry() -> Registry {
     let mut registry = Registry::new();
@@ -747,22 +748,8 @@ fn the_quadrotor_learns_to_fly_through_both_gates_from_five_waypoints() {
     // (DDP) does not pass both gates (Fig. 4.9); Gauss–Newton on all five waypoints of Table 4.6
     // learns a cost and warp whose motion passes through both openings without touching a bar
     // (Fig. 4.10 d), checked by rapier along the path between the nodes.
-    let path = concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/../experiments/sparse_demos/quadrotor_gates.toml"
-    );
-    let text = std::fs::read_to_string(path).unwrap();
-    let method = |label: &str| {
-        let start = text.find(&format!("label = \"{label}\"")).unwrap();
-        let start = text[..start].rfind("[[method]]").unwrap();
-        let end = text[start + 1..]
-            .find("[[method]]")
-            .map_or(text.len(), |e| start + 1 + e);
-        text[start..end].to_string()
-    };
-    let first = text.find("[[method]]").unwrap();
     let (initial, all) = ("initial cost", "case (d), Gauss–Newton from β = 2");
-    let manifest = format!("{}{}\n{}", &text[..first], method(initial), method(all));
+    let manifest = with_methods("sparse_demos/quadrotor_gates.toml", &[initial, all]);
     let ran = run_with(&registry(), &manifest, false);
     assert!(single(&ran, initial, "collision/gates_passed") < 2.0);
 
@@ -785,24 +772,35 @@ fn the_arm_learns_to_go_around_the_block_from_one_waypoint() {
     // motion meets it and clears the block. Ten of its 30 steps: at the first, the lower-level
     // problem has two local optima, and a change of rounding once sent the run to the one it
     // cannot leave (L = 4.6 after ten steps, against the block).
-    let path = concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/../experiments/sparse_demos/arm_obstacle.toml"
-    );
-    let text = std::fs::read_to_string(path).unwrap();
-    let first = text.find("[[method]]").unwrap();
-    let gn = text.rfind("[[method]]").unwrap();
-    let initial_end = text[first + 1..].find("[[method]]").unwrap() + first + 1;
-    let learned = text[gn..].replace("iterations = 30", "iterations = 10");
-    let manifest = format!("{}{}{}", &text[..first], &text[first..initial_end], learned);
+    let label = "sparse_demos.gauss_newton";
+    let manifest = with_methods("sparse_demos/arm_obstacle.toml", &["initial cost", label])
+        .replace("iterations = 30", "iterations = 10");
     let ran = run_with(&registry(), &manifest, false);
     assert_eq!(single(&ran, "initial cost", "collision/collides"), 1.0);
-    let label = "sparse_demos.gauss_newton";
     let (_, last_loss) = ran.first_last(label, "loss");
     assert!(last_loss < 1e-6, "L = {last_loss:e} after ten steps");
     assert_eq!(single(&ran, label, "collision/collides"), 0.0);
     let clearance = single(&ran, label, "collision/min_clearance");
     assert!(clearance > 0.3, "clearance {clearance}");
+}
+
+/// The manifest `experiments/<file>` with only its methods labelled `labels`, in that order.
+fn with_methods(file: &str, labels: &[&str]) -> String {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../experiments")
+        .join(file);
+    let text = std::fs::read_to_string(path).unwrap();
+    let method = |label: &str| {
+        let start = text.find(&format!("label = \"{label}\"")).unwrap();
+        let start = text[..start].rfind("[[method]]").unwrap();
+        let end = text[start + 1..]
+            .find("[[method]]")
+            .map_or(text.len(), |e| start + 1 + e);
+        text[start..end].to_string()
+    };
+    let first = text.find("[[method]]").unwrap();
+    let methods: Vec<String> = labels.iter().map(|l| method(l)).collect();
+    format!("{}{}", &text[..first], methods.join("\n"))
 }
 
 /// The one value of a metric logged once (at step 0).
