@@ -14,6 +14,18 @@ pub trait Policy: Send + Sync {
     fn param_count(&self) -> usize;
     /// Writes `u = π(t, x, θ)` into `u` (length m).
     fn control<D: Scalar>(&self, t: usize, x: &[D], theta: &[D], u: &mut [D]);
+    /// `π` with its Jacobians in closed form, for a policy that has a cheaper way to them than
+    /// forward duals over all `n + r` directions (a network's backpropagation: one backward
+    /// sweep per control). `None`, the default: [`DynPolicy::jacobian`] differentiates
+    /// [`Policy::control`] with duals.
+    fn closed_form_jacobian(
+        &self,
+        _t: usize,
+        _x: &[f64],
+        _theta: &[f64],
+    ) -> Option<PolicyJacobian> {
+        None
+    }
 }
 
 /// A control value with its Jacobians.
@@ -37,7 +49,8 @@ pub trait DynPolicy: Send + Sync {
     fn param_count(&self) -> usize;
     /// `π(t, x, θ)`.
     fn control(&self, t: usize, x: &[f64], theta: &[f64]) -> DVector<f64>;
-    /// `π` with its Jacobians.
+    /// `π` with its Jacobians: [`Policy::closed_form_jacobian`] where the policy has one, else
+    /// by forward duals through [`Policy::control`].
     fn jacobian(&self, t: usize, x: &[f64], theta: &[f64]) -> PolicyJacobian;
 }
 
@@ -60,6 +73,9 @@ impl<P: Policy> DynPolicy for P {
         DVector::from_vec(u)
     }
     fn jacobian(&self, t: usize, x: &[f64], theta: &[f64]) -> PolicyJacobian {
+        if let Some(j) = Policy::closed_form_jacobian(self, t, x, theta) {
+            return j;
+        }
         let n = x.len();
         assert!(n < MAX_DIRECTIONS, "policy state dimension {n} too large");
         let chunk = MAX_DIRECTIONS - n;
