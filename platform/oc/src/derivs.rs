@@ -731,9 +731,11 @@ fn second_order<M: Model>(
     // Differentiating every pair through step and cost, the passes a = b give the first
     // derivatives too.
     let first = step && pairs.step.is_none() && pairs.cost.is_none();
-    e.czz.fill(0.0);
+    // Zeroed as slices: nalgebra's `fill` goes entry by entry, and a rocket stage's `fzz` has
+    // 3 328 entries (a sixth of its exact expansion's time).
+    e.czz.as_mut_slice().fill(0.0);
     if step {
-        e.fzz.fill(0.0);
+        e.fzz.as_mut_slice().fill(0.0);
     }
     for a in 0..nm {
         w.z()[a].eps1 = 1.0;
