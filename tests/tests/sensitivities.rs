@@ -563,3 +563,48 @@ fn solved_sensitivity_reuses_the_expansion_and_predicts_the_next_optimum() {
         assert!(pred1 < 0.1 * last1, "{name}: {pred1:e} vs {last1:e}");
     }
 }
+
+/// The θ-blocks of four parameters the step depends on come from one vector pass per direction
+/// of `z` (`param_columns_by_vector`); one parameter at a time they come from scalar passes.
+/// On the URDF arm, whose θ are (l1, m1, l2, m2, the cost weights, wu, g), both agree to
+/// rounding, and so with all of θ at once (four by vector, g and the weights by scalar passes).
+#[test]
+fn theta_blocks_by_vector_passes_are_the_scalar_passes() {
+    let (_, c) = cases()
+        .into_iter()
+        .find(|(name, _)| *name == "arm (URDF)")
+        .expect("the URDF arm case");
+    let horizon = 8;
+    let disc = Discretization::euler(0.1);
+    let problem = Problem::new(
+        c.model.as_ref(),
+        disc,
+        c.params.clone(),
+        c.x0.clone(),
+        horizon,
+    )
+    .unwrap();
+    let sol = solve(&problem, guess(&c, horizon).as_deref(), &tight()).unwrap();
+    let all: Vec<usize> = (0..c.params.len()).collect();
+    let together = AuxiliarySystem::along(&problem, &sol, &all).unwrap();
+    let mut worst: f64 = 0.0;
+    for &k in &all {
+        let alone = AuxiliarySystem::along(&problem, &sol, &[k]).unwrap();
+        for (a, b) in together.stages.iter().zip(&alone.stages) {
+            for (wide, narrow) in [(&a.fp, &b.fp), (&a.hxp, &b.hxp), (&a.hup, &b.hup)] {
+                let (wide, narrow) = (wide.column(k), narrow.column(0));
+                worst = worst.max((wide - narrow).amax() / (1.0 + narrow.amax()));
+            }
+        }
+    }
+    assert!(worst <= 1e-13, "{worst}");
+    // A block that is not zero: the mass of link 2 moves the torques.
+    let m2 = c
+        .model
+        .info()
+        .params
+        .iter()
+        .position(|p| p == "m2")
+        .unwrap();
+    assert!(together.stages[0].hup.column(m2).amax() > 1e-6);
+}
