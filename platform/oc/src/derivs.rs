@@ -691,15 +691,68 @@ fn traced_at(tracer: &mut Pass<Pattern>, x: &[f64], u: &[f64]) {
     }
 }
 
-/// The values, step Jacobians and cost gradient of one stage: a dual pass per direction of `z`.
+/// Directions of `z` per vector pass of [`first_order`].
+const FIRST_VECTOR: usize = 4;
+
+/// A dual of [`FIRST_VECTOR`] directions.
+type FirstVector = num_dual::DualSVec64<FIRST_VECTOR>;
+
+/// The first-order passes of a stage: vector duals for the directions of `z` in chunks of
+/// [`FIRST_VECTOR`] (a pass costs ~2.5 scalar ones: the values, and every sine and square
+/// root, are computed once for four directions), scalar duals for the rest.
+struct FirstOrderPasses {
+    vector: Pass<FirstVector>,
+    scalar: Pass<Dual64>,
+}
+
+impl FirstOrderPasses {
+    fn new(n: usize, m: usize, p: &[f64]) -> Self {
+        Self {
+            vector: Pass::new(n, m, p),
+            scalar: Pass::new(n, m, p),
+        }
+    }
+}
+
+/// The values, step Jacobians and cost gradient of one stage, by [`FirstOrderPasses`].
 fn first_order<M: Model>(
     model: &M,
     disc: &Discretization,
     s: Stage,
-    w: &mut Pass<Dual64>,
+    w: &mut FirstOrderPasses,
+    x: &[f64],
+    u: &[f64],
     e: &mut StageExpansion,
 ) {
-    for a in 0..e.fx.ncols() + e.fu.ncols() {
+    let nm = e.fx.ncols() + e.fu.ncols();
+    let chunks = nm / FIRST_VECTOR;
+    let v = &mut w.vector;
+    v.at(x, u);
+    for chunk in 0..chunks {
+        let a0 = chunk * FIRST_VECTOR;
+        for c in 0..FIRST_VECTOR {
+            let za = v.z()[a0 + c].re;
+            v.z()[a0 + c] = FirstVector::from_re(za).derivative(c);
+        }
+        v.step(model, disc, s);
+        let cost = v.cost(model, s);
+        for c in 0..FIRST_VECTOR {
+            let d = |y: &FirstVector| y.eps.0.as_ref().map_or(0.0, |g| g[c]);
+            for (i, fi) in v.f().iter().enumerate() {
+                set_jacobian(&mut e.fx, &mut e.fu, i, a0 + c, d(fi));
+            }
+            set_gradient(&mut e.cx, &mut e.cu, a0 + c, d(&cost));
+            let za = v.z()[a0 + c].re;
+            v.z()[a0 + c] = FirstVector::from_re(za);
+        }
+        e.cost = cost.re;
+        for (fi, vi) in e.f.iter_mut().zip(v.f()) {
+            *fi = vi.re;
+        }
+    }
+    let w = &mut w.scalar;
+    w.at(x, u);
+    for a in chunks * FIRST_VECTOR..nm {
         w.z()[a].eps = 1.0;
         w.step(model, disc, s);
         let c = w.cost(model, s);
@@ -709,9 +762,9 @@ fn first_order<M: Model>(
         set_gradient(&mut e.cx, &mut e.cu, a, c.eps);
         e.cost = c.re;
         w.z()[a].eps = 0.0;
-    }
-    for (fi, wi) in e.f.iter_mut().zip(w.f()) {
-        *fi = wi.re;
+        for (fi, wi) in e.f.iter_mut().zip(w.f()) {
+            *fi = wi.re;
+        }
     }
 }
 
@@ -812,13 +865,12 @@ fn expand<M: Model>(
     // An exact expansion over every pair has the first derivatives from its passes; with
     // `Hessians` they are in `out` already.
     let first_done = order == ExpansionOrder::Hessians;
-    let mut w1 = ((!exact || traced) && !first_done).then(|| Pass::<Dual64>::new(n, m, p));
+    let mut w1 = ((!exact || traced) && !first_done).then(|| FirstOrderPasses::new(n, m, p));
     for (t, e) in out.iter_mut().enumerate() {
         let s = first.after(t, disc.dt);
         let (x, u) = (xs[t].as_slice(), us[t].as_slice());
         if let Some(w1) = &mut w1 {
-            w1.at(x, u);
-            first_order(model, disc, s, w1, e);
+            first_order(model, disc, s, w1, x, u, e);
         }
         let pairs = match &mut tracer {
             Some(tracer) => {
@@ -843,10 +895,10 @@ fn first_orders<M: Model>(
     out: &mut [StageExpansion],
 ) {
     let Some(e) = out.first() else { return };
-    let mut w = Pass::<Dual64>::new(e.fx.nrows(), e.fu.ncols(), p);
+    let mut w = FirstOrderPasses::new(e.fx.nrows(), e.fu.ncols(), p);
     for (t, e) in out.iter_mut().enumerate() {
-        w.at(xs[t].as_slice(), us[t].as_slice());
-        first_order(model, disc, first.after(t, disc.dt), &mut w, e);
+        let (x, u) = (xs[t].as_slice(), us[t].as_slice());
+        first_order(model, disc, first.after(t, disc.dt), &mut w, x, u, e);
     }
 }
 
