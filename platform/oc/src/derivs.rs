@@ -768,18 +768,14 @@ fn first_order<M: Model>(
     }
 }
 
-/// The second derivatives of one stage over the pairs `a ≤ b` of `z` that `pairs` keeps, row
-/// by row: the pairs `(a, b)` of row `a` that go through the step [`PARAM_VECTOR`] at a time in
-/// one vector pass `v` (`eps1` along `z_a`, `eps2` along the four `z_b`; through step and cost,
-/// ~2.8 scalar passes' work for four), the rest by a hyper-dual pass `w` each, through the step
-/// only where its pattern has the pair (the others stay zero); with `step = false` the cost
-/// Hessian only. `w` and `v` are at the stage's point.
+/// The second derivatives of one stage over the pairs `a ≤ b` of `z` that `pairs` keeps: a
+/// hyper-dual pass per pair, through the step only where its pattern has the pair (the others
+/// stay zero); with `step = false` the cost Hessian only.
 fn second_order<M: Model>(
     model: &M,
     disc: &Discretization,
     s: Stage,
     w: &mut Pass<HyperDual64>,
-    v: &mut Pass<ParamVector>,
     pairs: &Pairs,
     step: bool,
     e: &mut StageExpansion,
@@ -794,94 +790,43 @@ fn second_order<M: Model>(
     if step {
         e.fzz.as_mut_slice().fill(0.0);
     }
-    // Writes ∂²/∂z_a∂z_b of the step (where `in_step`) and of the cost, and at a = b (with
-    // `first`) the values and first derivatives along z_a.
-    #[allow(clippy::too_many_arguments)]
-    fn write(
-        e: &mut StageExpansion,
-        a: usize,
-        b: usize,
-        in_step: bool,
-        fab: impl Iterator<Item = (f64, f64, f64)>,
-        (cab, ca, c): (f64, f64, f64),
-        first: bool,
-    ) {
-        let nm = e.fx.ncols() + e.fu.ncols();
-        let (ab, ba) = (a + b * nm, b + a * nm);
-        let (fzz, hess) = (e.fzz.as_mut_slice(), nm * nm);
-        for (i, (f, fa, fab)) in fab.enumerate() {
-            if in_step {
-                fzz[i * hess + ab] = fab;
-                fzz[i * hess + ba] = fab;
-            }
-            if first && a == b {
-                set_jacobian(&mut e.fx, &mut e.fu, i, a, fa);
-                e.f[i] = f;
-            }
-        }
-        e.czz[ab] = cab;
-        e.czz[ba] = cab;
-        if first && a == b {
-            set_gradient(&mut e.cx, &mut e.cu, a, ca);
-            e.cost = c;
-        }
-    }
     for a in 0..nm {
-        let mut chunk = [0; PARAM_VECTOR];
-        let (mut filled, mut by_vector) = (0, 0u64);
-        let rows = (a..nm.min(64)).filter(|&b| step && pairs.has(true, a, b));
-        for b in rows {
-            chunk[filled] = b;
-            filled += 1;
-            if filled < PARAM_VECTOR {
-                continue;
-            }
-            filled = 0;
-            let za = v.z()[a].re;
-            v.z()[a] = ParamVector::from_re(za).derivative1(0);
-            for (c, &b) in chunk.iter().enumerate() {
-                v.z()[b] = v.z()[b].derivative2(c);
-            }
-            v.step(model, disc, s);
-            let cost = v.cost(model, s);
-            let d2 = |y: &ParamVector, c: usize| y.eps1eps2.0.as_ref().map_or(0.0, |h| h[c]);
-            let d1 = |y: &ParamVector| y.eps1.0.as_ref().map_or(0.0, |g| g[0]);
-            for (c, &b) in chunk.iter().enumerate() {
-                let fab = v.f().iter().map(|fi| (fi.re, d1(fi), d2(fi, c)));
-                let costs = (d2(&cost, c), d1(&cost), cost.re);
-                write(e, a, b, true, fab, costs, first);
-                by_vector |= 1 << b;
-            }
-            for &b in chunk.iter().chain([&a]) {
-                let re = v.z()[b].re;
-                v.z()[b] = ParamVector::from_re(re);
-            }
-        }
         w.z()[a].eps1 = 1.0;
         for b in a..nm {
             let in_step = step && pairs.has(true, a, b);
             let in_cost = pairs.has(false, a, b);
-            if !in_step && !in_cost || b < 64 && by_vector >> b & 1 == 1 {
+            if !in_step && !in_cost {
                 continue;
             }
             w.z()[b].eps2 = 1.0;
+            let (ab, ba) = (a + b * nm, b + a * nm);
             if in_step {
                 w.step(model, disc, s);
+                for (mut fzz_i, fi) in e.fzz.column_iter_mut().zip(w.f()) {
+                    fzz_i[ab] = fi.eps1eps2;
+                    fzz_i[ba] = fi.eps1eps2;
+                }
             }
-            // Without a step pass, `w.f()` is the last one's, and `write` takes from it only
-            // the first derivatives, which come from the pass a = b (always through the step
-            // with `first`).
-            let c = if in_cost {
+            if in_cost {
                 let c = w.cost(model, s);
-                (c.eps1eps2, c.eps1, c.re)
-            } else {
-                (0.0, 0.0, 0.0)
-            };
-            let fab = w.f().iter().map(|fi| (fi.re, fi.eps1, fi.eps1eps2));
-            write(e, a, b, in_step, fab, c, first && in_cost);
+                e.czz[ab] = c.eps1eps2;
+                e.czz[ba] = c.eps1eps2;
+                if first && a == b {
+                    for (i, fi) in w.f().iter().enumerate() {
+                        set_jacobian(&mut e.fx, &mut e.fu, i, a, fi.eps1);
+                    }
+                    set_gradient(&mut e.cx, &mut e.cu, a, c.eps1);
+                    e.cost = c.re;
+                }
+            }
             w.z()[b].eps2 = 0.0;
         }
         w.z()[a].eps1 = 0.0;
+    }
+    if first {
+        for (fi, wi) in e.f.iter_mut().zip(w.f()) {
+            *fi = wi.re;
+        }
     }
 }
 
@@ -917,7 +862,6 @@ fn expand<M: Model>(
     // The passes this order needs (each one allocation, made once per call).
     let mut tracer = traced.then(|| Pass::<Pattern>::new(n, m, p));
     let mut w2 = Pass::<HyperDual64>::new(n, m, p);
-    let mut wv = Pass::<ParamVector>::new(n, m, p);
     // An exact expansion over every pair has the first derivatives from its passes; with
     // `Hessians` they are in `out` already.
     let first_done = order == ExpansionOrder::Hessians;
@@ -936,8 +880,7 @@ fn expand<M: Model>(
             None => Pairs::all(),
         };
         w2.at(x, u);
-        wv.at(x, u);
-        second_order(model, disc, s, &mut w2, &mut wv, &pairs, exact, e);
+        second_order(model, disc, s, &mut w2, &pairs, exact, e);
     }
 }
 
