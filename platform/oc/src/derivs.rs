@@ -937,7 +937,6 @@ fn param_stages<M: Model>(
     let mut w1 = Pass::<Dual64>::new(n, m, p);
     let mut w2 = Pass::<HyperDual64>::new(n, m, p);
     let paired = nm + r <= MAX_DIRECTIONS && nm * r >= TRACED_PARAM_PAIRS;
-    let mut wv = (!paired && r >= PARAM_VECTOR).then(|| Pass::<ParamVector>::new(n, m, p));
     let mut tracer = paired.then(|| Pass::<Pattern>::new(n, m, p));
     let mut deps = (!paired && r <= MAX_DIRECTIONS).then(|| {
         let mut d = Pass::<Dependence>::new(n, m, p);
@@ -970,18 +969,7 @@ fn param_stages<M: Model>(
         };
         w1.at(x, u);
         w2.at(x, u);
-        // Untraced, the step's columns go PARAM_VECTOR at a time into vector passes.
-        let by_vector = match &mut wv {
-            Some(wv) => {
-                let in_step = |j: usize| j >= MAX_DIRECTIONS || step_deps >> j & 1 == 1;
-                param_columns_by_vector(model, disc, s, wv, x, u, &lam[t], wrt, in_step, blk)
-            }
-            None => 0,
-        };
         for (j, &k) in wrt.iter().enumerate() {
-            if j < MAX_DIRECTIONS && by_vector >> j & 1 == 1 {
-                continue;
-            }
             let col = nm + j;
             let in_step = j >= MAX_DIRECTIONS || step_deps >> j & 1 == 1;
             blk.fp.column_mut(j).fill(0.0);
@@ -1019,77 +1007,6 @@ fn param_stages<M: Model>(
             w2.p()[k].eps2 = 0.0;
         }
     }
-}
-
-/// θ-columns per vector pass of [`param_columns_by_vector`].
-const PARAM_VECTOR: usize = 4;
-
-/// A hyper-dual of one `z` direction (`eps1`) and [`PARAM_VECTOR`] θ directions (`eps2`).
-type ParamVector = num_dual::HyperDualSVec64<1, PARAM_VECTOR>;
-
-/// The θ-blocks of the columns the step depends on (`in_step`), [`PARAM_VECTOR`] at a time: a
-/// pass per direction `z_a` with those θ as its vector gives `∂²H/∂z_a∂θ` for all of them at
-/// once, and `∂f/∂θ` besides — `n + m` passes for four columns, where the scalar passes take
-/// `4 (n + m)` hyper-dual ones and 4 dual ones (the URDF arm's four physical parameters). A
-/// last chunk of fewer columns is left to those. Returns bit `j` set for every column `wrt[j]`
-/// it wrote.
-#[allow(clippy::too_many_arguments)]
-fn param_columns_by_vector<M: Model>(
-    model: &M,
-    disc: &Discretization,
-    s: Stage,
-    w: &mut Pass<ParamVector>,
-    x: &[f64],
-    u: &[f64],
-    lam: &DVector<f64>,
-    wrt: &[usize],
-    in_step: impl Fn(usize) -> bool,
-    blk: &mut ParamBlocks,
-) -> u32 {
-    let n = x.len();
-    let cols = (0..wrt.len().min(MAX_DIRECTIONS)).filter(|&j| in_step(j));
-    let mut chunk = [0; PARAM_VECTOR];
-    let (mut filled, mut done) = (0, 0u32);
-    for j in cols {
-        chunk[filled] = j;
-        filled += 1;
-        if filled < PARAM_VECTOR {
-            continue;
-        }
-        filled = 0;
-        w.at(x, u);
-        for (c, &j) in chunk.iter().enumerate() {
-            let k = wrt[j];
-            w.p()[k] = ParamVector::from_re(w.p()[k].re).derivative2(c);
-        }
-        for (a, &za) in x.iter().chain(u).enumerate() {
-            w.z()[a] = ParamVector::from_re(za).derivative1(0);
-            w.step(model, disc, s);
-            let c = w.cost(model, s);
-            for (col, &j) in chunk.iter().enumerate() {
-                let mixed = |d: &ParamVector| d.eps1eps2.0.as_ref().map_or(0.0, |h| h[col]);
-                let ham = w.f().iter().zip(lam.iter());
-                let h = ham.fold(mixed(&c), |h, (fi, li)| h + mixed(fi) * li);
-                if a < n {
-                    blk.hxp[(a, j)] = h;
-                } else {
-                    blk.hup[(a - n, j)] = h;
-                }
-                if a == 0 {
-                    for (i, fi) in w.f().iter().enumerate() {
-                        blk.fp[(i, j)] = fi.eps2.0.as_ref().map_or(0.0, |g| g[col]);
-                    }
-                }
-            }
-            w.z()[a] = ParamVector::from_re(za);
-        }
-        for &j in &chunk {
-            let k = wrt[j];
-            w.p()[k] = ParamVector::from_re(w.p()[k].re);
-            done |= 1 << j;
-        }
-    }
-    done
 }
 
 /// The most directions ([`Model::DIRECTIONS`]) a model is differentiated with vector duals
