@@ -114,10 +114,8 @@ fn ddp_backward_pass_and_line_search_allocate_nothing() {
                 &mut ws.exp,
             )
         });
-        // One buffer per kind of pass (the hyper-dual one and the vector one of
-        // `second_order`), made once per call: nothing per stage.
         assert!(
-            expand <= 2,
+            expand <= 1,
             "expansion allocated {expand} times (T = {horizon})"
         );
         let fin = problem.model.final_derivs(x[horizon].as_slice(), p, &[]);
