@@ -699,36 +699,19 @@ type FirstVector = num_dual::DualSVec64<FIRST_VECTOR>;
 
 /// The first-order passes of a stage: vector duals for the directions of `z` in chunks of
 /// [`FIRST_VECTOR`] (a pass costs ~2.5 scalar ones: the values, and every sine and square
-/// root, are computed once for four directions), scalar duals for the rest.
-struct FirstOrderPasses {
-    vector: Pass<FirstVector>,
-    scalar: Pass<Dual64>,
-}
-
-impl FirstOrderPasses {
-    fn new(n: usize, m: usize, p: &[f64]) -> Self {
-        Self {
-            vector: Pass::new(n, m, p),
-            scalar: Pass::new(n, m, p),
-        }
-    }
-}
-
-/// The values, step Jacobians and cost gradient of one stage, by [`FirstOrderPasses`].
-fn first_order<M: Model>(
+/// root, are computed once for four directions), then scalar duals for the rest.
+fn first_order_by_vectors<M: Model>(
     model: &M,
     disc: &Discretization,
     s: Stage,
-    w: &mut FirstOrderPasses,
+    v: &mut Pass<FirstVector>,
     x: &[f64],
     u: &[f64],
     e: &mut StageExpansion,
 ) {
     let nm = e.fx.ncols() + e.fu.ncols();
-    let chunks = nm / FIRST_VECTOR;
-    let v = &mut w.vector;
     v.at(x, u);
-    for chunk in 0..chunks {
+    for chunk in 0..nm / FIRST_VECTOR {
         let a0 = chunk * FIRST_VECTOR;
         for c in 0..FIRST_VECTOR {
             let za = v.z()[a0 + c].re;
@@ -750,9 +733,21 @@ fn first_order<M: Model>(
             *fi = vi.re;
         }
     }
-    let w = &mut w.scalar;
+}
+
+/// The directions of `z` that [`first_order_by_vectors`] leaves, a scalar dual pass each.
+fn first_order_by_scalars<M: Model>(
+    model: &M,
+    disc: &Discretization,
+    s: Stage,
+    w: &mut Pass<Dual64>,
+    x: &[f64],
+    u: &[f64],
+    e: &mut StageExpansion,
+) {
+    let nm = e.fx.ncols() + e.fu.ncols();
     w.at(x, u);
-    for a in chunks * FIRST_VECTOR..nm {
+    for a in nm / FIRST_VECTOR * FIRST_VECTOR..nm {
         w.z()[a].eps = 1.0;
         w.step(model, disc, s);
         let c = w.cost(model, s);
@@ -865,13 +860,12 @@ fn expand<M: Model>(
     // An exact expansion over every pair has the first derivatives from its passes; with
     // `Hessians` they are in `out` already.
     let first_done = order == ExpansionOrder::Hessians;
-    let mut w1 = ((!exact || traced) && !first_done).then(|| FirstOrderPasses::new(n, m, p));
+    if (!exact || traced) && !first_done {
+        first_orders(model, disc, first, xs, us, p, out);
+    }
     for (t, e) in out.iter_mut().enumerate() {
         let s = first.after(t, disc.dt);
         let (x, u) = (xs[t].as_slice(), us[t].as_slice());
-        if let Some(w1) = &mut w1 {
-            first_order(model, disc, s, w1, x, u, e);
-        }
         let pairs = match &mut tracer {
             Some(tracer) => {
                 traced_at(tracer, x, u);
@@ -884,7 +878,9 @@ fn expand<M: Model>(
     }
 }
 
-/// The values and first derivatives of the stages from `first` on, by [`first_order`].
+/// The values and first derivatives of the stages from `first` on: the vector passes of every
+/// stage ([`first_order_by_vectors`]), then the scalar ones ([`first_order_by_scalars`]). One
+/// kind of pass at a time keeps its code in the instruction cache.
 fn first_orders<M: Model>(
     model: &M,
     disc: &Discretization,
@@ -895,10 +891,20 @@ fn first_orders<M: Model>(
     out: &mut [StageExpansion],
 ) {
     let Some(e) = out.first() else { return };
-    let mut w = FirstOrderPasses::new(e.fx.nrows(), e.fu.ncols(), p);
-    for (t, e) in out.iter_mut().enumerate() {
-        let (x, u) = (xs[t].as_slice(), us[t].as_slice());
-        first_order(model, disc, first.after(t, disc.dt), &mut w, x, u, e);
+    let (n, m) = (e.fx.nrows(), e.fu.ncols());
+    if n + m >= FIRST_VECTOR {
+        let mut v = Pass::<FirstVector>::new(n, m, p);
+        for (t, e) in out.iter_mut().enumerate() {
+            let (x, u) = (xs[t].as_slice(), us[t].as_slice());
+            first_order_by_vectors(model, disc, first.after(t, disc.dt), &mut v, x, u, e);
+        }
+    }
+    if (n + m) % FIRST_VECTOR > 0 {
+        let mut w = Pass::<Dual64>::new(n, m, p);
+        for (t, e) in out.iter_mut().enumerate() {
+            let (x, u) = (xs[t].as_slice(), us[t].as_slice());
+            first_order_by_scalars(model, disc, first.after(t, disc.dt), &mut w, x, u, e);
+        }
     }
 }
 
