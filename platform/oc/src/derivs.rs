@@ -691,15 +691,16 @@ fn traced_at(tracer: &mut Pass<Pattern>, x: &[f64], u: &[f64]) {
     }
 }
 
-/// Directions of `z` per vector pass of [`first_order`].
+/// Directions of `z` per vector pass of [`first_order_by_vectors`].
 const FIRST_VECTOR: usize = 4;
 
 /// A dual of [`FIRST_VECTOR`] directions.
 type FirstVector = num_dual::DualSVec64<FIRST_VECTOR>;
 
-/// The first-order passes of a stage: vector duals for the directions of `z` in chunks of
-/// [`FIRST_VECTOR`] (a pass costs ~2.5 scalar ones: the values, and every sine and square
-/// root, are computed once for four directions), then scalar duals for the rest.
+/// The values, step Jacobians and cost gradient of one stage along the directions of `z` in
+/// whole chunks of [`FIRST_VECTOR`], a vector dual pass per chunk (it costs ~2.5 scalar
+/// passes: the values, and every sine and square root, are computed once for four
+/// directions); [`first_order_by_scalars`] takes the rest.
 fn first_order_by_vectors<M: Model>(
     model: &M,
     disc: &Discretization,
@@ -826,7 +827,7 @@ fn second_order<M: Model>(
 }
 
 /// The expansions of the stages from `first` on to `order`: first derivatives by
-/// [`first_order`], second ones by [`second_order`] over the pairs a [`Pattern`] pass finds
+/// [`first_orders`], second ones by [`second_order`] over the pairs a [`Pattern`] pass finds
 /// (the quadrotor's step and cost have 48 of 153).
 #[allow(clippy::too_many_arguments)]
 fn expand<M: Model>(

@@ -1,5 +1,5 @@
 //! `baseline.gail` (spec §8.3, thesis Fig. 3.2d, Ho & Ermon's generative adversarial imitation
-//! learning [129]): a Gaussian policy and a discriminator trained against each other; the
+//! learning \[129\]): a Gaussian policy and a discriminator trained against each other; the
 //! policy is judged, like every imitation method here, by its deterministic rollout's
 //! imitation loss.
 

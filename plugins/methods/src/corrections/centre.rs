@@ -160,7 +160,7 @@ fn framed(
 /// The maximum-volume ellipsoid inscribed in `poly`, computed in the coordinates of `frame`
 /// (the previous ellipsoid; `None`: the polytope's Chebyshev ball).
 ///
-/// Two passes along one central path: a rough one (duality gap [`Barrier::ROUGH`]) in the given
+/// Two passes along one central path: a rough one (duality gap `Barrier::ROUGH`) in the given
 /// frame, then on to the exact gap in the frame of the rough ellipsoid — where the iterate is the
 /// unit ball, however thin the polytope looked in the first frame (an off-centre cut of the
 /// Chebyshev or analytic rules leaves one).

@@ -1,4 +1,4 @@
-//! `corrections.deformation`: the comparison method of §5.5.3 (refs. [38], [164] of the thesis).
+//! `corrections.deformation`: the comparison method of §5.5.3 (refs. \[38\], \[164\] of the thesis).
 //! A correction is read as a *corrected trajectory*: the plan's controls deformed by the
 //! finite-difference smoothing of [166, 168], `ū = u + μ M⁻¹ā` (eq. 5.50, `M = AᵀA` with `A`
 //! the first-difference matrix, so the nudge at step t spreads smoothly over the horizon), the

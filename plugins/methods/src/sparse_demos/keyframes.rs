@@ -1,4 +1,4 @@
-//! Learning from keyframes (Akgun et al. 2012, the thesis's [155]; the baseline of Fig. 4.6):
+//! Learning from keyframes (Akgun et al. 2012, the thesis's \[155\]; the baseline of Fig. 4.6):
 //! a Gaussian mixture over `z = (τ, y)` fitted to the waypoints by EM, and the motion
 //! reproduced by Gaussian mixture regression, `ŷ(τ) = E[y | τ]`. A trajectory model, not an
 //! objective: a new duration is imposed by rescaling its phase.

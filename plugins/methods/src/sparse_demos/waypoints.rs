@@ -8,7 +8,7 @@ use oclab_oc::{DynObservation, Sensitivity, Trajectory};
 /// state is interpolated linearly, `x(τ) = (1 − a) x_k + a x_{k+1}` (the thesis's code).
 #[derive(Clone, Debug)]
 pub struct Waypoints {
-    /// Times τ_i on the demonstration's axis [s].
+    /// Times τ_i on the demonstration's axis, in seconds.
     pub times: Vec<f64>,
     /// Values y*_i.
     pub values: Vec<DVector<f64>>,
