@@ -913,7 +913,8 @@ fn first_orders<M: Model>(
 /// depends on gives `∂f/∂θ_k`, and a hyper-dual pass per pair `(z_a, θ_k)` gives
 /// `∂²H/∂z_a∂θ_k` (of `H = c + λᵀf`), through the step only where it may depend on the pair.
 /// With enough pairs a [`Pattern`] pass finds which; with few, a [`Dependence`] pass finds the
-/// parameters the step does not depend on at all (cost weights), whose pairs skip the step.
+/// parameters the step does not depend on at all (cost weights), whose pairs skip the step,
+/// and those the stage cost does not depend on (e.g. masses), whose pairs skip the cost.
 #[allow(clippy::too_many_arguments)]
 fn param_stages<M: Model>(
     model: &M,
@@ -955,8 +956,8 @@ fn param_stages<M: Model>(
     for (t, blk) in out.iter_mut().enumerate() {
         let s = first.after(t, disc.dt);
         let (x, u) = (xs[t].as_slice(), us[t].as_slice());
-        // Pairs, and bit j: the step depends on θ_wrt[j].
-        let (pairs, step_deps) = if let Some(tracer) = &mut tracer {
+        // Pairs, and bit j: the step (the stage cost) may depend on θ_wrt[j].
+        let (pairs, step_deps, cost_deps) = if let Some(tracer) = &mut tracer {
             traced_at(tracer, x, u);
             for (j, &k) in wrt.iter().enumerate() {
                 tracer.p()[k] = Pattern::direction(p[k], nm + j);
@@ -966,13 +967,14 @@ fn param_stages<M: Model>(
                 tracer.p()[k] = Pattern::constant(p[k]);
             }
             let deps = tracer.f().iter().fold(0, |d, fi| d | fi.dep) >> nm;
-            (pairs, deps)
+            (pairs, deps, u32::MAX)
         } else if let Some(d) = &mut deps {
             d.at(x, u);
             d.step(model, disc, s);
-            (Pairs::all(), d.f().iter().fold(0, |d, fi| d | fi.dep))
+            let step_deps = d.f().iter().fold(0, |d, fi| d | fi.dep);
+            (Pairs::all(), step_deps, d.cost(model, s).dep)
         } else {
-            (Pairs::all(), u32::MAX)
+            (Pairs::all(), u32::MAX, u32::MAX)
         };
         w1.at(x, u);
         w2.at(x, u);
@@ -991,7 +993,8 @@ fn param_stages<M: Model>(
             w2.p()[k].eps2 = 1.0;
             for a in 0..nm {
                 let through_step = in_step && pairs.has(true, a, col);
-                let through_cost = pairs.has(false, a, col);
+                let through_cost =
+                    (j >= MAX_DIRECTIONS || cost_deps >> j & 1 == 1) && pairs.has(false, a, col);
                 let mut h_ak = 0.0;
                 if through_step || through_cost {
                     w2.z()[a].eps1 = 1.0;
