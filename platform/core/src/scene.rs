@@ -151,7 +151,7 @@ pub struct CrossCheck {
     pub max_plan_deviation: Option<f64>,
 }
 
-/// Largest RK4 substep of the analytic reference in [`cross_check`] [s]: small enough that the
+/// Largest RK4 substep of the analytic reference in [`cross_check`] \[s\]: small enough that the
 /// reference's own error (O(h⁴)) is far below any physics-engine deviation.
 pub const CROSS_CHECK_RK4_STEP: f64 = 1e-3;
 

@@ -7,7 +7,7 @@
 //! parameters, and wall time per iteration. [`leaderboard_page`] is the tables alone
 //! (`oclab leaderboard --format html`), [`run_metric_svg`] one run's metric (`oclab plot`).
 //!
-//! [`plot`] draws the SVG charts; [`html`] writes the tables and pages.
+//! `plot` draws the SVG charts; `html` writes the tables and pages.
 
 mod html;
 mod plot;

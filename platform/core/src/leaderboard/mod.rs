@@ -16,7 +16,7 @@
 //! (competition ranking: 1, 1, 3). Entries without a value are unranked and listed last.
 
 //!
-//! [`render`] prints leaderboards as text and CSV; [`curves`] aggregates metric series over
+//! `render` prints leaderboards as text and CSV; `curves` aggregates metric series over
 //! seeds for the dashboard's plots.
 
 mod curves;

@@ -14,7 +14,7 @@ use std::sync::Arc;
 pub struct ArmGeometry {
     /// The arm.
     pub arm: Arc<UrdfArm>,
-    /// Radius of every link [m] (the bundled URDFs draw 0.04 m cylinders).
+    /// Radius of every link \[m\] (the bundled URDFs draw 0.04 m cylinders).
     pub radius: f64,
 }
 

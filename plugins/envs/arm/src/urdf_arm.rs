@@ -612,7 +612,7 @@ pub struct LinkData {
     pub origin_rot: [[f64; 3]; 3],
     /// Unit joint axis in the link frame.
     pub axis: [f64; 3],
-    /// Mass [kg].
+    /// Mass \[kg\].
     pub mass: f64,
     /// Centre of mass in the link frame.
     pub com: [f64; 3],

@@ -13,9 +13,9 @@ use oclab_env_kit::geometry::{body, rod_tip, ARROW_SCALE, IDENTITY};
 /// centre, `ARROW_SCALE·u` long).
 #[derive(Clone, Debug)]
 pub struct CartPoleGeometry {
-    /// Half the side lengths of the cart [m].
+    /// Half the side lengths of the cart \[m\].
     pub cart_half_extents: [f64; 3],
-    /// Radius of the pole [m].
+    /// Radius of the pole \[m\].
     pub radius: f64,
 }
 

@@ -144,7 +144,7 @@ pub struct Parts<O> {
     pub x0: Vec<f64>,
     /// The reference horizon (steps).
     pub horizon: usize,
-    /// The step [s].
+    /// The step \[s\].
     pub dt: f64,
     /// The bodies, for recordings and collision checks.
     pub geometry: Arc<dyn Geometry>,
@@ -160,7 +160,7 @@ pub struct Parts<O> {
 
 /// Builds the environment: `model`, or its dynamics replaced by a [`NeuralDynamicsModel`]
 /// (`dynamics = "neural"`, network parameters after the model's), with the cost family the
-/// options ask for ([`with_cost`]).
+/// options ask for (`with_cost`).
 pub fn assemble<M, F, O>(
     model: M,
     mut parts: Parts<O>,

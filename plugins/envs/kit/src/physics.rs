@@ -37,7 +37,7 @@ use rapier3d_f64::parry::shape::Shape as ParryShape;
 use rapier3d_f64::prelude::*;
 use std::sync::Arc;
 
-/// Largest rapier time step [s]: each control step is split into `⌈dt / RAPIER_STEP⌉` substeps.
+/// Largest rapier time step \[s\]: each control step is split into `⌈dt / RAPIER_STEP⌉` substeps.
 pub const RAPIER_STEP: f64 = 1e-4;
 
 /// Most rapier substeps one simulation may take (bounds the run time of a check).
@@ -147,7 +147,7 @@ pub struct ChainLink {
     pub origin_rot: [[f64; 3]; 3],
     /// Unit joint axis in the link frame.
     pub axis: [f64; 3],
-    /// Mass [kg].
+    /// Mass \[kg\].
     pub mass: f64,
     /// Centre of mass in the link frame.
     pub com: [f64; 3],
@@ -300,7 +300,7 @@ pub type Wrench<'a> = dyn Fn(&[f64]) -> ([f64; 3], [f64; 3]) + 'a;
 /// A free rigid body with state `[r, v, q (scalar first, body → world), ω_B]`.
 #[derive(Clone, Debug)]
 pub struct FreeBody {
-    /// Mass [kg].
+    /// Mass \[kg\].
     pub mass: f64,
     /// Principal inertia (body axes) [kg·m²].
     pub inertia: [f64; 3],
@@ -531,7 +531,7 @@ pub struct RapierChecks {
     pub system: Arc<dyn RapierModel>,
     /// Its bodies (what is collided).
     pub geometry: Arc<dyn Geometry>,
-    /// Largest rapier step [s] ([`RAPIER_STEP`] unless changed).
+    /// Largest rapier step \[s\] ([`RAPIER_STEP`] unless changed).
     pub step: f64,
 }
 

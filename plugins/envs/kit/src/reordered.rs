@@ -17,7 +17,7 @@ use std::sync::Arc;
 pub struct Order(Arc<[usize]>);
 
 impl Order {
-    /// The permutation `order` (new state i = original state order[i]).
+    /// The permutation `order` (new state i = original state `order[i]`).
     ///
     /// # Panics
     /// If `order` is not a permutation of `0..order.len()` (fixed by the environment's code).

@@ -11,7 +11,7 @@ use oclab_env_kit::geometry::{body, rod_tip, ARROW_SCALE};
 /// (an arrow along the joint axis −y, `ARROW_SCALE·u` long, at the pivot).
 #[derive(Clone, Debug)]
 pub struct PendulumGeometry {
-    /// Radius of the rod [m].
+    /// Radius of the rod \[m\].
     pub radius: f64,
 }
 

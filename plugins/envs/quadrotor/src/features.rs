@@ -21,7 +21,7 @@ use oclab_oc::Scalar;
 pub struct QuadrotorFeatures {
     /// The feature family.
     pub family: Family,
-    /// The goal position `r_g` [m].
+    /// The goal position `r_g` \[m\].
     pub goal: [f64; 3],
     /// The factor `s` on the squares of `poly`.
     pub square_factor: f64,
